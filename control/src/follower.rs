@@ -1,0 +1,250 @@
+//! TSMCSPO follower tracking the leader (eqs 39-44 of 000, ERRATA 6-8).
+
+use crate::error::{check_range, ControlError};
+use crate::impedance::{ImpedanceFeedforward, TargetImpedance};
+use crate::reaction::reaction_torque;
+use crate::spo::{Spo, SpoEstimate, SpoGains};
+use crate::tsmc::{Reference, Tsmc, TsmcGains};
+use crate::JointVector;
+
+/// Nominal joint model of eqs 2-4 (`J θ̈ + D θ̇ + gravity + τ_e = T`, ERRATA 1)
+/// that the follower's actuator mapping inverts, and the torque it may command.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FollowerModel<const N: usize> {
+    /// Nominal joint inertia `J_n` (kg·m²), > 0.
+    pub inertia: JointVector<N>,
+    /// Nominal viscous damping `D_n` (N·m·s/rad), ≥ 0.
+    pub damping: JointVector<N>,
+    /// Largest joint torque the controller may command (N·m), > 0.
+    pub torque_limit: JointVector<N>,
+}
+
+impl<const N: usize> FollowerModel<N> {
+    /// Check ranges.
+    ///
+    /// # Errors
+    /// [`ControlError::OutOfRange`] for the first parameter out of range.
+    pub fn validate(&self) -> Result<(), ControlError> {
+        for j in 0..N {
+            check_range(j, "inertia", self.inertia[j], 1e-6, 1e5)?;
+            check_range(j, "damping", self.damping[j], 0.0, 1e6)?;
+            check_range(j, "torque_limit", self.torque_limit[j], 1e-6, 1e6)?;
+        }
+        Ok(())
+    }
+}
+
+/// What the follower receives from the leader each tick (SI).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LeaderState<const N: usize> {
+    /// Leader position `x_m` (rad).
+    pub position: JointVector<N>,
+    /// Leader velocity estimate `ẋ_m` (rad/s).
+    pub velocity: JointVector<N>,
+    /// Leader's estimated operator torque `τ̂_h` (N·m).
+    pub operator_torque: JointVector<N>,
+}
+
+/// Output of one follower tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FollowerOutput<const N: usize> {
+    /// Joint torque to realise (N·m), within the torque limit.
+    pub torque: JointVector<N>,
+    /// Estimated reaction torque `τ̂_e` (N·m).
+    pub reaction_torque: JointVector<N>,
+    /// Observer estimates at this tick.
+    pub estimate: SpoEstimate<N>,
+    /// Estimated sliding variable `ŝ` (rad/s).
+    pub sliding: JointVector<N>,
+    /// Whether any joint's command was clamped.
+    pub saturated: bool,
+}
+
+/// TSMCSPO follower: SPO + TSMC + target-impedance feed-forward + actuator mapping.
+#[derive(Debug, Clone)]
+pub struct FollowerController<const N: usize> {
+    model: FollowerModel<N>,
+    impedance: TargetImpedance<N>,
+    feedforward: ImpedanceFeedforward,
+    spo: Spo<N>,
+    tsmc: Tsmc<N>,
+}
+
+impl<const N: usize> FollowerController<N> {
+    /// Build the controller for control period `dt` (s).
+    ///
+    /// # Errors
+    /// [`ControlError::OutOfRange`] if a parameter is out of range.
+    pub fn new(
+        model: FollowerModel<N>,
+        impedance: TargetImpedance<N>,
+        feedforward: ImpedanceFeedforward,
+        spo: SpoGains<N>,
+        tsmc: TsmcGains<N>,
+        dt: f64,
+    ) -> Result<Self, ControlError> {
+        model.validate()?;
+        impedance.validate()?;
+        let tsmc = Tsmc::new(tsmc, &spo, dt)?;
+        Ok(Self {
+            model,
+            impedance,
+            feedforward,
+            spo: Spo::new(spo),
+            tsmc,
+        })
+    }
+
+    /// Nominal model in use.
+    pub fn model(&self) -> &FollowerModel<N> {
+        &self.model
+    }
+
+    /// Switching gains `K_sw` (rad/s²) derived from `Γ` and `R_max`.
+    pub fn switching_gain(&self) -> &JointVector<N> {
+        self.tsmc.switching_gain()
+    }
+
+    /// Forget observer state.
+    pub fn reset(&mut self) {
+        self.spo.reset();
+    }
+
+    /// One tick.
+    ///
+    /// * `theta`: measured joint positions (rad);
+    /// * `gravity`: nominal gravity torque `G_n(θ)` at `theta` (N·m), from the
+    ///   arm model the caller owns;
+    /// * `leader`: the latest leader state;
+    /// * `dt`: control period (s).
+    ///
+    /// The desired trajectory is the leader's (`x_d = x_m`, `ẋ_d = ẋ_m`) and its
+    /// acceleration is the leader's target-impedance acceleration, eqs 41-43 with
+    /// the sign of ERRATA 8 unless configured otherwise. The actuator mapping is
+    /// the inverse of the nominal model the observer assumes (ERRATA 7), in place
+    /// of eq 44's `J_s ū + B_s θ̂̇`:
+    /// `T = J_n α3 ū + D_n x̂2 + G_n(θ)`.
+    pub fn step(
+        &mut self,
+        theta: &JointVector<N>,
+        gravity: &JointVector<N>,
+        leader: &LeaderState<N>,
+        dt: f64,
+    ) -> FollowerOutput<N> {
+        let est = self.spo.observe(theta);
+        let tau_e = reaction_torque(&self.model.inertia, &est.perturbation);
+        let acceleration = self.impedance.acceleration(
+            &leader.position,
+            &leader.velocity,
+            &leader.operator_torque,
+            &tau_e,
+        ) * self.feedforward.factor();
+        let reference = Reference {
+            position: leader.position,
+            velocity: leader.velocity,
+            acceleration,
+        };
+        let law = self.tsmc.control(self.spo.gains(), &est, &reference);
+        let alpha3 = self.spo.gains().alpha3;
+        let mut torque = JointVector::zeros();
+        let mut ubar = JointVector::zeros();
+        let mut saturated = false;
+        for j in 0..N {
+            let m = &self.model;
+            let t = m.inertia[j] * alpha3[j] * law.ubar[j]
+                + m.damping[j] * est.velocity[j]
+                + gravity[j];
+            let lim = m.torque_limit[j];
+            let applied = if t.is_finite() {
+                t.clamp(-lim, lim)
+            } else {
+                0.0
+            };
+            saturated |= applied != t;
+            torque[j] = applied;
+            // The observer sees the control actually requested of the actuator.
+            ubar[j] = (applied - m.damping[j] * est.velocity[j] - gravity[j])
+                / (m.inertia[j] * alpha3[j]);
+        }
+        self.spo.advance(&ubar, dt);
+        FollowerOutput {
+            torque,
+            reaction_torque: tau_e,
+            estimate: est,
+            sliding: law.sliding,
+            saturated,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector1;
+
+    fn controller(gamma: f64) -> FollowerController<1> {
+        let dt = 1e-3;
+        let spo = SpoGains::from_pole(Vector1::new(40.0), Vector1::new(0.1), dt).unwrap();
+        let tsmc = TsmcGains {
+            beta: Vector1::new(15.0),
+            r: Vector1::new(0.7),
+            delta: Vector1::new(1e-5),
+            eta3: Vector1::new(5.0),
+            gamma: Vector1::new(gamma),
+            boundary_layer: Vector1::new(0.5),
+        };
+        let z = TargetImpedance {
+            inertia: Vector1::new(0.05),
+            damping: Vector1::new(1.0),
+            stiffness: Vector1::new(1.0),
+            force_gain: Vector1::new(0.02),
+        };
+        let model = FollowerModel {
+            inertia: Vector1::new(2.0),
+            damping: Vector1::new(10.0),
+            torque_limit: Vector1::new(1e4),
+        };
+        FollowerController::new(model, z, ImpedanceFeedforward::Off, spo, tsmc, dt).unwrap()
+    }
+
+    /// A joint with 30 % more inertia, 50 % more damping and a constant external
+    /// torque than the nominal model holds a set point, and the reaction-torque
+    /// estimate converges to the external torque.
+    #[test]
+    fn rejects_constant_disturbance_and_estimates_it() {
+        let mut c = controller(5.0);
+        let (j, d, tau_ext) = (2.6, 15.0, 30.0);
+        let (mut th, mut thd) = (0.0f64, 0.0f64);
+        let target = 0.2;
+        let leader = LeaderState {
+            position: Vector1::new(target),
+            velocity: Vector1::new(0.0),
+            operator_torque: Vector1::new(0.0),
+        };
+        let mut last = None;
+        for _ in 0..10_000 {
+            let o = c.step(&Vector1::new(th), &Vector1::new(0.0), &leader, 1e-3);
+            for _ in 0..10 {
+                let thdd = (o.torque[0] - d * thd - tau_ext) / j;
+                thd += thdd * 1e-4;
+                th += thd * 1e-4;
+            }
+            last = Some(o);
+        }
+        assert!((th - target).abs() < 1e-4, "position {th}");
+        let est = last.unwrap().reaction_torque[0];
+        assert!((est - tau_ext).abs() < 0.02 * tau_ext, "estimate {est}");
+    }
+
+    #[test]
+    fn non_finite_input_never_commands_non_finite_torque() {
+        let mut c = controller(5.0);
+        let leader = LeaderState {
+            position: Vector1::new(f64::NAN),
+            velocity: Vector1::new(0.0),
+            operator_torque: Vector1::new(0.0),
+        };
+        let o = c.step(&Vector1::new(0.0), &Vector1::new(0.0), &leader, 1e-3);
+        assert!(o.torque[0].is_finite());
+    }
+}

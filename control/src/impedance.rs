@@ -1,0 +1,83 @@
+//! Target impedance of the leader (eqs 36-38 of 000, ERRATA 8/9).
+//!
+//! The leader is made to behave as `J_d θ̈ + B_d θ̇ + K θ = τ_h − k_f τ_e`:
+//! the operator torque `τ_h` drives a mass-spring-damper that the follower's
+//! reaction torque `τ_e`, scaled by the force-reflection gain `k_f`, pushes back.
+
+use crate::error::{check_range, ControlError};
+use crate::JointVector;
+
+/// Target impedance parameters per joint.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TargetImpedance<const N: usize> {
+    /// Target inertia `J_d` (kg·m²), > 0.
+    pub inertia: JointVector<N>,
+    /// Target damping `B_d` (N·m·s/rad), ≥ 0.
+    pub damping: JointVector<N>,
+    /// Target stiffness `K` (N·m/rad), ≥ 0.
+    pub stiffness: JointVector<N>,
+    /// Force-reflection gain `k_f` (dimensionless: leader N·m per follower N·m), ≥ 0.
+    pub force_gain: JointVector<N>,
+}
+
+impl<const N: usize> TargetImpedance<N> {
+    /// Check ranges.
+    ///
+    /// # Errors
+    /// [`ControlError::OutOfRange`] for the first parameter out of range.
+    pub fn validate(&self) -> Result<(), ControlError> {
+        for j in 0..N {
+            check_range(j, "inertia", self.inertia[j], 1e-6, 1e4)?;
+            check_range(j, "damping", self.damping[j], 0.0, 1e5)?;
+            check_range(j, "stiffness", self.stiffness[j], 0.0, 1e6)?;
+            check_range(j, "force_gain", self.force_gain[j], 0.0, 10.0)?;
+        }
+        Ok(())
+    }
+
+    /// The target impedance's acceleration (rad/s²), from eq 38 rearranged:
+    /// `θ̈ = J_d⁻¹ (τ_h − k_f τ_e − B_d θ̇ − K θ)`.
+    pub fn acceleration(
+        &self,
+        position: &JointVector<N>,
+        velocity: &JointVector<N>,
+        tau_h: &JointVector<N>,
+        tau_e: &JointVector<N>,
+    ) -> JointVector<N> {
+        JointVector::from_fn(|j, _| {
+            (tau_h[j]
+                - self.force_gain[j] * tau_e[j]
+                - self.damping[j] * velocity[j]
+                - self.stiffness[j] * position[j])
+                / self.inertia[j]
+        })
+    }
+}
+
+/// How the follower uses the leader's target impedance as desired acceleration.
+///
+/// Eq 41 of 000 adds `+J_d⁻¹(B_d ẋ_m + K x_m − τ̂_h + k_f τ̂_e)`, which is minus
+/// the target acceleration (ERRATA 8). `teleop sim` can run either sign so the
+/// difference can be measured.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ImpedanceFeedforward {
+    /// `ẍ_d = +J_d⁻¹(τ̂_h − k_f τ̂_e − B_d ẋ_m − K x_m)`, consistent with eq 28's `+ẍ_d`.
+    #[default]
+    Corrected,
+    /// Eq 41 as printed (opposite sign).
+    AsPrinted,
+    /// No acceleration feed-forward (`ẍ_d = 0`).
+    Off,
+}
+
+impl ImpedanceFeedforward {
+    /// Factor applied to the target acceleration.
+    pub fn factor(self) -> f64 {
+        match self {
+            Self::Corrected => 1.0,
+            Self::AsPrinted => -1.0,
+            Self::Off => 0.0,
+        }
+    }
+}

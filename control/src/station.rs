@@ -1,0 +1,381 @@
+//! One tick function per side, behind hardware traits.
+//!
+//! A station owns a controller and the safety stage around it: sensors and the
+//! remote side's data are checked (finite, within configured ranges) before
+//! they are used, and every command is checked before it reaches the hardware.
+//! Any failure writes the safe command (leader: zero torque; follower: valves
+//! centred so the hydraulic joints hold, base torque zero) and latches a
+//! [`Fault`] until [`clear_fault`](FollowerStation::clear_fault). The same
+//! stations are stepped by the lockstep simulator and, later, by the daemons'
+//! real-time threads. Nothing here allocates, locks, logs or reads a clock.
+
+use crate::arm::ArmParams;
+use crate::follower::{FollowerController, FollowerOutput, LeaderState};
+use crate::hydraulic::ForceLoop;
+use crate::leader::{LeaderController, LeaderOutput};
+use crate::JointVector;
+use nalgebra::Vector3;
+
+/// Number of follower joints (base, link 2, end effector).
+pub const FOLLOWER_JOINTS: usize = 3;
+
+/// Sensor readings of the follower arm.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FollowerSensors {
+    /// Encoder joint angles (rad).
+    pub positions: Vector3<f64>,
+    /// Chamber pressures `[p_a, p_b]` (Pa) of the link-2 and end-effector cylinders.
+    pub pressures: [[f64; 2]; 2],
+}
+
+/// Actuator commands of the follower arm.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FollowerActuation {
+    /// Base servo-motor torque (N·m).
+    pub base_torque: f64,
+    /// Normalised spool commands in `[−1, 1]` of the link-2 and end-effector valves.
+    pub spool: [f64; 2],
+}
+
+impl FollowerActuation {
+    /// Safe state: valves centred (hydraulic joints hold), base torque zero.
+    pub const SAFE: Self = Self {
+        base_torque: 0.0,
+        spool: [0.0, 0.0],
+    };
+}
+
+/// The follower arm as the control loop sees it; implemented by `teleop-sim`
+/// today and by real drivers later.
+pub trait FollowerHardware {
+    /// Read all sensors at the start of a tick.
+    fn read(&mut self) -> FollowerSensors;
+    /// Apply commands until the next tick.
+    fn write(&mut self, command: &FollowerActuation);
+}
+
+/// The leader device as the control loop sees it.
+pub trait LeaderHardware<const N: usize> {
+    /// Read the encoder joint angles (rad).
+    fn read(&mut self) -> JointVector<N>;
+    /// Apply motor torques (N·m) until the next tick.
+    fn write(&mut self, torque: &JointVector<N>);
+}
+
+/// Ranges that every variable must respect before it is used or sent.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointLimits<const N: usize> {
+    /// Lowest joint angle (rad).
+    pub position_min: JointVector<N>,
+    /// Highest joint angle (rad).
+    pub position_max: JointVector<N>,
+    /// Largest |velocity| (rad/s).
+    pub velocity_max: JointVector<N>,
+    /// Largest |torque| exchanged between the sides (N·m).
+    pub torque_max: JointVector<N>,
+}
+
+/// Why a station went to its safe state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub enum Fault {
+    /// A sensor returned NaN or infinity.
+    NonFiniteSensor {
+        /// Joint (or cylinder chamber index) concerned.
+        joint: usize,
+    },
+    /// A measured joint angle left its range (rad).
+    PositionOutOfRange {
+        /// Joint.
+        joint: usize,
+        /// Value (rad).
+        value: f64,
+    },
+    /// A variable received from the other side is non-finite or out of range.
+    InvalidRemote {
+        /// Joint.
+        joint: usize,
+        /// Value (SI).
+        value: f64,
+    },
+    /// The controller produced a non-finite command.
+    NonFiniteCommand {
+        /// Joint.
+        joint: usize,
+    },
+}
+
+impl core::fmt::Display for Fault {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match *self {
+            Fault::NonFiniteSensor { joint } => {
+                write!(f, "non-finite sensor reading (channel {joint})")
+            }
+            Fault::PositionOutOfRange { joint, value } => {
+                write!(
+                    f,
+                    "joint {joint} position {:.3} deg out of range",
+                    value.to_degrees()
+                )
+            }
+            Fault::InvalidRemote { joint, value } => {
+                write!(
+                    f,
+                    "invalid value {value} from the other side (joint {joint})"
+                )
+            }
+            Fault::NonFiniteCommand { joint } => write!(f, "non-finite command (joint {joint})"),
+        }
+    }
+}
+
+impl<const N: usize> JointLimits<N> {
+    fn check_positions(&self, q: &JointVector<N>) -> Result<(), Fault> {
+        for j in 0..N {
+            if !q[j].is_finite() {
+                return Err(Fault::NonFiniteSensor { joint: j });
+            }
+            if q[j] < self.position_min[j] || q[j] > self.position_max[j] {
+                return Err(Fault::PositionOutOfRange {
+                    joint: j,
+                    value: q[j],
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Check a leader state received by the follower.
+    fn check_leader_state(&self, s: &LeaderState<N>) -> Result<(), Fault> {
+        for j in 0..N {
+            let ok = s.position[j] >= self.position_min[j]
+                && s.position[j] <= self.position_max[j]
+                && s.velocity[j].abs() <= self.velocity_max[j]
+                && s.operator_torque[j].abs() <= self.torque_max[j];
+            if !ok {
+                let value = [s.position[j], s.velocity[j], s.operator_torque[j]]
+                    .into_iter()
+                    .find(|v| !v.is_finite())
+                    .unwrap_or(s.position[j]);
+                return Err(Fault::InvalidRemote { joint: j, value });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Result of one follower tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FollowerTick {
+    /// Controller output (`None` when the station is faulted).
+    pub output: Option<FollowerOutput<FOLLOWER_JOINTS>>,
+    /// What was written to the hardware.
+    pub actuation: FollowerActuation,
+    /// Sensors read this tick.
+    pub sensors: FollowerSensors,
+    /// Latched fault, if any.
+    pub fault: Option<Fault>,
+}
+
+/// Follower station: TSMCSPO, nominal gravity, and the two valve force loops.
+#[derive(Debug, Clone)]
+pub struct FollowerStation {
+    controller: FollowerController<FOLLOWER_JOINTS>,
+    nominal_arm: ArmParams,
+    force_loops: [ForceLoop; 2],
+    limits: JointLimits<FOLLOWER_JOINTS>,
+    fault: Option<Fault>,
+}
+
+impl FollowerStation {
+    /// Assemble a station.
+    pub fn new(
+        controller: FollowerController<FOLLOWER_JOINTS>,
+        nominal_arm: ArmParams,
+        force_loops: [ForceLoop; 2],
+        limits: JointLimits<FOLLOWER_JOINTS>,
+    ) -> Self {
+        Self {
+            controller,
+            nominal_arm,
+            force_loops,
+            limits,
+            fault: None,
+        }
+    }
+
+    /// The latched fault, if any.
+    pub fn fault(&self) -> Option<Fault> {
+        self.fault
+    }
+
+    /// Clear a latched fault and restart the observer (operator action).
+    pub fn clear_fault(&mut self) {
+        self.fault = None;
+        self.controller.reset();
+    }
+
+    /// The follower controller.
+    pub fn controller(&self) -> &FollowerController<FOLLOWER_JOINTS> {
+        &self.controller
+    }
+
+    /// One control period `dt` (s): read → check → TSMCSPO → force loops → check → write.
+    pub fn tick(
+        &mut self,
+        hw: &mut impl FollowerHardware,
+        leader: &LeaderState<FOLLOWER_JOINTS>,
+        dt: f64,
+    ) -> FollowerTick {
+        let sensors = hw.read();
+        let result = self.compute(&sensors, leader, dt);
+        let (output, actuation) = match result {
+            Ok((o, a)) if self.fault.is_none() => (Some(o), a),
+            Ok(_) => (None, FollowerActuation::SAFE),
+            Err(f) => {
+                self.fault.get_or_insert(f);
+                (None, FollowerActuation::SAFE)
+            }
+        };
+        hw.write(&actuation);
+        FollowerTick {
+            output,
+            actuation,
+            sensors,
+            fault: self.fault,
+        }
+    }
+
+    fn compute(
+        &mut self,
+        s: &FollowerSensors,
+        leader: &LeaderState<FOLLOWER_JOINTS>,
+        dt: f64,
+    ) -> Result<(FollowerOutput<FOLLOWER_JOINTS>, FollowerActuation), Fault> {
+        if let Some(f) = self.fault {
+            return Err(f);
+        }
+        self.limits.check_positions(&s.positions)?;
+        for (c, p) in s.pressures.iter().flatten().enumerate() {
+            if !p.is_finite() {
+                return Err(Fault::NonFiniteSensor { joint: 3 + c });
+            }
+        }
+        self.limits.check_leader_state(leader)?;
+        let q = s.positions;
+        let gravity = self.nominal_arm.gravity(&q);
+        let out = self.controller.step(&q, &gravity, leader, dt);
+        let mut spool = [0.0; 2];
+        for (i, fl) in self.force_loops.iter().enumerate() {
+            let j = i + 1;
+            let r = fl.nominal.mount.moment_arm(q[j]);
+            let force = out.torque[j] / r;
+            let [pa, pb] = s.pressures[i];
+            spool[i] = fl.spool_command(force, pa, pb, q[j], out.estimate.velocity[j]);
+        }
+        let actuation = FollowerActuation {
+            base_torque: out.torque[0],
+            spool,
+        };
+        let cmds = [actuation.base_torque, spool[0], spool[1]];
+        if let Some(j) = cmds.iter().position(|c| !c.is_finite()) {
+            return Err(Fault::NonFiniteCommand { joint: j });
+        }
+        Ok((out, actuation))
+    }
+}
+
+/// Result of one leader tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LeaderTick<const N: usize> {
+    /// Controller output (`None` when faulted).
+    pub output: Option<LeaderOutput<N>>,
+    /// Torque written to the motors (N·m).
+    pub torque: JointVector<N>,
+    /// Encoder reading of this tick (rad).
+    pub positions: JointVector<N>,
+    /// Latched fault, if any.
+    pub fault: Option<Fault>,
+}
+
+/// Leader station: impedance controller behind the safety stage.
+#[derive(Debug, Clone)]
+pub struct LeaderStation<const N: usize> {
+    controller: LeaderController<N>,
+    limits: JointLimits<N>,
+    fault: Option<Fault>,
+}
+
+impl<const N: usize> LeaderStation<N> {
+    /// Assemble a station.
+    pub fn new(controller: LeaderController<N>, limits: JointLimits<N>) -> Self {
+        Self {
+            controller,
+            limits,
+            fault: None,
+        }
+    }
+
+    /// The latched fault, if any.
+    pub fn fault(&self) -> Option<Fault> {
+        self.fault
+    }
+
+    /// Clear a latched fault and restart the observer (operator action).
+    pub fn clear_fault(&mut self) {
+        self.fault = None;
+        self.controller.reset();
+    }
+
+    /// One control period: read → check (own sensors and the follower's
+    /// `tau_e`) → eq 38 → check → write.
+    pub fn tick(
+        &mut self,
+        hw: &mut impl LeaderHardware<N>,
+        tau_e: &JointVector<N>,
+        dt: f64,
+    ) -> LeaderTick<N> {
+        let positions = hw.read();
+        let result = self.compute(&positions, tau_e, dt);
+        let (output, torque) = match result {
+            Ok(o) if self.fault.is_none() => (Some(o), o.torque),
+            Ok(_) => (None, JointVector::zeros()),
+            Err(f) => {
+                self.fault.get_or_insert(f);
+                (None, JointVector::zeros())
+            }
+        };
+        hw.write(&torque);
+        LeaderTick {
+            output,
+            torque,
+            positions,
+            fault: self.fault,
+        }
+    }
+
+    fn compute(
+        &mut self,
+        q: &JointVector<N>,
+        tau_e: &JointVector<N>,
+        dt: f64,
+    ) -> Result<LeaderOutput<N>, Fault> {
+        if let Some(f) = self.fault {
+            return Err(f);
+        }
+        self.limits.check_positions(q)?;
+        for j in 0..N {
+            if !(tau_e[j].abs() <= self.limits.torque_max[j]) {
+                return Err(Fault::InvalidRemote {
+                    joint: j,
+                    value: tau_e[j],
+                });
+            }
+        }
+        let out = self.controller.step(q, tau_e, dt);
+        if let Some(j) = (0..N).find(|&j| !out.torque[j].is_finite()) {
+            return Err(Fault::NonFiniteCommand { joint: j });
+        }
+        Ok(out)
+    }
+}

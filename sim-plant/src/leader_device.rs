@@ -1,0 +1,151 @@
+//! Leader device (eq 36 of 000): a 3-DOF electric arm, gravity-balanced, with
+//! the operator's hand on it.
+//!
+//! True dynamics per joint: `J θ̈ + B θ̇ + F_c tanh(θ̇/v_s) = sat(u) + τ_h`,
+//! with `τ_h` from the [`Operator`] evaluated inside the integrator, so hand and
+//! device are integrated as one system.
+
+use crate::encoder::EncoderParams;
+use crate::integrate::rk4;
+use crate::operator::Operator;
+use nalgebra::{SVector, Vector3};
+use rand::rngs::SmallRng;
+use rand::SeedableRng;
+use teleop_control::station::LeaderHardware;
+
+/// True parameters of the leader device.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LeaderDeviceParams {
+    /// Joint inertia (kg·m²).
+    pub inertia: [f64; 3],
+    /// Viscous damping (N·m·s/rad).
+    pub damping: [f64; 3],
+    /// Coulomb friction (N·m).
+    pub coulomb: [f64; 3],
+    /// Motor torque limit (N·m).
+    pub torque_limit: [f64; 3],
+    /// Encoders.
+    pub encoder: EncoderParams,
+    /// RK4 sub-steps per control period.
+    pub substeps: u32,
+}
+
+impl Default for LeaderDeviceParams {
+    fn default() -> Self {
+        Self {
+            inertia: [0.030, 0.025, 0.012],
+            damping: [0.08, 0.08, 0.05],
+            coulomb: [0.05, 0.05, 0.03],
+            torque_limit: [20.0, 20.0, 25.0],
+            encoder: EncoderParams {
+                counts_per_rev: 1 << 16,
+                noise_std: 0.0,
+            },
+            substeps: 2,
+        }
+    }
+}
+
+/// Simulated leader device with the operator's hand on it.
+#[derive(Debug, Clone)]
+pub struct LeaderDevice {
+    params: LeaderDeviceParams,
+    operator: Operator,
+    /// `[θ (3), θ̇ (3)]`.
+    state: SVector<f64, 6>,
+    torque: Vector3<f64>,
+    powered: bool,
+    time: f64,
+    rng: SmallRng,
+}
+
+impl LeaderDevice {
+    /// A device at rest at `start` (rad), amplifiers off.
+    pub fn new(
+        params: LeaderDeviceParams,
+        operator: Operator,
+        start: Vector3<f64>,
+        seed: u64,
+    ) -> Self {
+        let mut state = SVector::<f64, 6>::zeros();
+        state.fixed_rows_mut::<3>(0).copy_from(&start);
+        Self {
+            params,
+            operator,
+            state,
+            torque: Vector3::zeros(),
+            powered: false,
+            time: 0.0,
+            rng: SmallRng::seed_from_u64(seed),
+        }
+    }
+
+    /// Switch the motor amplifiers; off means zero motor torque.
+    pub fn set_amplifiers(&mut self, on: bool) {
+        self.powered = on;
+    }
+
+    /// True joint angles (rad).
+    pub fn position(&self) -> Vector3<f64> {
+        self.state.fixed_rows::<3>(0).into()
+    }
+
+    /// True joint velocities (rad/s).
+    pub fn velocity(&self) -> Vector3<f64> {
+        self.state.fixed_rows::<3>(3).into()
+    }
+
+    /// Torque the hand applies now (N·m).
+    pub fn hand_torque(&self) -> Vector3<f64> {
+        self.operator
+            .torque(self.time, &self.position(), &self.velocity())
+    }
+
+    /// Simulated time (s).
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// Advance by `dt` (s) with the last written torque held.
+    pub fn step(&mut self, dt: f64) {
+        let n = self.params.substeps.max(1);
+        let h = dt / n as f64;
+        let p = self.params;
+        let u = if self.powered {
+            Vector3::from_fn(|j, _| self.torque[j].clamp(-p.torque_limit[j], p.torque_limit[j]))
+        } else {
+            Vector3::zeros()
+        };
+        for _ in 0..n {
+            let t0 = self.time;
+            let op = &self.operator;
+            let f = |x: &SVector<f64, 6>, t: f64| {
+                let q: Vector3<f64> = x.fixed_rows::<3>(0).into();
+                let qd: Vector3<f64> = x.fixed_rows::<3>(3).into();
+                let th = op.torque(t, &q, &qd);
+                let mut dx = SVector::<f64, 6>::zeros();
+                for j in 0..3 {
+                    dx[j] = qd[j];
+                    dx[3 + j] =
+                        (u[j] + th[j] - p.damping[j] * qd[j] - crate::coulomb(p.coulomb[j], qd[j]))
+                            / p.inertia[j];
+                }
+                dx
+            };
+            self.state = rk4(&self.state, t0, h, f);
+            self.time += h;
+        }
+    }
+}
+
+impl LeaderHardware<3> for LeaderDevice {
+    fn read(&mut self) -> Vector3<f64> {
+        let q = self.position();
+        Vector3::from_fn(|j, _| self.params.encoder.measure(q[j], &mut self.rng))
+    }
+
+    fn write(&mut self, torque: &Vector3<f64>) {
+        self.torque = *torque;
+    }
+}

@@ -1,0 +1,508 @@
+//! Configuration of `teleop sim`: TOML into typed structs.
+//!
+//! Every section and key is optional and defaults to the values in
+//! `configs/sim.toml`, which documents each key with its unit and range.
+//! Angles are given in degrees (keys end in `_deg`), everything else in SI;
+//! the conversion to radians happens once, here. Unknown keys are rejected
+//! (`deny_unknown_fields`), and [`SimConfig::validate`] rejects out-of-range
+//! values with the file, the key, the value and the allowed range.
+
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use teleop_control::impedance::ImpedanceFeedforward;
+use teleop_sim::{HydraulicArmParams, LeaderDeviceParams};
+
+/// A configuration error, naming the file and the key.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("{file}: cannot read: {source}")]
+    Read {
+        /// File path.
+        file: String,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// TOML syntax error, unknown key or wrong type.
+    #[error("{file}: {message}")]
+    Parse {
+        /// File path.
+        file: String,
+        /// The parser's message (names the key and its line).
+        message: String,
+    },
+    /// A value outside its allowed range.
+    #[error("{file}: `{key}` = {value} is out of range; allowed {min} ..= {max}")]
+    OutOfRange {
+        /// File path.
+        file: String,
+        /// Dotted key, with index for arrays.
+        key: String,
+        /// Offending value.
+        value: f64,
+        /// Smallest allowed value.
+        min: f64,
+        /// Largest allowed value.
+        max: f64,
+    },
+    /// A value that is in range but unusable with the rest (e.g. unstable gains).
+    #[error("{file}: `{key}`: {message}")]
+    Invalid {
+        /// File path.
+        file: String,
+        /// Dotted key.
+        key: String,
+        /// Why.
+        message: String,
+    },
+}
+
+/// Whole simulator configuration.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimConfig {
+    /// Timing and seed.
+    pub run: RunConfig,
+    /// Follower (TSMCSPO) controller.
+    pub follower: FollowerConfig,
+    /// Leader (impedance) controller.
+    pub leader: LeaderConfig,
+    /// How far the true plants are from the controllers' nominal models.
+    pub mismatch: MismatchConfig,
+    /// True hydraulic arm.
+    pub plant: HydraulicArmParams,
+    /// True leader device.
+    pub leader_device: LeaderDeviceParams,
+    /// Operator's hand.
+    pub operator: OperatorConfig,
+    /// Wall used by the contact scenarios.
+    pub environment: EnvironmentConfig,
+}
+
+/// Timing and seed.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RunConfig {
+    /// Control period (ms), 0.1 ..= 10. Default 1 (1 kHz).
+    pub period_ms: f64,
+    /// Seed of all random sources (encoder and pressure noise).
+    pub seed: u64,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        Self {
+            period_ms: 1.0,
+            seed: 1,
+        }
+    }
+}
+
+/// Sliding perturbation observer gains: designed from a pole (eq 34) unless
+/// explicit gains or a preset are given.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct ObserverConfig {
+    /// Desired triple pole `λd` per joint (rad/s), 0.1 ..= 1000.
+    pub lambda_d: [f64; 3],
+    /// Boundary layer `ε0` per joint (deg), 1e-4 ..= 90.
+    pub eps0_deg: [f64; 3],
+    /// Explicit `k1` (rad/s); with `k2` and `alpha3`, replaces the pole design
+    /// after a stability check.
+    pub k1: Option<[f64; 3]>,
+    /// Explicit `k2` (rad/s²).
+    pub k2: Option<[f64; 3]>,
+    /// Explicit `α3` (s^-½).
+    pub alpha3: Option<[f64; 3]>,
+    /// `"table1"` (000 Table 1 with α3 from eq 34) or `"table1-literal"`
+    /// (refused: its link-2 α3 = 10 is unstable). Overrides the rest.
+    pub preset: Option<String>,
+}
+
+impl Default for ObserverConfig {
+    /// `λd = 60 rad/s`, `ε0 = 1°` on every joint, designed by eq 34.
+    fn default() -> Self {
+        Self {
+            lambda_d: [60.0; 3],
+            eps0_deg: [1.0; 3],
+            k1: None,
+            k2: None,
+            alpha3: None,
+            preset: None,
+        }
+    }
+}
+
+/// Follower TSMCSPO settings.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FollowerConfig {
+    /// Observer.
+    pub observer: ObserverConfig,
+    /// `β` of eq 39 (rad^(1−r)/s), 1e-3 ..= 1e4.
+    pub beta: [f64; 3],
+    /// Terminal exponent `r`, 0.05 ..= 0.99.
+    pub r: [f64; 3],
+    /// `Δ` of eq 9 (deg), 1e-6 ..= 1.
+    pub delta_deg: [f64; 3],
+    /// Reaching gain `η3` of eq 26, 0 ..= 1e4.
+    pub eta3: [f64; 3],
+    /// Perturbation bound `Γ` of eq 26 (rad/s²), 0 ..= 1e5.
+    pub gamma: [f64; 3],
+    /// Boundary layer on `ŝ` (deg/s); 0 = pure sign. 0 ..= 1000.
+    pub boundary_layer_deg_s: [f64; 3],
+    /// Sign of the target-impedance feed-forward (ERRATA 8).
+    pub feedforward: ImpedanceFeedforward,
+    /// Valve force-loop bandwidth (rad/s), 1 ..= 2000.
+    pub force_loop_bandwidth: f64,
+    /// Largest joint torque the controller commands (N·m), 1 ..= 1e5.
+    pub torque_limit: [f64; 3],
+}
+
+impl Default for FollowerConfig {
+    fn default() -> Self {
+        Self {
+            observer: ObserverConfig::default(),
+            beta: [10.0; 3],
+            r: [0.7; 3],
+            delta_deg: [1e-3; 3],
+            eta3: [5.0; 3],
+            gamma: [10.0; 3],
+            boundary_layer_deg_s: [60.0; 3],
+            feedforward: ImpedanceFeedforward::Corrected,
+            force_loop_bandwidth: 150.0,
+            torque_limit: [800.0, 4000.0, 1500.0],
+        }
+    }
+}
+
+/// Leader impedance settings (eq 38).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LeaderConfig {
+    /// Observer estimating `θ̂, θ̂̇, τ̂_h`.
+    pub observer: ObserverConfig,
+    /// Target inertia `J_d` (kg·m²), 1e-4 ..= 100.
+    pub target_inertia: [f64; 3],
+    /// Target damping `B_d` (N·m·s/rad), 0 ..= 1000.
+    pub target_damping: [f64; 3],
+    /// Target stiffness `K` (N·m/rad), 0 ..= 1000.
+    pub target_stiffness: [f64; 3],
+    /// Force-reflection gain `k_f` (leader N·m per follower N·m), 0 ..= 1.
+    pub force_gain: [f64; 3],
+}
+
+impl Default for LeaderConfig {
+    fn default() -> Self {
+        Self {
+            observer: ObserverConfig::default(),
+            target_inertia: [0.06, 0.06, 0.04],
+            target_damping: [0.8, 0.8, 0.5],
+            target_stiffness: [0.5, 0.5, 0.5],
+            force_gain: [0.02; 3],
+        }
+    }
+}
+
+/// Model mismatch: the true value is the nominal one times `1 + x`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MismatchConfig {
+    /// Masses and inertias, −0.9 ..= 10. Default 0.15.
+    pub inertia: f64,
+    /// Viscous damping, −0.9 ..= 10. Default 0.3.
+    pub damping: f64,
+    /// Oil bulk modulus seen by the valve force loop, −0.9 ..= 10. Default −0.2
+    /// (the real oil holds more air than the nominal model assumes).
+    pub bulk_modulus: f64,
+}
+
+impl Default for MismatchConfig {
+    fn default() -> Self {
+        Self {
+            inertia: 0.15,
+            damping: 0.3,
+            bulk_modulus: -0.2,
+        }
+    }
+}
+
+/// The operator's hand.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OperatorConfig {
+    /// Hand stiffness (N·m/rad), 0 ..= 1000.
+    pub stiffness: [f64; 3],
+    /// Hand damping (N·m·s/rad), 0 ..= 100.
+    pub damping: [f64; 3],
+}
+
+impl Default for OperatorConfig {
+    fn default() -> Self {
+        Self {
+            stiffness: [60.0, 60.0, 40.0],
+            damping: [2.0, 2.0, 1.5],
+        }
+    }
+}
+
+/// The wall of the contact scenarios.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EnvironmentConfig {
+    /// `"stiff"` or `"compliant"`; `stiffness`/`damping` override it.
+    pub preset: String,
+    /// Contact stiffness (N·m/rad), 1 ..= 1e7.
+    pub stiffness: Option<f64>,
+    /// Contact damping (N·m·s/rad), 0 ..= 1e5.
+    pub damping: Option<f64>,
+    /// Contact position of the end effector (deg), −10 ..= 100.
+    pub position_deg: f64,
+}
+
+impl Default for EnvironmentConfig {
+    fn default() -> Self {
+        Self {
+            preset: "stiff".into(),
+            stiffness: None,
+            damping: None,
+            position_deg: 45.0,
+        }
+    }
+}
+
+impl EnvironmentConfig {
+    /// Resolved `(stiffness, damping)`.
+    pub fn contact(&self) -> (f64, f64) {
+        let (k, b) = teleop_sim::environment::preset(&self.preset).unwrap_or((6.0e4, 600.0));
+        (self.stiffness.unwrap_or(k), self.damping.unwrap_or(b))
+    }
+}
+
+/// Range checks that name the file and the key.
+pub(crate) struct Checker<'a> {
+    pub(crate) file: &'a str,
+}
+
+impl Checker<'_> {
+    pub(crate) fn range(
+        &self,
+        key: &str,
+        value: f64,
+        min: f64,
+        max: f64,
+    ) -> Result<(), ConfigError> {
+        if value.is_finite() && value >= min && value <= max {
+            Ok(())
+        } else {
+            Err(ConfigError::OutOfRange {
+                file: self.file.into(),
+                key: key.into(),
+                value,
+                min,
+                max,
+            })
+        }
+    }
+
+    pub(crate) fn all(
+        &self,
+        key: &str,
+        values: &[f64],
+        min: f64,
+        max: f64,
+    ) -> Result<(), ConfigError> {
+        for (i, &v) in values.iter().enumerate() {
+            self.range(&format!("{key}[{i}]"), v, min, max)?;
+        }
+        Ok(())
+    }
+
+    pub(crate) fn invalid(&self, key: &str, message: impl Into<String>) -> ConfigError {
+        ConfigError::Invalid {
+            file: self.file.into(),
+            key: key.into(),
+            message: message.into(),
+        }
+    }
+}
+
+impl SimConfig {
+    /// Load and validate a TOML file.
+    ///
+    /// # Errors
+    /// [`ConfigError`] naming the file and, for bad values, the key.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            file: file.clone(),
+            source,
+        })?;
+        Self::parse(&text, &file)
+    }
+
+    /// Parse and validate TOML text; `file` is used in messages.
+    ///
+    /// # Errors
+    /// [`ConfigError`] naming the file and, for bad values, the key.
+    pub fn parse(text: &str, file: &str) -> Result<Self, ConfigError> {
+        let cfg: SimConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            file: file.into(),
+            message: e.to_string(),
+        })?;
+        cfg.validate(file)?;
+        Ok(cfg)
+    }
+
+    /// Check every value against its documented range.
+    ///
+    /// # Errors
+    /// [`ConfigError::OutOfRange`] or [`ConfigError::Invalid`] for the first bad key.
+    pub fn validate(&self, file: &str) -> Result<(), ConfigError> {
+        let c = Checker { file };
+        c.range("run.period_ms", self.run.period_ms, 0.1, 10.0)?;
+        for (side, o) in [
+            ("follower", &self.follower.observer),
+            ("leader", &self.leader.observer),
+        ] {
+            c.all(
+                &format!("{side}.observer.lambda_d"),
+                &o.lambda_d,
+                0.1,
+                1000.0,
+            )?;
+            c.all(
+                &format!("{side}.observer.eps0_deg"),
+                &o.eps0_deg,
+                1e-4,
+                90.0,
+            )?;
+            for (name, v) in [("k1", &o.k1), ("k2", &o.k2), ("alpha3", &o.alpha3)] {
+                if let Some(v) = v {
+                    c.all(&format!("{side}.observer.{name}"), v, 0.0, 1e7)?;
+                }
+            }
+            let explicit = [o.k1.is_some(), o.k2.is_some(), o.alpha3.is_some()];
+            if explicit.iter().any(|&b| b) && !explicit.iter().all(|&b| b) {
+                return Err(c.invalid(
+                    &format!("{side}.observer"),
+                    "explicit gains need all of k1, k2 and alpha3",
+                ));
+            }
+            if let Some(p) = &o.preset {
+                if p != "table1" && p != "table1-literal" {
+                    return Err(c.invalid(
+                        &format!("{side}.observer.preset"),
+                        format!("unknown preset {p:?}; use \"table1\" or \"table1-literal\""),
+                    ));
+                }
+            }
+        }
+        let f = &self.follower;
+        c.all("follower.beta", &f.beta, 1e-3, 1e4)?;
+        c.all("follower.r", &f.r, 0.05, 0.99)?;
+        c.all("follower.delta_deg", &f.delta_deg, 1e-6, 1.0)?;
+        c.all("follower.eta3", &f.eta3, 0.0, 1e4)?;
+        c.all("follower.gamma", &f.gamma, 0.0, 1e5)?;
+        c.all(
+            "follower.boundary_layer_deg_s",
+            &f.boundary_layer_deg_s,
+            0.0,
+            1000.0,
+        )?;
+        c.range(
+            "follower.force_loop_bandwidth",
+            f.force_loop_bandwidth,
+            1.0,
+            2000.0,
+        )?;
+        c.all("follower.torque_limit", &f.torque_limit, 1.0, 1e5)?;
+        let l = &self.leader;
+        c.all("leader.target_inertia", &l.target_inertia, 1e-4, 100.0)?;
+        c.all("leader.target_damping", &l.target_damping, 0.0, 1000.0)?;
+        c.all("leader.target_stiffness", &l.target_stiffness, 0.0, 1000.0)?;
+        c.all("leader.force_gain", &l.force_gain, 0.0, 1.0)?;
+        let m = &self.mismatch;
+        c.range("mismatch.inertia", m.inertia, -0.9, 10.0)?;
+        c.range("mismatch.damping", m.damping, -0.9, 10.0)?;
+        c.range("mismatch.bulk_modulus", m.bulk_modulus, -0.9, 10.0)?;
+        self.validate_plant(&c)?;
+        let d = &self.leader_device;
+        c.all("leader_device.inertia", &d.inertia, 1e-5, 10.0)?;
+        c.all("leader_device.damping", &d.damping, 0.0, 100.0)?;
+        c.all("leader_device.coulomb", &d.coulomb, 0.0, 100.0)?;
+        c.all("leader_device.torque_limit", &d.torque_limit, 0.01, 1000.0)?;
+        c.range(
+            "leader_device.encoder.noise_std_deg",
+            d.encoder.noise_std.to_degrees(),
+            0.0,
+            5.0,
+        )?;
+        c.range("leader_device.substeps", d.substeps as f64, 1.0, 100.0)?;
+        c.all("operator.stiffness", &self.operator.stiffness, 0.0, 1000.0)?;
+        c.all("operator.damping", &self.operator.damping, 0.0, 100.0)?;
+        let e = &self.environment;
+        if teleop_sim::environment::preset(&e.preset).is_none() {
+            return Err(c.invalid(
+                "environment.preset",
+                format!(
+                    "unknown preset {:?}; use \"stiff\" or \"compliant\"",
+                    e.preset
+                ),
+            ));
+        }
+        if let Some(k) = e.stiffness {
+            c.range("environment.stiffness", k, 1.0, 1e7)?;
+        }
+        if let Some(b) = e.damping {
+            c.range("environment.damping", b, 0.0, 1e5)?;
+        }
+        c.range("environment.position_deg", e.position_deg, -10.0, 100.0)?;
+        Ok(())
+    }
+
+    fn validate_plant(&self, c: &Checker<'_>) -> Result<(), ConfigError> {
+        let p = &self.plant;
+        let a = &p.arm;
+        for (k, v, lo, hi) in [
+            ("plant.arm.base_inertia", a.base_inertia, 1e-3, 1e4),
+            ("plant.arm.link2_length", a.link2_length, 0.05, 10.0),
+            ("plant.arm.link2_com", a.link2_com, 0.0, 10.0),
+            ("plant.arm.link2_mass", a.link2_mass, 0.1, 1e4),
+            ("plant.arm.ee_com", a.ee_com, 0.0, 10.0),
+            ("plant.arm.ee_mass", a.ee_mass, 0.1, 1e4),
+            ("plant.arm.ee_length", a.ee_length, 0.01, 10.0),
+            ("plant.base.torque_limit", p.base.torque_limit, 1.0, 1e5),
+            ("plant.base.time_constant", p.base.time_constant, 1e-5, 1.0),
+            ("plant.base.coulomb", p.base.coulomb, 0.0, 1e4),
+            (
+                "plant.encoder.noise_std_deg",
+                p.encoder.noise_std.to_degrees(),
+                0.0,
+                5.0,
+            ),
+            ("plant.pressure_noise_std", p.pressure_noise_std, 0.0, 1e7),
+            ("plant.substeps", p.substeps as f64, 1.0, 100.0),
+        ] {
+            c.range(k, v, lo, hi)?;
+        }
+        c.all("plant.joint_damping", &p.joint_damping, 0.0, 1e5)?;
+        for (i, cyl) in p.cylinders.iter().enumerate() {
+            cyl.validate().map_err(|field| {
+                c.invalid(&format!("plant.cylinders[{i}].{field}"), "physically meaningless value (must be positive; annulus < piston; tank < supply; joint_min < joint_max; mount angle within (0, 180) deg)")
+            })?;
+            c.range(
+                &format!("plant.cylinders[{i}].valve_time_constant"),
+                cyl.valve_time_constant,
+                1e-4,
+                0.1,
+            )?;
+        }
+        Ok(())
+    }
+
+    /// Control period (s).
+    pub fn period(&self) -> f64 {
+        self.run.period_ms * 1e-3
+    }
+}

@@ -1,0 +1,10 @@
+//! The `teleop` command's library: configuration, scenarios, the lockstep
+//! simulator that drives the leader and follower stations of `teleop-control`
+//! against the plants of `teleop-sim`, and its reports.
+
+pub mod config;
+pub mod plot;
+pub mod report;
+pub mod scenario;
+pub mod series;
+pub mod sim;

@@ -1,0 +1,303 @@
+//! Metrics accumulated tick by tick, and the report printed by `teleop sim`.
+
+use crate::scenario::{PaperError, JOINT_NAMES, PAPER};
+use serde::Serialize;
+
+/// Running tracking and perturbation statistics of one joint.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct JointMetrics {
+    max_abs_error: f64,
+    max_error_time: f64,
+    sum_abs_error: f64,
+    samples: u64,
+    peak_psi_leader: f64,
+    peak_psi_follower: f64,
+}
+
+impl JointMetrics {
+    /// Add one tick: tracking error (rad) at time `t` (s) and the two
+    /// perturbation estimates as torques (N·m).
+    pub fn add(&mut self, t: f64, error: f64, psi_leader: f64, psi_follower: f64) {
+        let e = error.abs();
+        if e > self.max_abs_error {
+            self.max_abs_error = e;
+            self.max_error_time = t;
+        }
+        self.sum_abs_error += e;
+        self.samples += 1;
+        self.peak_psi_leader = self.peak_psi_leader.max(psi_leader.abs());
+        self.peak_psi_follower = self.peak_psi_follower.max(psi_follower.abs());
+    }
+}
+
+/// Statistics of the reaction-torque estimate over the contact phase.
+///
+/// The contact phase runs from the first to the last tick at which the true
+/// contact torque is non-zero (the follower touches the wall); every tick in
+/// between counts, including any momentary loss of contact.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ContactMetrics {
+    start: Option<f64>,
+    end: f64,
+    running: [f64; 2],
+    running_n: u64,
+    closed: [f64; 2],
+    closed_n: u64,
+    peak_true: f64,
+    peak_estimate: f64,
+    peak_reflected: f64,
+    peak_felt: f64,
+}
+
+impl ContactMetrics {
+    /// Add one tick: true and estimated contact torque (N·m), the torque the
+    /// leader should reflect `k_f τ_e` and the part of the hand torque the
+    /// operator feels beyond the leader's own spring, `τ_h − K θ_m` (N·m).
+    pub fn add(&mut self, t: f64, tau_true: f64, tau_hat: f64, reflected: f64, felt: f64) {
+        let touching = tau_true != 0.0;
+        if touching && self.start.is_none() {
+            self.start = Some(t);
+        }
+        if self.start.is_none() {
+            return;
+        }
+        self.running[0] += (tau_hat - tau_true).powi(2);
+        self.running[1] += (felt - reflected).powi(2);
+        self.running_n += 1;
+        if touching {
+            self.closed = self.running;
+            self.closed_n = self.running_n;
+            self.end = t;
+            self.peak_true = self.peak_true.max(tau_true.abs());
+            self.peak_estimate = self.peak_estimate.max(tau_hat.abs());
+            self.peak_reflected = self.peak_reflected.max(reflected.abs());
+            self.peak_felt = self.peak_felt.max(felt.abs());
+        }
+    }
+}
+
+/// One joint's line of the report.
+#[derive(Debug, Clone, Serialize)]
+pub struct JointReport {
+    /// `base`, `link2` or `end_effector`.
+    pub name: &'static str,
+    /// Max |θ_leader − θ_follower| (deg).
+    pub max_abs_error_deg: f64,
+    /// When it occurred (s).
+    pub max_error_time_s: f64,
+    /// Mean |θ_leader − θ_follower| (deg).
+    pub mean_abs_error_deg: f64,
+    /// Peak |J_m ψ̂| of the leader (N·m; 000 reports perturbations in N·m).
+    pub peak_perturbation_leader: f64,
+    /// Peak |J_n ψ̂| of the follower (N·m).
+    pub peak_perturbation_follower: f64,
+    /// What 000 reports for this joint: max |error| (deg).
+    pub paper_max_abs_error_deg: f64,
+    /// What 000 reports for this joint: mean |error| (deg).
+    pub paper_mean_abs_error_deg: f64,
+}
+
+/// The felt torque against the reflected contact torque.
+#[derive(Debug, Clone, Serialize)]
+pub struct FeltReport {
+    /// RMSE of `(τ_h − K θ_m) − k_f τ_e` over the contact phase (N·m).
+    pub rmse_nm: f64,
+    /// Peak `k_f |τ_e|` (N·m).
+    pub peak_reflected_nm: f64,
+    /// Peak `|τ_h − K θ_m|` during contact (N·m).
+    pub peak_felt_nm: f64,
+    /// `rmse_nm / peak_reflected_nm`.
+    pub relative_rmse: f64,
+}
+
+/// Reaction-torque estimation over the contact phase.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReactionReport {
+    /// Joint in contact.
+    pub joint: &'static str,
+    /// First tick with contact (s).
+    pub contact_start_s: f64,
+    /// Last tick with contact (s).
+    pub contact_end_s: f64,
+    /// RMSE of τ̂_e against the true τ_e over the phase (N·m).
+    pub rmse_nm: f64,
+    /// Peak true |τ_e| (N·m).
+    pub peak_true_nm: f64,
+    /// Peak |τ̂_e| (N·m).
+    pub peak_estimate_nm: f64,
+    /// `rmse_nm / peak_true_nm`.
+    pub relative_rmse: f64,
+    /// What the operator felt.
+    pub felt: FeltReport,
+}
+
+/// The full report of a run.
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    /// Scenario name.
+    pub scenario: &'static str,
+    /// Simulated time (s).
+    pub sim_seconds: f64,
+    /// Wall-clock time of the run (s).
+    pub wall_seconds: f64,
+    /// `sim_seconds / wall_seconds`.
+    pub realtime_factor: f64,
+    /// Per joint.
+    pub joints: Vec<JointReport>,
+    /// Contact scenarios only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reaction_torque: Option<ReactionReport>,
+    /// Nominal-model mismatch in force, as `true/nominal − 1`.
+    pub mismatch: MismatchReport,
+}
+
+/// The model mismatch the run used.
+#[derive(Debug, Clone, Serialize)]
+pub struct MismatchReport {
+    /// Masses and inertias.
+    pub inertia: f64,
+    /// Viscous damping.
+    pub damping: f64,
+    /// Bulk modulus of the force-loop model.
+    pub bulk_modulus: f64,
+    /// Coulomb friction is in the plant and absent from the nominal model.
+    pub coulomb_unmodelled: bool,
+    /// Encoder counts per revolution, follower.
+    pub encoder_counts_follower: u32,
+}
+
+impl Report {
+    /// Assemble from the accumulated metrics.
+    pub fn new(
+        scenario: &'static str,
+        sim_seconds: f64,
+        wall_seconds: f64,
+        joints: &[JointMetrics; 3],
+        contact: Option<(usize, &ContactMetrics)>,
+        mismatch: MismatchReport,
+    ) -> Self {
+        let joints = joints
+            .iter()
+            .zip(JOINT_NAMES)
+            .zip(PAPER)
+            .map(
+                |((m, name), p): ((&JointMetrics, _), PaperError)| JointReport {
+                    name,
+                    max_abs_error_deg: m.max_abs_error.to_degrees(),
+                    max_error_time_s: m.max_error_time,
+                    mean_abs_error_deg: (m.sum_abs_error / m.samples.max(1) as f64).to_degrees(),
+                    peak_perturbation_leader: m.peak_psi_leader,
+                    peak_perturbation_follower: m.peak_psi_follower,
+                    paper_max_abs_error_deg: p.max_deg,
+                    paper_mean_abs_error_deg: p.mean_deg,
+                },
+            )
+            .collect();
+        let reaction_torque = contact.and_then(|(j, c)| {
+            let start = c.start?;
+            let n = c.closed_n.max(1) as f64;
+            let rmse = (c.closed[0] / n).sqrt();
+            let felt_rmse = (c.closed[1] / n).sqrt();
+            Some(ReactionReport {
+                joint: JOINT_NAMES[j],
+                contact_start_s: start,
+                contact_end_s: c.end,
+                rmse_nm: rmse,
+                peak_true_nm: c.peak_true,
+                peak_estimate_nm: c.peak_estimate,
+                relative_rmse: rmse / c.peak_true.max(f64::MIN_POSITIVE),
+                felt: FeltReport {
+                    rmse_nm: felt_rmse,
+                    peak_reflected_nm: c.peak_reflected,
+                    peak_felt_nm: c.peak_felt,
+                    relative_rmse: felt_rmse / c.peak_reflected.max(f64::MIN_POSITIVE),
+                },
+            })
+        });
+        Self {
+            scenario,
+            sim_seconds,
+            wall_seconds,
+            realtime_factor: sim_seconds / wall_seconds.max(1e-9),
+            joints,
+            reaction_torque,
+            mismatch,
+        }
+    }
+
+    /// Whether every joint tracks better than 000 reports (max and mean).
+    pub fn beats_paper(&self) -> bool {
+        self.joints.iter().all(|j| {
+            j.max_abs_error_deg < j.paper_max_abs_error_deg
+                && j.mean_abs_error_deg < j.paper_mean_abs_error_deg
+        })
+    }
+
+    /// Human-readable table.
+    pub fn table(&self) -> String {
+        use std::fmt::Write;
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "scenario {}: {:.1} s simulated in {:.3} s wall ({:.0}x real time)",
+            self.scenario, self.sim_seconds, self.wall_seconds, self.realtime_factor
+        );
+        let m = &self.mismatch;
+        let _ = writeln!(
+            s,
+            "plant vs nominal model: inertia {:+.0}%, damping {:+.0}%, bulk modulus {:+.0}%, Coulomb friction unmodelled: {}, follower encoder {} counts/rev\n",
+            m.inertia * 100.0, m.damping * 100.0, m.bulk_modulus * 100.0, m.coulomb_unmodelled, m.encoder_counts_follower
+        );
+        let _ = writeln!(
+            s,
+            "{:<13} {:>11} {:>8} {:>9} | {:>12} {:>9} | {:>14} {:>14}",
+            "joint",
+            "max|e| deg",
+            "at s",
+            "000 max",
+            "mean|e| deg",
+            "000 mean",
+            "peak Jψ̂ L N·m",
+            "peak Jψ̂ F N·m"
+        );
+        for j in &self.joints {
+            let _ = writeln!(
+                s,
+                "{:<13} {:>11.4} {:>8.2} {:>9.4} | {:>12.4} {:>9.2} | {:>14.2} {:>14.1}",
+                j.name,
+                j.max_abs_error_deg,
+                j.max_error_time_s,
+                j.paper_max_abs_error_deg,
+                j.mean_abs_error_deg,
+                j.paper_mean_abs_error_deg,
+                j.peak_perturbation_leader,
+                j.peak_perturbation_follower
+            );
+        }
+        if let Some(r) = &self.reaction_torque {
+            let _ = writeln!(
+                s,
+                "\nreaction torque ({}), contact phase {:.2} .. {:.2} s (first to last tick with true contact torque > 0):",
+                r.joint, r.contact_start_s, r.contact_end_s
+            );
+            let _ = writeln!(
+                s,
+                "  estimate vs true: RMSE {:.2} N·m, peak true {:.1} N·m, peak estimate {:.1} N·m, RMSE/peak {:.2}%",
+                r.rmse_nm, r.peak_true_nm, r.peak_estimate_nm, r.relative_rmse * 100.0
+            );
+            let f = &r.felt;
+            let _ = writeln!(
+                s,
+                "  operator felt (τ_h − Kθ_m) vs reflected k_f·τ_e: RMSE {:.3} N·m, peak reflected {:.2} N·m, peak felt {:.2} N·m, RMSE/peak {:.2}%",
+                f.rmse_nm, f.peak_reflected_nm, f.peak_felt_nm, f.relative_rmse * 100.0
+            );
+        } else {
+            let _ = writeln!(
+                s,
+                "\nbetter than 000 on every joint (max and mean): {}",
+                if self.beats_paper() { "yes" } else { "NO" }
+            );
+        }
+        s
+    }
+}

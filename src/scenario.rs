@@ -1,0 +1,123 @@
+//! The experiments of section 6 of 000 as scripted operator scenarios.
+//!
+//! The figures of 000 are not in the text; the profiles follow what the text
+//! says of them (peak angles and their times). Each scenario moves one joint
+//! while the operator holds the others, as in the paper's experiments.
+
+use nalgebra::Vector3;
+use teleop_sim::Trajectory;
+
+/// Values 000 reports for one joint (deg).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PaperError {
+    /// Maximum |leader − follower| (deg).
+    pub max_deg: f64,
+    /// Mean |leader − follower| (deg).
+    pub mean_deg: f64,
+}
+
+/// Joint names used in reports, in joint order.
+pub const JOINT_NAMES: [&str; 3] = ["base", "link2", "end_effector"];
+
+/// What 000 reports for base (exp. 5), link 2 (exp. 3) and end effector (exp. 1).
+pub const PAPER: [PaperError; 3] = [
+    PaperError {
+        max_deg: 1.528,
+        mean_deg: 0.09,
+    },
+    PaperError {
+        max_deg: 0.5373,
+        mean_deg: 0.23,
+    },
+    PaperError {
+        max_deg: 0.6865,
+        mean_deg: 0.32,
+    },
+];
+
+/// A scenario: the operator's script and whether the wall is there.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    /// Name used on the command line.
+    pub name: &'static str,
+    /// One-line description.
+    pub description: &'static str,
+    /// Experiments of 000 it reproduces.
+    pub experiments: &'static str,
+    /// Simulated duration (s).
+    pub duration: f64,
+    /// Start pose of both arms (rad).
+    pub start: Vector3<f64>,
+    /// Operator's target trajectory.
+    pub trajectory: Trajectory,
+    /// Whether the end effector meets a wall.
+    pub contact: bool,
+}
+
+fn waypoints(deg: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    deg.iter().map(|&(t, a)| (t, a.to_radians())).collect()
+}
+
+/// All scenarios, in the order of section 6.
+pub fn all() -> Vec<Scenario> {
+    let held = |a: f64| waypoints(&[(0.0, a)]);
+    vec![
+        Scenario {
+            name: "ee-free",
+            description: "end effector 0 -> 90 -> 0 deg in free space, link 2 held at 30 deg",
+            experiments: "1-2",
+            duration: 100.0,
+            start: Vector3::new(0.0, 30f64.to_radians(), 0.0),
+            trajectory: Trajectory {
+                joints: [held(0.0), held(30.0), waypoints(&[(5.0, 0.0), (45.4, 90.0), (50.0, 90.0), (90.0, 0.0)])],
+            },
+            contact: false,
+        },
+        Scenario {
+            name: "link2-free",
+            description: "link 2 0 -> 85 -> 0 deg in free space, end effector held at 20 deg",
+            experiments: "3-4",
+            duration: 80.0,
+            start: Vector3::new(0.0, 0.0, 20f64.to_radians()),
+            trajectory: Trajectory {
+                joints: [held(0.0), waypoints(&[(3.0, 0.0), (37.4, 85.0), (42.0, 85.0), (75.0, 0.0)]), held(20.0)],
+            },
+            contact: false,
+        },
+        Scenario {
+            name: "base-free",
+            description: "base 0 -> 128.5 deg in 4 s, back, then a slower 0 -> 90 -> 0 sweep; link 2 and end effector held at 30 deg",
+            experiments: "5-6",
+            duration: 55.0,
+            start: Vector3::new(0.0, 30f64.to_radians(), 30f64.to_radians()),
+            trajectory: Trajectory {
+                joints: [
+                    waypoints(&[(0.5, 0.0), (4.5, 128.5), (10.0, 128.5), (20.0, 0.0), (25.0, 0.0), (40.0, 90.0), (42.0, 90.0), (52.0, 0.0)]),
+                    held(30.0),
+                    held(30.0),
+                ],
+            },
+            contact: false,
+        },
+        Scenario {
+            name: "ee-contact",
+            description: "end effector: free 0 -> 40 -> 0 deg, then pushed 25 deg past a wall at 45 deg (contact from ~98 s), held, pulled back",
+            experiments: "7-8",
+            duration: 140.0,
+            start: Vector3::new(0.0, 30f64.to_radians(), 0.0),
+            trajectory: Trajectory {
+                joints: [
+                    held(0.0),
+                    held(30.0),
+                    waypoints(&[(5.0, 0.0), (30.0, 40.0), (35.0, 40.0), (60.0, 0.0), (85.0, 0.0), (105.0, 70.0), (115.0, 70.0), (135.0, 0.0)]),
+                ],
+            },
+            contact: true,
+        },
+    ]
+}
+
+/// Look a scenario up by name.
+pub fn find(name: &str) -> Option<Scenario> {
+    all().into_iter().find(|s| s.name == name)
+}

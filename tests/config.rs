@@ -1,0 +1,148 @@
+//! Configuration files: every shipped file loads, bad input is refused with a message naming it.
+
+use teleop::config::{ConfigError, SimConfig};
+use teleop::scenario;
+use teleop::sim::Setup;
+
+#[test]
+fn every_file_in_configs_loads_and_builds_every_scenario() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/configs");
+    let mut n = 0;
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().and_then(|e| e.to_str()) != Some("toml") {
+            continue;
+        }
+        let cfg = SimConfig::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        for sc in scenario::all() {
+            Setup::new(&cfg, &sc, &path.display().to_string()).unwrap_or_else(|e| panic!("{e}"));
+        }
+        n += 1;
+    }
+    assert!(n >= 3, "only {n} config files found");
+}
+
+#[test]
+fn shipped_sim_toml_is_the_default() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/sim.toml");
+    let file = SimConfig::load(std::path::Path::new(path)).unwrap();
+    let shown = toml::to_string(&SimConfig::default()).unwrap();
+    assert_eq!(
+        toml::to_string(&file).unwrap(),
+        shown,
+        "configs/sim.toml drifted from the defaults"
+    );
+    // --show-default-config output parses back to itself
+    let reparsed = SimConfig::parse(&shown, "<shown>").unwrap();
+    assert_eq!(toml::to_string(&reparsed).unwrap(), shown);
+}
+
+fn err(text: &str) -> String {
+    let e = SimConfig::parse(text, "my.toml").expect_err("must be refused");
+    let msg = e.to_string();
+    assert!(msg.starts_with("my.toml"), "{msg}");
+    msg
+}
+
+fn setup_err(text: &str) -> String {
+    let cfg = SimConfig::parse(text, "my.toml").unwrap();
+    let sc = scenario::find("ee-free").unwrap();
+    match Setup::new(&cfg, &sc, "my.toml") {
+        Err(e) => e.to_string(),
+        Ok(_) => panic!("must be refused"),
+    }
+}
+
+#[test]
+fn unknown_keys_are_errors_naming_the_key() {
+    let msg = err("[follower]\nbetta = [1.0, 1.0, 1.0]\n");
+    assert!(msg.contains("betta"), "{msg}");
+    let msg = err("[nonsense]\nx = 1\n");
+    assert!(msg.contains("nonsense"), "{msg}");
+}
+
+#[test]
+fn out_of_range_values_name_key_value_and_range() {
+    let e = SimConfig::parse("[follower]\nr = [0.7, 1.5, 0.7]\n", "my.toml").unwrap_err();
+    match &e {
+        ConfigError::OutOfRange {
+            file,
+            key,
+            value,
+            min,
+            max,
+        } => {
+            assert_eq!(
+                (file.as_str(), key.as_str(), *value, *min, *max),
+                ("my.toml", "follower.r[1]", 1.5, 0.05, 0.99)
+            );
+        }
+        other => panic!("{other:?}"),
+    }
+    let msg = e.to_string();
+    assert!(
+        msg.contains("follower.r[1]")
+            && msg.contains("1.5")
+            && msg.contains("0.05")
+            && msg.contains("0.99"),
+        "{msg}"
+    );
+    assert!(err("[run]\nperiod_ms = 0.0\n").contains("run.period_ms"));
+    assert!(err("[environment]\nposition_deg = 170.0\n").contains("environment.position_deg"));
+    assert!(err("[leader]\nforce_gain = [0.02, nan, 0.02]\n").contains("leader.force_gain[1]"));
+}
+
+#[test]
+fn table1_literal_gains_are_refused_as_unstable() {
+    let msg = setup_err("[follower.observer]\npreset = \"table1-literal\"\n");
+    assert!(
+        msg.contains("follower.observer") && msg.contains("joint 1") && msg.contains("unstable"),
+        "{msg}"
+    );
+    assert!(msg.contains("alpha3^2 = 100"), "{msg}");
+}
+
+#[test]
+fn explicit_unstable_gains_are_refused_and_stable_ones_accepted() {
+    let unstable = "[leader.observer]\nk1 = [39.0, 39.0, 39.0]\nk2 = [507.0, 507.0, 507.0]\nalpha3 = [2.0, 7.0, 2.0]\neps0_deg = [57.29578, 57.29578, 57.29578]\n";
+    let msg = setup_err(unstable);
+    assert!(
+        msg.contains("leader.observer") && msg.contains("joint 1") && msg.contains("Routh-Hurwitz"),
+        "{msg}"
+    );
+    let stable = unstable.replace("7.0", "2.0");
+    let cfg = SimConfig::parse(&stable, "my.toml").unwrap();
+    assert!(Setup::new(&cfg, &scenario::find("ee-free").unwrap(), "my.toml").is_ok());
+    assert!(
+        err("[leader.observer]\nk1 = [1.0, 1.0, 1.0]\n").contains("need all of k1, k2 and alpha3")
+    );
+}
+
+#[test]
+fn poles_too_fast_for_the_period_and_thin_boundary_layers_are_refused() {
+    let msg = setup_err(
+        "[run]\nperiod_ms = 10.0\n[follower.observer]\nlambda_d = [300.0, 300.0, 300.0]\n",
+    );
+    assert!(
+        msg.contains("forward-Euler") && msg.contains("Jury"),
+        "{msg}"
+    );
+    let msg = setup_err("[follower]\nboundary_layer_deg_s = [60.0, 0.5, 60.0]\n");
+    assert!(
+        msg.contains("boundary_layer") && msg.contains("joint 1"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn meaningless_plant_parameters_are_refused() {
+    let base =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/sim.toml")).unwrap();
+    let bad = base.replacen(
+        "annulus_area = 0.0020993692907613796",
+        "annulus_area = 0.004",
+        1,
+    );
+    let msg = err(&bad);
+    assert!(msg.contains("plant.cylinders[0].annulus_area"), "{msg}");
+}
