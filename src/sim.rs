@@ -88,94 +88,136 @@ fn control_error(c: &Checker<'_>, section: &str, e: ControlError) -> ConfigError
     c.invalid(section, e.to_string())
 }
 
+/// Ranges every variable must respect (000 §4.1): pitch joints within their
+/// cylinders' travel (plus 2° for encoder and compliance), base ±200°.
+fn joint_limits(cfg: &SimConfig, torque_max: f64) -> JointLimits<3> {
+    let margin = 2f64.to_radians();
+    let cyl = &cfg.plant.cylinders;
+    JointLimits {
+        position_min: Vector3::new(
+            -200f64.to_radians(),
+            cyl[0].joint_min - margin,
+            cyl[1].joint_min - margin,
+        ),
+        position_max: Vector3::new(
+            200f64.to_radians(),
+            cyl[0].joint_max + margin,
+            cyl[1].joint_max + margin,
+        ),
+        velocity_max: Vector3::repeat(5.0),
+        torque_max: Vector3::repeat(torque_max),
+    }
+}
+
+fn target_impedance(cfg: &SimConfig) -> TargetImpedance<3> {
+    let l = &cfg.leader;
+    TargetImpedance {
+        inertia: v3(l.target_inertia),
+        damping: v3(l.target_damping),
+        stiffness: v3(l.target_stiffness),
+        force_gain: v3(l.force_gain),
+    }
+}
+
+/// The follower station for a configuration, its nominal model linearised at
+/// the pose `q0` (rad): nominal masses are the plant's divided by
+/// `1 + mismatch.inertia`, nominal damping (bearing plus cylinder viscous
+/// friction reflected through the moment arm) divided by `1 + mismatch.damping`,
+/// and the force loops see the bulk modulus divided by `1 + mismatch.bulk_modulus`.
+///
+/// # Errors
+/// [`ConfigError`] if gains are unstable or a derived parameter is out of range.
+pub fn follower_station(
+    cfg: &SimConfig,
+    q0: Vector3<f64>,
+    file: &str,
+) -> Result<FollowerStation, ConfigError> {
+    let c = Checker { file };
+    let dt = cfg.period();
+    let mm = &cfg.mismatch;
+    let plant = &cfg.plant;
+    let nominal_arm = plant.arm.scaled_mass(1.0 / (1.0 + mm.inertia));
+    let m0 = nominal_arm.mass_matrix(&q0);
+    let mut damping = v3(plant.joint_damping);
+    for (i, cyl) in plant.cylinders.iter().enumerate() {
+        damping[i + 1] += cyl.viscous_friction * cyl.mount.moment_arm(q0[i + 1]).powi(2);
+    }
+    let model = FollowerModel {
+        inertia: Vector3::new(m0[(0, 0)], m0[(1, 1)], m0[(2, 2)]),
+        damping: damping / (1.0 + mm.damping),
+        torque_limit: v3(cfg.follower.torque_limit),
+    };
+    let f = &cfg.follower;
+    let tsmc = TsmcGains {
+        beta: v3(f.beta),
+        r: v3(f.r),
+        delta: v3(f.delta_deg.map(f64::to_radians)),
+        eta3: v3(f.eta3),
+        gamma: v3(f.gamma),
+        boundary_layer: v3(f.boundary_layer_deg_s.map(f64::to_radians)),
+    };
+    let spo = observer_gains(&c, "follower.observer", &f.observer, dt)?;
+    let controller =
+        FollowerController::new(model, target_impedance(cfg), f.feedforward, spo, tsmc, dt)
+            .map_err(|e| control_error(&c, "follower", e))?;
+    let force_loops = plant.cylinders.map(|cyl| {
+        let mut nominal = cyl;
+        nominal.bulk_modulus /= 1.0 + mm.bulk_modulus;
+        ForceLoop {
+            nominal,
+            bandwidth: f.force_loop_bandwidth,
+        }
+    });
+    // τ̂_h received from the leader must stay within what a hand can apply.
+    Ok(FollowerStation::new(
+        controller,
+        nominal_arm,
+        force_loops,
+        joint_limits(cfg, 500.0),
+    ))
+}
+
+/// The leader station for a configuration: nominal inertia and damping of the
+/// device divided by `1 + mismatch`.
+///
+/// # Errors
+/// [`ConfigError`] if gains are unstable or a parameter is out of range.
+pub fn leader_station(cfg: &SimConfig, file: &str) -> Result<LeaderStation<3>, ConfigError> {
+    let c = Checker { file };
+    let d = &cfg.leader_device;
+    let mm = &cfg.mismatch;
+    let model = LeaderModel {
+        inertia: v3(d.inertia) / (1.0 + mm.inertia),
+        damping: v3(d.damping) / (1.0 + mm.damping),
+        torque_limit: v3(d.torque_limit),
+    };
+    let spo = observer_gains(&c, "leader.observer", &cfg.leader.observer, cfg.period())?;
+    let ctl = LeaderController::new(model, target_impedance(cfg), spo)
+        .map_err(|e| control_error(&c, "leader", e))?;
+    // τ̂_e received from the follower: within what the arm can exert.
+    let max = cfg
+        .follower
+        .torque_limit
+        .iter()
+        .fold(0.0f64, |a, &b| a.max(b));
+    Ok(LeaderStation::new(ctl, joint_limits(cfg, 2.0 * max)))
+}
+
 impl Setup {
     /// Build stations and plants. `file` names the configuration in errors.
     ///
     /// # Errors
     /// [`ConfigError`] if gains are unstable or a derived parameter is out of range.
     pub fn new(cfg: &SimConfig, scenario: &Scenario, file: &str) -> Result<Self, ConfigError> {
-        let c = Checker { file };
-        let dt = cfg.period();
-        let mm = &cfg.mismatch;
-        let (inertia_k, damping_k) = (1.0 / (1.0 + mm.inertia), 1.0 / (1.0 + mm.damping));
         let q0 = scenario.start;
-
-        // Follower: nominal model = the plant as the controller believes it.
-        let plant = &cfg.plant;
-        let nominal_arm = plant.arm.scaled_mass(inertia_k);
-        let m0 = nominal_arm.mass_matrix(&q0);
-        let follower_inertia = Vector3::new(m0[(0, 0)], m0[(1, 1)], m0[(2, 2)]);
-        let mut damping = v3(plant.joint_damping);
-        for (i, cyl) in plant.cylinders.iter().enumerate() {
-            damping[i + 1] += cyl.viscous_friction * cyl.mount.moment_arm(q0[i + 1]).powi(2);
-        }
-        let model = FollowerModel {
-            inertia: follower_inertia,
-            damping: damping * damping_k,
-            torque_limit: v3(cfg.follower.torque_limit),
-        };
-        let f = &cfg.follower;
-        let tsmc = TsmcGains {
-            beta: v3(f.beta),
-            r: v3(f.r),
-            delta: v3(f.delta_deg.map(f64::to_radians)),
-            eta3: v3(f.eta3),
-            gamma: v3(f.gamma),
-            boundary_layer: v3(f.boundary_layer_deg_s.map(f64::to_radians)),
-        };
-        let l = &cfg.leader;
-        let impedance = TargetImpedance {
-            inertia: v3(l.target_inertia),
-            damping: v3(l.target_damping),
-            stiffness: v3(l.target_stiffness),
-            force_gain: v3(l.force_gain),
-        };
-        let spo_f = observer_gains(&c, "follower.observer", &f.observer, dt)?;
-        let controller = FollowerController::new(model, impedance, f.feedforward, spo_f, tsmc, dt)
-            .map_err(|e| control_error(&c, "follower", e))?;
-        let force_loops = plant.cylinders.map(|cyl| {
-            let mut nominal = cyl;
-            nominal.bulk_modulus /= 1.0 + mm.bulk_modulus;
-            ForceLoop {
-                nominal,
-                bandwidth: f.force_loop_bandwidth,
-            }
-        });
-        let margin = 2f64.to_radians();
-        let cyl = &plant.cylinders;
-        let limits = JointLimits {
-            position_min: Vector3::new(
-                -200f64.to_radians(),
-                cyl[0].joint_min - margin,
-                cyl[1].joint_min - margin,
-            ),
-            position_max: Vector3::new(
-                200f64.to_radians(),
-                cyl[0].joint_max + margin,
-                cyl[1].joint_max + margin,
-            ),
-            velocity_max: Vector3::repeat(5.0),
-            torque_max: Vector3::repeat(500.0),
-        };
-        let follower = FollowerStation::new(controller, nominal_arm, force_loops, limits);
-
-        // Leader.
+        let follower = follower_station(cfg, q0, file)?;
+        let leader = leader_station(cfg, file)?;
+        let follower_inertia = follower.controller().model().inertia;
+        let leader_inertia = v3(cfg.leader_device.inertia) / (1.0 + cfg.mismatch.inertia);
+        let impedance = target_impedance(cfg);
         let d = &cfg.leader_device;
-        let leader_inertia = v3(d.inertia) * inertia_k;
-        let leader_model = LeaderModel {
-            inertia: leader_inertia,
-            damping: v3(d.damping) * damping_k,
-            torque_limit: v3(d.torque_limit),
-        };
-        let spo_l = observer_gains(&c, "leader.observer", &l.observer, dt)?;
-        let leader_ctl = LeaderController::new(leader_model, impedance, spo_l)
-            .map_err(|e| control_error(&c, "leader", e))?;
-        let leader_limits = JointLimits {
-            torque_max: Vector3::repeat(1e5),
-            ..limits
-        };
-        let leader = LeaderStation::new(leader_ctl, leader_limits);
-
+        let plant = &cfg.plant;
+        let mm = &cfg.mismatch;
         let operator = Operator {
             stiffness: v3(cfg.operator.stiffness),
             damping: v3(cfg.operator.damping),
@@ -203,7 +245,7 @@ impl Setup {
             follower,
             device,
             arm,
-            dt,
+            dt: cfg.period(),
             leader_inertia,
             follower_inertia,
             target_stiffness: impedance.stiffness,

@@ -140,7 +140,7 @@ impl CylinderParams {
         if !(self.tank_pressure >= 0.0 && self.tank_pressure < self.supply_pressure) {
             return Err("tank_pressure");
         }
-        if !(self.joint_max > self.joint_min) {
+        if self.joint_max.is_nan() || self.joint_min.is_nan() || self.joint_max <= self.joint_min {
             return Err("joint_max");
         }
         let s = [self.joint_min, self.joint_max].map(|t| (t + self.mount.offset).sin());

@@ -365,7 +365,7 @@ impl<const N: usize> LeaderStation<N> {
         }
         self.limits.check_positions(q)?;
         for j in 0..N {
-            if !(tau_e[j].abs() <= self.limits.torque_max[j]) {
+            if tau_e[j].is_nan() || tau_e[j].abs() > self.limits.torque_max[j] {
                 return Err(Fault::InvalidRemote {
                     joint: j,
                     value: tau_e[j],

@@ -7,8 +7,9 @@
 //! `ŝ = ê̇ + β |ê|^r sign(ê)`.
 //!
 //! Differentiating and substituting eqs 15-16 gives, inside the observer's
-//! boundary layer, `ŝ̇ = α3 ū + ψ̂ − ẍ_d − (k2/ε0 − (k1/ε0)²) x̃1
-//! + β r |ê|^{r−1} ê̇ − (k1/ε0) x̃2`. The law of eq 28 cancels every measurable
+//! boundary layer,
+//! `ŝ̇ = α3 ū + ψ̂ − ẍ_d − (k2/ε0 − (k1/ε0)²) x̃1 + β r |ê|^{r−1} ê̇ − (k1/ε0) x̃2`.
+//! The law of eq 28 cancels every measurable
 //! term and imposes the reaching law of eq 26 on the rest:
 //!
 //! `α3 ū = ẍ_d − ψ̂ + k2 sat(x̃1) − [inside layer] (k1/ε0)² x̃1

@@ -1,0 +1,131 @@
+//! The `teleop` command as a user runs it.
+
+use std::process::Command;
+
+fn teleop(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_teleop"))
+        .args(args)
+        .output()
+        .expect("run teleop")
+}
+
+#[test]
+fn list_names_the_four_scenarios() {
+    let out = teleop(&["sim", "--list"]);
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    for name in ["ee-free", "link2-free", "base-free", "ee-contact"] {
+        assert!(text.contains(name), "{text}");
+    }
+}
+
+#[test]
+fn json_report_has_the_documented_fields() {
+    let out = teleop(&["sim", "--scenario", "ee-contact", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["scenario"], "ee-contact");
+    assert!((v["sim_seconds"].as_f64().unwrap() - 140.0).abs() < 1e-6);
+    assert!(v["wall_seconds"].as_f64().unwrap() > 0.0);
+    let joints = v["joints"].as_array().unwrap();
+    let names: Vec<_> = joints.iter().map(|j| j["name"].as_str().unwrap()).collect();
+    assert_eq!(names, ["base", "link2", "end_effector"]);
+    for j in joints {
+        for k in [
+            "max_abs_error_deg",
+            "max_error_time_s",
+            "mean_abs_error_deg",
+            "peak_perturbation_leader",
+            "peak_perturbation_follower",
+        ] {
+            assert!(j[k].as_f64().unwrap().is_finite(), "{k}");
+        }
+    }
+    let rt = &v["reaction_torque"];
+    assert_eq!(rt["joint"], "end_effector");
+    for k in ["rmse_nm", "peak_true_nm", "relative_rmse"] {
+        assert!(rt[k].as_f64().unwrap() > 0.0, "{k}");
+    }
+}
+
+#[test]
+fn out_and_plot_write_csv_rows_per_tick_and_figures() {
+    let dir = std::env::temp_dir().join(format!("teleop-cli-{}", std::process::id()));
+    let out = teleop(&[
+        "sim",
+        "--scenario",
+        "base-free",
+        "--out",
+        dir.to_str().unwrap(),
+        "--plot",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let csv = std::fs::read_to_string(dir.join("base-free.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<_> = lines.next().unwrap().split(',').collect();
+    assert_eq!(header.len(), 1 + 3 * 10);
+    assert!(
+        header.contains(&"end_effector_tau_e_true_nm")
+            && header.contains(&"base_psi_follower_norm")
+    );
+    // 55 s at 1 kHz, both ends included
+    assert_eq!(lines.clone().count(), 55_001);
+    let last: Vec<f64> = lines
+        .last()
+        .unwrap()
+        .split(',')
+        .map(|x| x.parse().unwrap())
+        .collect();
+    assert_eq!(last.len(), header.len());
+    assert!((last[0] - 55.0).abs() < 1e-9);
+    for fig in [
+        "tracking",
+        "error",
+        "perturbation",
+        "normalised",
+        "reaction",
+    ] {
+        let png = std::fs::read(dir.join(format!("base-free-{fig}.png"))).unwrap();
+        assert_eq!(&png[1..4], b"PNG", "{fig}");
+        assert!(png.len() > 10_000, "{fig} is suspiciously small");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn bad_input_is_a_clear_error_not_a_panic() {
+    let out = teleop(&["sim", "--scenario", "moon-landing"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("unknown scenario") && err.contains("ee-contact"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"));
+
+    let cfg = std::env::temp_dir().join(format!("teleop-bad-{}.toml", std::process::id()));
+    std::fs::write(&cfg, "[follower.observer]\npreset = \"table1-literal\"\n").unwrap();
+    let out = teleop(&[
+        "sim",
+        "--scenario",
+        "ee-free",
+        "--config",
+        cfg.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains(cfg.to_str().unwrap()) && err.contains("unstable"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"));
+    std::fs::remove_file(&cfg).ok();
+}
