@@ -228,14 +228,16 @@ impl FollowerStation {
         dt: f64,
     ) -> FollowerTick {
         let sensors = hw.read();
-        let result = self.compute(&sensors, leader, dt);
+        let result = match self.fault {
+            Some(f) => Err(f),
+            None => self.compute(&sensors, leader, dt),
+        };
+        if let Err(f) = result {
+            self.fault = Some(f);
+        }
         let (output, actuation) = match result {
-            Ok((o, a)) if self.fault.is_none() => (Some(o), a),
-            Ok(_) => (None, FollowerActuation::SAFE),
-            Err(f) => {
-                self.fault.get_or_insert(f);
-                (None, FollowerActuation::SAFE)
-            }
+            Ok((o, a)) => (Some(o), a),
+            Err(_) => (None, FollowerActuation::SAFE),
         };
         hw.write(&actuation);
         FollowerTick {
@@ -252,9 +254,6 @@ impl FollowerStation {
         leader: &LeaderState<FOLLOWER_JOINTS>,
         dt: f64,
     ) -> Result<(FollowerOutput<FOLLOWER_JOINTS>, FollowerActuation), Fault> {
-        if let Some(f) = self.fault {
-            return Err(f);
-        }
         self.limits.check_positions(&s.positions)?;
         for (c, p) in s.pressures.iter().flatten().enumerate() {
             if !p.is_finite() {
@@ -336,14 +335,16 @@ impl<const N: usize> LeaderStation<N> {
         dt: f64,
     ) -> LeaderTick<N> {
         let positions = hw.read();
-        let result = self.compute(&positions, tau_e, dt);
+        let result = match self.fault {
+            Some(f) => Err(f),
+            None => self.compute(&positions, tau_e, dt),
+        };
+        if let Err(f) = result {
+            self.fault = Some(f);
+        }
         let (output, torque) = match result {
-            Ok(o) if self.fault.is_none() => (Some(o), o.torque),
-            Ok(_) => (None, JointVector::zeros()),
-            Err(f) => {
-                self.fault.get_or_insert(f);
-                (None, JointVector::zeros())
-            }
+            Ok(o) => (Some(o), o.torque),
+            Err(_) => (None, JointVector::zeros()),
         };
         hw.write(&torque);
         LeaderTick {
@@ -360,9 +361,6 @@ impl<const N: usize> LeaderStation<N> {
         tau_e: &JointVector<N>,
         dt: f64,
     ) -> Result<LeaderOutput<N>, Fault> {
-        if let Some(f) = self.fault {
-            return Err(f);
-        }
         self.limits.check_positions(q)?;
         for j in 0..N {
             if tau_e[j].is_nan() || tau_e[j].abs() > self.limits.torque_max[j] {
