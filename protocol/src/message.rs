@@ -1,0 +1,156 @@
+//! Messages, encoded with postcard 1.x (see `PROTOCOL.md`).
+
+use crate::error::CloseCode;
+use serde::{Deserialize, Serialize};
+
+/// Which side a peer is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Role {
+    /// The leader (TCP server, operator's device).
+    Leader,
+    /// The follower (TCP client, the manipulator).
+    Follower,
+}
+
+/// How the session is authenticated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum AuthMode {
+    /// Identity, puzzle, then mutual pre-shared-key proof; every session frame MACed.
+    Keyed,
+    /// Identity and puzzle only, as in 000: no MAC on session frames. Logged as a warning.
+    PuzzleOnly,
+}
+
+/// Maximum identity length (bytes of UTF-8).
+pub const MAX_IDENTITY: usize = 64;
+
+/// What the leader sends each tick (SI units).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LeaderState {
+    /// Leader's clock at sending (µs), echoed by the follower for the round trip.
+    pub time_us: u64,
+    /// Joint positions (rad).
+    pub positions: [f64; 3],
+    /// Joint velocity estimates (rad/s).
+    pub velocities: [f64; 3],
+    /// Estimated operator torque τ̂_h (N·m).
+    pub operator_torque: [f64; 3],
+    /// Leader amplifiers are on.
+    pub amplifiers: bool,
+    /// Read has been pressed on the leader.
+    pub read: bool,
+}
+
+/// What the follower sends each tick (SI units).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FollowerState {
+    /// Echo of the latest [`LeaderState::time_us`] received (µs).
+    pub echo_time_us: u64,
+    /// Joint positions (rad).
+    pub positions: [f64; 3],
+    /// Perturbation estimates ψ̂ (rad/s²).
+    pub perturbation: [f64; 3],
+    /// Estimated reaction torque τ̂_e (N·m).
+    pub reaction_torque: [f64; 3],
+    /// Follower amplifiers are on.
+    pub amplifiers: bool,
+    /// Read has been pressed on the follower.
+    pub read: bool,
+}
+
+/// Every message of the protocol. The variant order is the wire discriminant.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Message {
+    /// 0: first message of each side.
+    Hello {
+        /// [`crate::PROTOCOL_VERSION`].
+        version: u16,
+        /// Sender's role.
+        role: Role,
+        /// Sender's authentication mode.
+        auth: AuthMode,
+    },
+    /// 1: leader asks for the follower's identity.
+    IdentityRequest,
+    /// 2: follower's identity (≤ [`MAX_IDENTITY`] bytes).
+    Identity {
+        /// Name.
+        name: String,
+    },
+    /// 3: leader's random puzzle.
+    Puzzle {
+        /// Challenge.
+        challenge: u64,
+    },
+    /// 4: follower's answer, `challenge.reverse_bits()`.
+    PuzzleAnswer {
+        /// Answer.
+        answer: u64,
+    },
+    /// 5: leader's key challenge.
+    KeyChallenge {
+        /// Leader nonce.
+        nonce: [u8; 32],
+    },
+    /// 6: follower's proof and counter-challenge.
+    KeyResponse {
+        /// Follower nonce.
+        nonce: [u8; 32],
+        /// `HMAC(K, "teleop-v1 follower" ‖ N_L ‖ N_F ‖ identity)`.
+        mac: [u8; 32],
+    },
+    /// 7: leader's proof.
+    KeyConfirm {
+        /// `HMAC(K, "teleop-v1 leader" ‖ N_F ‖ N_L)`.
+        mac: [u8; 32],
+    },
+    /// 8: the session is authorised.
+    Authorised {
+        /// Watchdog both sides apply (ms).
+        watchdog_ms: u32,
+    },
+    /// 9: leader's tick data.
+    LeaderState(LeaderState),
+    /// 10: follower's tick data.
+    FollowerState(FollowerState),
+    /// 11: the operator switched the sender's amplifiers off; the receiver powers down too.
+    SwitchOff,
+    /// 12: graceful stop notice; the receiver powers down.
+    Shutdown {
+        /// Why.
+        reason: CloseCode,
+    },
+    /// 13: the connection is being closed.
+    Close {
+        /// Why.
+        code: CloseCode,
+    },
+}
+
+impl Message {
+    /// Encode into `buf`, returning the bytes used.
+    ///
+    /// # Errors
+    /// If `buf` is too small.
+    pub fn encode<'b>(&self, buf: &'b mut [u8]) -> Result<&'b mut [u8], crate::ProtocolError> {
+        postcard::to_slice(self, buf).map_err(|_| crate::ProtocolError::Decode)
+    }
+
+    /// Decode exactly one message from `bytes` (no trailing bytes allowed).
+    ///
+    /// # Errors
+    /// [`crate::ProtocolError::Decode`].
+    pub fn decode(bytes: &[u8]) -> Result<Self, crate::ProtocolError> {
+        match postcard::take_from_bytes::<Message>(bytes) {
+            Ok((m, [])) => {
+                if let Message::Identity { name } = &m {
+                    if name.len() > MAX_IDENTITY {
+                        return Err(crate::ProtocolError::Decode);
+                    }
+                }
+                Ok(m)
+            }
+            _ => Err(crate::ProtocolError::Decode),
+        }
+    }
+}

@@ -1,0 +1,281 @@
+//! The safety state machine shared by both daemons (000 §4.1).
+//!
+//! Amplifiers are commanded down at start and stay down until the link is
+//! authenticated **and** the operator switches them on. The operator then
+//! presses Read on the leader, then on the follower; teleoperation runs while
+//! both sides are switched on and have Read pressed. SWITCH OFF powers down at
+//! any time. Every fault powers down and latches its cause; only switching on
+//! again over a re-established link clears it.
+
+use crate::error::CloseCode;
+
+/// Why the amplifiers went down.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum Fault {
+    /// TCP connection closed or reset.
+    ConnectionLost,
+    /// The connection was closed with this code (by us or the peer).
+    Closed(CloseCode),
+    /// The partner announced a shutdown.
+    PartnerShutdown,
+    /// The partner's operator switched off.
+    PartnerSwitchOff,
+    /// The control thread panicked.
+    ControlPanic,
+    /// Too many consecutive control deadlines were missed.
+    DeadlineOverrun,
+    /// The control station rejected a sensor reading or command.
+    ControlFault,
+}
+
+impl core::fmt::Display for Fault {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Fault::ConnectionLost => write!(f, "connection closed or reset"),
+            Fault::Closed(c) => write!(f, "connection closed: {c:?}"),
+            Fault::PartnerShutdown => write!(f, "partner shut down"),
+            Fault::PartnerSwitchOff => write!(f, "partner switched off"),
+            Fault::ControlPanic => write!(f, "control thread panicked"),
+            Fault::DeadlineOverrun => write!(f, "control deadline overrun streak"),
+            Fault::ControlFault => write!(f, "control station safe state"),
+        }
+    }
+}
+
+/// An operator action.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Command {
+    /// SWITCH ON: power the amplifiers.
+    SwitchOn,
+    /// SWITCH OFF: power down (both sides).
+    SwitchOff,
+    /// Read: start streaming/following (leader first, then follower).
+    Read,
+}
+
+/// Why a command was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum Refused {
+    /// The link is not up and authenticated.
+    #[error("the link is not up")]
+    LinkDown,
+    /// Read needs the amplifiers on.
+    #[error("switch the amplifiers on first")]
+    AmplifiersOff,
+    /// The follower's Read needs the leader's Read first.
+    #[error("press Read on the leader first")]
+    LeaderNotReading,
+}
+
+/// A change the daemon logs (one structured event each).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Change {
+    /// Link green/red.
+    Link(bool),
+    /// Amplifiers on/off, with the fault that powered them down, if any.
+    Amplifiers(bool, Option<Fault>),
+    /// Teleoperation started/stopped.
+    Teleoperation(bool),
+}
+
+/// Which side this machine runs on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Side {
+    /// Leader.
+    Leader,
+    /// Follower.
+    Follower,
+}
+
+/// The safety state of one daemon.
+#[derive(Debug, Clone)]
+pub struct Safety {
+    side: Side,
+    link: bool,
+    amplifiers: bool,
+    read: bool,
+    partner_amplifiers: bool,
+    partner_read: bool,
+    fault: Option<(Fault, u64)>,
+    teleoperating: bool,
+    changes: Vec<Change>,
+}
+
+impl Safety {
+    /// At start: link down, amplifiers commanded off.
+    pub fn new(side: Side) -> Self {
+        Self {
+            side,
+            link: false,
+            amplifiers: false,
+            read: false,
+            partner_amplifiers: false,
+            partner_read: false,
+            fault: None,
+            teleoperating: false,
+            changes: vec![Change::Amplifiers(false, None)],
+        }
+    }
+
+    /// Whether the amplifiers must be powered now.
+    pub fn amplifiers(&self) -> bool {
+        self.amplifiers
+    }
+
+    /// Whether Read has been pressed on this side.
+    pub fn read(&self) -> bool {
+        self.read
+    }
+
+    /// Link status (green when true).
+    pub fn link(&self) -> bool {
+        self.link
+    }
+
+    /// Whether teleoperation runs: link up, both sides on and reading.
+    pub fn teleoperating(&self) -> bool {
+        self.teleoperating
+    }
+
+    /// The latched fault and when it happened (µs), if any.
+    pub fn fault(&self) -> Option<(Fault, u64)> {
+        self.fault
+    }
+
+    /// Take the changes since the last call (for logging).
+    pub fn drain_changes(&mut self) -> impl Iterator<Item = Change> + '_ {
+        self.changes.drain(..)
+    }
+
+    fn update(&mut self) {
+        let t = self.link
+            && self.amplifiers
+            && self.read
+            && self.partner_amplifiers
+            && self.partner_read;
+        if t != self.teleoperating {
+            self.teleoperating = t;
+            self.changes.push(Change::Teleoperation(t));
+        }
+    }
+
+    fn power_down(&mut self, fault: Option<Fault>) {
+        if self.amplifiers {
+            self.changes.push(Change::Amplifiers(false, fault));
+        }
+        self.amplifiers = false;
+        self.read = false;
+        self.update();
+    }
+
+    /// The session was authorised.
+    pub fn link_up(&mut self) {
+        if !self.link {
+            self.link = true;
+            self.changes.push(Change::Link(true));
+        }
+        self.partner_amplifiers = false;
+        self.partner_read = false;
+        self.update();
+    }
+
+    /// The link is gone: power down and latch `fault` at `now_us`.
+    pub fn link_down(&mut self, fault: Fault, now_us: u64) {
+        if self.link {
+            self.link = false;
+            self.changes.push(Change::Link(false));
+        }
+        self.partner_amplifiers = false;
+        self.partner_read = false;
+        self.raise(fault, now_us);
+    }
+
+    /// A fault: power down and latch it (the first cause is kept).
+    pub fn raise(&mut self, fault: Fault, now_us: u64) {
+        if self.fault.is_none() {
+            self.fault = Some((fault, now_us));
+        }
+        self.power_down(Some(fault));
+    }
+
+    /// What the partner reports of itself in its state frames.
+    pub fn partner(&mut self, amplifiers: bool, read: bool) {
+        self.partner_amplifiers = amplifiers;
+        self.partner_read = read;
+        self.update();
+    }
+
+    /// An operator command.
+    ///
+    /// # Errors
+    /// [`Refused`] if the procedure does not allow it now; nothing changes then.
+    pub fn command(&mut self, cmd: Command) -> Result<(), Refused> {
+        match cmd {
+            Command::SwitchOff => self.power_down(None),
+            Command::SwitchOn => {
+                if !self.link {
+                    return Err(Refused::LinkDown);
+                }
+                self.fault = None;
+                if !self.amplifiers {
+                    self.amplifiers = true;
+                    self.changes.push(Change::Amplifiers(true, None));
+                }
+                self.update();
+            }
+            Command::Read => {
+                if !self.link {
+                    return Err(Refused::LinkDown);
+                }
+                if !self.amplifiers {
+                    return Err(Refused::AmplifiersOff);
+                }
+                if self.side == Side::Follower && !self.partner_read {
+                    return Err(Refused::LeaderNotReading);
+                }
+                self.read = true;
+                self.update();
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn procedure_of_000() {
+        let mut l = Safety::new(Side::Leader);
+        let mut f = Safety::new(Side::Follower);
+        assert!(!l.amplifiers());
+        assert_eq!(l.command(Command::SwitchOn), Err(Refused::LinkDown));
+        l.link_up();
+        f.link_up();
+        assert_eq!(l.command(Command::Read), Err(Refused::AmplifiersOff));
+        l.command(Command::SwitchOn).unwrap();
+        f.command(Command::SwitchOn).unwrap();
+        assert_eq!(f.command(Command::Read), Err(Refused::LeaderNotReading));
+        l.command(Command::Read).unwrap();
+        f.partner(true, true);
+        f.command(Command::Read).unwrap();
+        l.partner(true, true);
+        assert!(l.teleoperating() && f.teleoperating());
+        // a fault powers down and latches; re-linking alone does not power up
+        f.link_down(Fault::Closed(CloseCode::Watchdog), 42);
+        assert!(!f.amplifiers() && !f.teleoperating());
+        assert_eq!(f.fault(), Some((Fault::Closed(CloseCode::Watchdog), 42)));
+        f.link_up();
+        assert!(!f.amplifiers() && f.fault().is_some());
+        f.command(Command::SwitchOn).unwrap();
+        assert!(f.fault().is_none() && !f.read());
+        let changes: Vec<_> = f.drain_changes().collect();
+        assert!(changes.contains(&Change::Amplifiers(
+            false,
+            Some(Fault::Closed(CloseCode::Watchdog))
+        )));
+        assert!(changes.contains(&Change::Teleoperation(false)));
+    }
+}
