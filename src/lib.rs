@@ -2,9 +2,9 @@
 //! simulator that drives the leader and follower stations of `teleop-control`
 //! against the plants of `teleop-sim`, and its reports.
 
-pub mod config;
 pub mod plot;
 pub mod report;
-pub mod scenario;
 pub mod series;
 pub mod sim;
+
+pub use teleop_runtime::{config, scenario};

@@ -142,7 +142,7 @@ proptest! {
     fn station_goes_safe_and_latches_on_bad_data(bad in prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(10.0f64), Just(-10.0)], channel in 0usize..7) {
         let cfg = SimConfig::default();
         let sc = scenario::find("ee-free").unwrap();
-        let mut station = teleop::sim::follower_station(&cfg, sc.start, "<test>").unwrap();
+        let mut station = teleop_runtime::assemble::follower_station(&cfg, sc.start, "<test>").unwrap();
         let mut hw = Scripted {
             sensors: FollowerSensors { positions: sc.start, pressures: [[5e6, 5e6], [4e6, 5e6]] },
             written: Vec::new(),

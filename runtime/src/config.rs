@@ -280,18 +280,17 @@ impl EnvironmentConfig {
 }
 
 /// Range checks that name the file and the key.
-pub(crate) struct Checker<'a> {
-    pub(crate) file: &'a str,
+pub struct Checker<'a> {
+    /// File named in messages.
+    pub file: &'a str,
 }
 
 impl Checker<'_> {
-    pub(crate) fn range(
-        &self,
-        key: &str,
-        value: f64,
-        min: f64,
-        max: f64,
-    ) -> Result<(), ConfigError> {
+    /// `value` must be finite and within `min ..= max`.
+    ///
+    /// # Errors
+    /// [`ConfigError::OutOfRange`] naming `key`.
+    pub fn range(&self, key: &str, value: f64, min: f64, max: f64) -> Result<(), ConfigError> {
         if value.is_finite() && value >= min && value <= max {
             Ok(())
         } else {
@@ -305,20 +304,19 @@ impl Checker<'_> {
         }
     }
 
-    pub(crate) fn all(
-        &self,
-        key: &str,
-        values: &[f64],
-        min: f64,
-        max: f64,
-    ) -> Result<(), ConfigError> {
+    /// Every element of `values` within `min ..= max`; keys are `key[i]`.
+    ///
+    /// # Errors
+    /// [`ConfigError::OutOfRange`] for the first bad element.
+    pub fn all(&self, key: &str, values: &[f64], min: f64, max: f64) -> Result<(), ConfigError> {
         for (i, &v) in values.iter().enumerate() {
             self.range(&format!("{key}[{i}]"), v, min, max)?;
         }
         Ok(())
     }
 
-    pub(crate) fn invalid(&self, key: &str, message: impl Into<String>) -> ConfigError {
+    /// An [`ConfigError::Invalid`] for `key`.
+    pub fn invalid(&self, key: &str, message: impl Into<String>) -> ConfigError {
         ConfigError::Invalid {
             file: self.file.into(),
             key: key.into(),
