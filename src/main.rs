@@ -19,8 +19,38 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Leader and follower daemons on 127.0.0.1 over real sockets: handshake, operator procedure, ee-contact in real time, report.
+    Demo(DemoArgs),
     /// Run a scenario of 000 section 6 in lockstep simulated time and report tracking and force estimation.
     Sim(SimArgs),
+    /// Write a fresh pre-shared key for the link (mode 0600).
+    Keygen {
+        /// Key file to create (never overwritten).
+        file: PathBuf,
+    },
+}
+
+#[derive(clap::Args)]
+struct DemoArgs {
+    /// Scenario the operator plays.
+    #[arg(long, default_value = "ee-contact")]
+    scenario: String,
+    /// Play the script this many times faster than real time.
+    #[arg(long, default_value_t = 2.0)]
+    script_rate: f64,
+    /// Script time to start from (s): by default the approach to the wall in
+    /// ee-contact (82 s), so the contact, hold and pull-back take 29 s.
+    #[arg(long, default_value_t = 82.0)]
+    script_start: f64,
+    /// TOML configuration for both sides (network addresses are replaced by loopback ones).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+    /// Print the daemons' logs.
+    #[arg(long)]
+    verbose: bool,
 }
 
 #[derive(clap::Args)]
@@ -51,7 +81,43 @@ struct SimArgs {
 fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Sim(args) => run_sim(args),
+        Command::Demo(args) => run_demo(args),
+        Command::Keygen { file } => {
+            teleop_runtime::keyfile::generate(&file)?;
+            eprintln!("wrote a new key to {} (mode 0600); give the same file to both daemons as link.key_file", file.display());
+            Ok(())
+        }
     }
+}
+
+fn run_demo(args: DemoArgs) -> Result<()> {
+    if !(0.1..=20.0).contains(&args.script_rate) {
+        bail!("--script-rate {} is outside 0.1 ..= 20", args.script_rate);
+    }
+    let config = match &args.config {
+        Some(p) => SimConfig::load(p)?,
+        None => SimConfig::default(),
+    };
+    if args.verbose {
+        teleop_runtime::logging::init(teleop_runtime::logging::LogFormat::Text);
+    }
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let opts = teleop::demo::DemoOptions {
+        scenario: args.scenario,
+        script_rate: args.script_rate,
+        script_start: args.script_start,
+        config,
+    };
+    let report = rt.block_on(teleop::demo::run(opts))?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", report.table());
+    }
+    Ok(())
 }
 
 fn run_sim(args: SimArgs) -> Result<()> {

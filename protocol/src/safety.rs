@@ -66,6 +66,9 @@ pub enum Refused {
     /// The follower's Read needs the leader's Read first.
     #[error("press Read on the leader first")]
     LeaderNotReading,
+    /// The follower's Read needs leader and follower close to each other.
+    #[error("leader and follower are not aligned; move the leader to the follower's pose first")]
+    NotAligned,
 }
 
 /// A change the daemon logs (one structured event each).

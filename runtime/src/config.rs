@@ -77,6 +77,146 @@ pub struct SimConfig {
     pub operator: OperatorConfig,
     /// Wall used by the contact scenarios.
     pub environment: EnvironmentConfig,
+    /// Link between the daemons (both sides must agree).
+    pub link: LinkConfig,
+    /// The leader daemon.
+    pub leader_daemon: LeaderDaemonConfig,
+    /// The follower daemon.
+    pub follower_daemon: FollowerDaemonConfig,
+    /// The daemons' control loops.
+    pub realtime: RealtimeConfig,
+}
+
+/// Authentication mode of the link (see `protocol/PROTOCOL.md`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum AuthConfig {
+    /// Puzzle, then mutual pre-shared-key proof; every session frame MACed.
+    #[default]
+    Keyed,
+    /// 000's identity and puzzle only; logged as a warning at every start.
+    PuzzleOnly,
+}
+
+/// The link between the daemons.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LinkConfig {
+    /// `"keyed"` or `"puzzle-only"`.
+    pub auth: AuthConfig,
+    /// Pre-shared key file (written by `teleop keygen`); required for `"keyed"`.
+    pub key_file: Option<std::path::PathBuf>,
+    /// No valid frame for this long faults the session (ms), 5 ..= 10000.
+    pub watchdog_ms: f64,
+    /// The handshake must finish within this (ms), 100 ..= 60000.
+    pub handshake_timeout_ms: f64,
+    /// Consecutive rejected frames that close the session, 1 ..= 1000.
+    pub max_rejected_streak: u32,
+    /// Consecutive out-of-range states that close the session, 1 ..= 1000.
+    pub max_invalid_streak: u32,
+}
+
+impl Default for LinkConfig {
+    fn default() -> Self {
+        Self {
+            auth: AuthConfig::Keyed,
+            key_file: None,
+            watchdog_ms: 100.0,
+            handshake_timeout_ms: 2000.0,
+            max_rejected_streak: 3,
+            max_invalid_streak: 3,
+        }
+    }
+}
+
+/// The leader daemon.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LeaderDaemonConfig {
+    /// Hardware backend: only `"sim"` (leader device and operator model) today.
+    pub backend: String,
+    /// Address the leader listens on for the follower.
+    pub listen: String,
+    /// Local operator endpoint (HTTP).
+    pub operator: String,
+    /// Follower identities allowed to connect.
+    pub allowed_identities: Vec<String>,
+    /// Scenario whose start pose and operator script the sim backend plays.
+    pub scenario: String,
+    /// The sim operator plays the script this many times faster than real time, 0.1 ..= 20.
+    pub script_rate: f64,
+    /// Script time (s) the sim operator starts from, 0 ..= the scenario's duration.
+    pub script_start_s: f64,
+}
+
+impl Default for LeaderDaemonConfig {
+    fn default() -> Self {
+        Self {
+            backend: "sim".into(),
+            listen: "127.0.0.1:7700".into(),
+            operator: "127.0.0.1:7701".into(),
+            allowed_identities: vec!["follower-1".into()],
+            scenario: "ee-contact".into(),
+            script_rate: 1.0,
+            script_start_s: 0.0,
+        }
+    }
+}
+
+/// The follower daemon.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FollowerDaemonConfig {
+    /// Hardware backend: only `"sim"` (hydraulic arm and environment) today.
+    pub backend: String,
+    /// Leader address to connect to.
+    pub connect: String,
+    /// Local operator endpoint (HTTP).
+    pub operator: String,
+    /// Identity presented to the leader.
+    pub identity: String,
+    /// Scenario whose start pose and wall the sim backend uses.
+    pub scenario: String,
+    /// First reconnection delay after a loss (ms), doubled up to `reconnect_max_ms`.
+    pub reconnect_min_ms: f64,
+    /// Longest reconnection delay (ms).
+    pub reconnect_max_ms: f64,
+    /// Read is refused while any joint differs from the leader by more (deg), 0.1 ..= 180.
+    pub max_misalignment_deg: f64,
+}
+
+impl Default for FollowerDaemonConfig {
+    fn default() -> Self {
+        Self {
+            backend: "sim".into(),
+            connect: "127.0.0.1:7700".into(),
+            operator: "127.0.0.1:7702".into(),
+            identity: "follower-1".into(),
+            scenario: "ee-contact".into(),
+            reconnect_min_ms: 100.0,
+            reconnect_max_ms: 2000.0,
+            max_misalignment_deg: 5.0,
+        }
+    }
+}
+
+/// The daemons' control loops.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RealtimeConfig {
+    /// A tick that starts later than this after its deadline is a deadline miss (ms), 0.1 ..= 1000.
+    pub miss_threshold_ms: f64,
+    /// Consecutive deadline misses that fault the control loop, 1 ..= 10000.
+    pub max_miss_streak: u32,
+}
+
+impl Default for RealtimeConfig {
+    fn default() -> Self {
+        Self {
+            miss_threshold_ms: 5.0,
+            max_miss_streak: 5,
+        }
+    }
 }
 
 /// Timing and seed.
@@ -456,6 +596,110 @@ impl SimConfig {
             c.range("environment.damping", b, 0.0, 1e5)?;
         }
         c.range("environment.position_deg", e.position_deg, -10.0, 100.0)?;
+        self.validate_daemons(&c)
+    }
+
+    fn validate_daemons(&self, c: &Checker<'_>) -> Result<(), ConfigError> {
+        let l = &self.link;
+        c.range("link.watchdog_ms", l.watchdog_ms, 5.0, 10_000.0)?;
+        c.range(
+            "link.handshake_timeout_ms",
+            l.handshake_timeout_ms,
+            100.0,
+            60_000.0,
+        )?;
+        c.range(
+            "link.max_rejected_streak",
+            l.max_rejected_streak as f64,
+            1.0,
+            1000.0,
+        )?;
+        c.range(
+            "link.max_invalid_streak",
+            l.max_invalid_streak as f64,
+            1.0,
+            1000.0,
+        )?;
+        let (ld, fd) = (&self.leader_daemon, &self.follower_daemon);
+        for (key, backend) in [
+            ("leader_daemon.backend", &ld.backend),
+            ("follower_daemon.backend", &fd.backend),
+        ] {
+            if backend != "sim" {
+                return Err(c.invalid(
+                    key,
+                    format!("unknown backend {backend:?}; only \"sim\" is built in"),
+                ));
+            }
+        }
+        for (key, name) in [
+            ("leader_daemon.scenario", &ld.scenario),
+            ("follower_daemon.scenario", &fd.scenario),
+        ] {
+            if crate::scenario::find(name).is_none() {
+                return Err(c.invalid(key, format!("unknown scenario {name:?}")));
+            }
+        }
+        for (key, addr) in [
+            ("leader_daemon.listen", &ld.listen),
+            ("leader_daemon.operator", &ld.operator),
+            ("follower_daemon.connect", &fd.connect),
+            ("follower_daemon.operator", &fd.operator),
+        ] {
+            if addr.parse::<std::net::SocketAddr>().is_err() {
+                return Err(c.invalid(
+                    key,
+                    format!("{addr:?} is not an address like 127.0.0.1:7700"),
+                ));
+            }
+        }
+        if ld.allowed_identities.is_empty() {
+            return Err(c.invalid(
+                "leader_daemon.allowed_identities",
+                "no follower could ever connect",
+            ));
+        }
+        if fd.identity.is_empty() || fd.identity.len() > 64 {
+            return Err(c.invalid("follower_daemon.identity", "must be 1 to 64 bytes"));
+        }
+        c.range("leader_daemon.script_rate", ld.script_rate, 0.1, 20.0)?;
+        let duration = crate::scenario::find(&ld.scenario).map_or(0.0, |s| s.duration);
+        c.range(
+            "leader_daemon.script_start_s",
+            ld.script_start_s,
+            0.0,
+            duration,
+        )?;
+        c.range(
+            "follower_daemon.reconnect_min_ms",
+            fd.reconnect_min_ms,
+            1.0,
+            60_000.0,
+        )?;
+        c.range(
+            "follower_daemon.reconnect_max_ms",
+            fd.reconnect_max_ms,
+            fd.reconnect_min_ms,
+            600_000.0,
+        )?;
+        c.range(
+            "follower_daemon.max_misalignment_deg",
+            fd.max_misalignment_deg,
+            0.1,
+            180.0,
+        )?;
+        c.range(
+            "realtime.miss_threshold_ms",
+            self.realtime.miss_threshold_ms,
+            0.1,
+            1000.0,
+        )?;
+        c.range(
+            "realtime.max_miss_streak",
+            self.realtime.max_miss_streak as f64,
+            1.0,
+            10_000.0,
+        )?;
         Ok(())
     }
 

@@ -2,5 +2,14 @@
 //! configuration, the scenarios, and the assembly of the control stations.
 
 pub mod assemble;
+pub mod bridge;
 pub mod config;
+pub mod daemon;
+pub mod keyfile;
+pub mod link;
+pub mod logging;
+pub mod node;
+pub mod operator;
 pub mod scenario;
+pub mod sides;
+pub mod stats;

@@ -57,6 +57,9 @@ pub struct LeaderDevice {
     torque: Vector3<f64>,
     powered: bool,
     time: f64,
+    script_time: f64,
+    script_running: bool,
+    script_rate: f64,
     rng: SmallRng,
 }
 
@@ -77,6 +80,9 @@ impl LeaderDevice {
             torque: Vector3::zeros(),
             powered: false,
             time: 0.0,
+            script_time: 0.0,
+            script_running: true,
+            script_rate: 1.0,
             rng: SmallRng::seed_from_u64(seed),
         }
     }
@@ -98,13 +104,46 @@ impl LeaderDevice {
 
     /// Torque the hand applies now (N·m).
     pub fn hand_torque(&self) -> Vector3<f64> {
-        self.operator
-            .torque(self.time, &self.position(), &self.velocity())
+        self.operator.torque(
+            self.script_time,
+            self.current_rate(),
+            &self.position(),
+            &self.velocity(),
+        )
     }
 
     /// Simulated time (s).
     pub fn time(&self) -> f64 {
         self.time
+    }
+
+    /// Where the operator is in the script (s of script time).
+    pub fn script_time(&self) -> f64 {
+        self.script_time
+    }
+
+    /// Run or pause the operator's script: while paused the hand holds the
+    /// script's pose at the current script time. Running by default.
+    pub fn run_script(&mut self, running: bool) {
+        self.script_running = running;
+    }
+
+    /// Jump the operator's script to script time `t` (s).
+    pub fn seek_script(&mut self, t: f64) {
+        self.script_time = t;
+    }
+
+    /// Play the script `rate` times faster than real time (default 1).
+    pub fn set_script_rate(&mut self, rate: f64) {
+        self.script_rate = rate;
+    }
+
+    fn current_rate(&self) -> f64 {
+        if self.script_running {
+            self.script_rate
+        } else {
+            0.0
+        }
     }
 
     /// Advance by `dt` (s) with the last written torque held.
@@ -117,13 +156,14 @@ impl LeaderDevice {
         } else {
             Vector3::zeros()
         };
+        let rate = self.current_rate();
         for _ in 0..n {
-            let t0 = self.time;
+            let t0 = self.script_time;
             let op = &self.operator;
             let f = |x: &SVector<f64, 6>, t: f64| {
                 let q: Vector3<f64> = x.fixed_rows::<3>(0).into();
                 let qd: Vector3<f64> = x.fixed_rows::<3>(3).into();
-                let th = op.torque(t, &q, &qd);
+                let th = op.torque(t, rate, &q, &qd);
                 let mut dx = SVector::<f64, 6>::zeros();
                 for j in 0..3 {
                     dx[j] = qd[j];
@@ -133,8 +173,10 @@ impl LeaderDevice {
                 }
                 dx
             };
-            self.state = rk4(&self.state, t0, h, f);
+            // physical time τ from the sub-step's start; the hand's target at script time t0 + rate·τ
+            self.state = rk4(&self.state, 0.0, h, |x, tau| f(x, t0 + rate * tau));
             self.time += h;
+            self.script_time += h * rate;
         }
     }
 }

@@ -68,11 +68,12 @@ pub struct Operator {
 }
 
 impl Operator {
-    /// Hand torque on the leader (N·m) at time `t` for leader state `q, qd`:
-    /// `τ_h = K_h (θ_t − θ) + B_h (θ̇_t − θ̇)`.
-    pub fn torque(&self, t: f64, q: &Vector3<f64>, qd: &Vector3<f64>) -> Vector3<f64> {
+    /// Hand torque on the leader (N·m) at script time `t` (s) for leader state
+    /// `q, qd`, with the script played `rate` times faster than real time:
+    /// `τ_h = K_h (θ_t − θ) + B_h (rate·θ̇_t − θ̇)`.
+    pub fn torque(&self, t: f64, rate: f64, q: &Vector3<f64>, qd: &Vector3<f64>) -> Vector3<f64> {
         let (qt, qdt) = self.trajectory.sample(t);
-        self.stiffness.component_mul(&(qt - q)) + self.damping.component_mul(&(qdt - qd))
+        self.stiffness.component_mul(&(qt - q)) + self.damping.component_mul(&(qdt * rate - qd))
     }
 }
 

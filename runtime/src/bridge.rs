@@ -1,0 +1,204 @@
+//! What crosses between the control thread and the rest of a daemon. All of
+//! it travels through preallocated wait-free structures (`rtrb` rings and
+//! `triple_buffer` snapshots): the control thread never blocks, locks or allocates.
+
+use crate::stats::{LinkSummary, LoopSummary};
+use serde::Serialize;
+use teleop_protocol::safety::{Change, Fault, Refused};
+use teleop_protocol::CloseCode;
+
+/// Network → control.
+#[derive(Debug, Clone, Copy)]
+pub enum Inbound<R> {
+    /// The session was authorised.
+    LinkUp,
+    /// The session ended.
+    LinkDown(Fault),
+    /// A valid state from the partner.
+    Remote(R),
+    /// The partner's operator switched off.
+    PartnerSwitchOff,
+    /// The partner announced a graceful stop.
+    PartnerShutdown,
+}
+
+/// Control → network.
+#[derive(Debug, Clone, Copy)]
+pub enum Outbound<L> {
+    /// This tick's state for the partner.
+    State(L),
+    /// Tell the partner our operator switched off.
+    SwitchOff,
+    /// Graceful stop: `Shutdown`, then `Close{Normal}`.
+    Shutdown,
+    /// Close the session because of a local failure.
+    Close(CloseCode),
+}
+
+/// An operator action.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OperatorCommand {
+    /// SWITCH ON.
+    SwitchOn,
+    /// SWITCH OFF.
+    SwitchOff,
+    /// Read.
+    Read,
+}
+
+/// A numbered operator action (the number comes back in [`Status::ack`]).
+#[derive(Debug, Clone, Copy)]
+pub struct CommandRequest {
+    /// Sequence number, > 0.
+    pub seq: u64,
+    /// The action.
+    pub command: OperatorCommand,
+}
+
+/// Control → logger.
+#[derive(Debug, Clone, Copy)]
+pub enum LogEvent {
+    /// A safety state change.
+    Safety(Change),
+    /// The station went to its safe state.
+    Station(teleop_control::station::Fault),
+    /// An operator command was refused.
+    Refused(OperatorCommand, Refused),
+    /// An operator command was carried out.
+    Accepted(OperatorCommand),
+    /// The control tick panicked.
+    Panic,
+    /// Deadline-miss streak reached its limit.
+    Overrun {
+        /// Consecutive misses.
+        streak: u32,
+    },
+}
+
+/// Joint values shown in `/status` (SI).
+#[derive(Debug, Clone, Copy, Default, Serialize, PartialEq)]
+pub struct Joints {
+    /// Encoder positions (rad).
+    pub positions: [f64; 3],
+    /// Torque commanded to the actuators (N·m).
+    pub command: [f64; 3],
+    /// Leader: estimated operator torque τ̂_h; follower: estimated reaction torque τ̂_e (N·m).
+    pub estimated_torque: [f64; 3],
+}
+
+/// Simulator ground truth, for the demo's report (not available on hardware).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Truth {
+    /// Control-clock time (µs).
+    pub time_us: u64,
+    /// Whether teleoperation was running.
+    pub teleoperating: bool,
+    /// True joint angles (rad).
+    pub positions: [f64; 3],
+    /// Perturbation estimate as torque `J ψ̂` (N·m).
+    pub perturbation_torque: [f64; 3],
+    /// Estimated reaction torque (follower) (N·m).
+    pub tau_e_hat: [f64; 3],
+    /// True contact torque (follower) (N·m).
+    pub tau_e: [f64; 3],
+    /// Hand torque (leader) (N·m).
+    pub tau_h: [f64; 3],
+}
+
+/// Snapshot published by the control thread every tick.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Status {
+    /// Control-clock time (µs).
+    pub time_us: u64,
+    /// Link green.
+    pub link: bool,
+    /// Amplifiers powered.
+    pub amplifiers: bool,
+    /// Read pressed on this side.
+    pub read: bool,
+    /// Teleoperation running.
+    pub teleoperating: bool,
+    /// Latched fault and when (µs).
+    pub fault: Option<(Fault, u64)>,
+    /// Last station fault (sensor or command out of range).
+    pub station_fault: Option<teleop_control::station::Fault>,
+    /// Control loop statistics.
+    pub loop_stats: LoopSummary,
+    /// Latest joint values.
+    pub joints: Joints,
+    /// Last operator command handled: its sequence number and outcome.
+    pub ack: (u64, Option<Refused>),
+    /// The control thread has finished (stopped or failed).
+    pub finished: bool,
+}
+
+/// What `GET /status` returns.
+#[derive(Debug, Clone, Serialize)]
+pub struct StatusReport {
+    /// `leader` or `follower`.
+    pub side: &'static str,
+    /// `green` or `red`.
+    pub link: &'static str,
+    /// Amplifiers powered.
+    pub amplifiers: bool,
+    /// Read pressed.
+    pub read: bool,
+    /// Teleoperation running.
+    pub teleoperating: bool,
+    /// Latched fault, if any.
+    pub fault: Option<FaultReport>,
+    /// Last station fault, if any.
+    pub station_fault: Option<String>,
+    /// Control loop statistics (µs).
+    pub control_loop: LoopSummary,
+    /// Link statistics.
+    pub link_stats: LinkSummary,
+    /// Joint values, angles in degrees.
+    pub joints: JointsReport,
+}
+
+/// A fault as shown to the operator.
+#[derive(Debug, Clone, Serialize)]
+pub struct FaultReport {
+    /// Human-readable cause.
+    pub cause: String,
+    /// When, on the daemon's clock (s since start).
+    pub at_s: f64,
+}
+
+/// Joint values for display.
+#[derive(Debug, Clone, Serialize)]
+pub struct JointsReport {
+    /// Positions (deg).
+    pub positions_deg: [f64; 3],
+    /// Actuator torque commands (N·m).
+    pub command_nm: [f64; 3],
+    /// τ̂_h (leader) or τ̂_e (follower) (N·m).
+    pub estimated_torque_nm: [f64; 3],
+}
+
+impl StatusReport {
+    /// Render a snapshot.
+    pub fn new(side: &'static str, s: &Status, link: LinkSummary) -> Self {
+        Self {
+            side,
+            link: if s.link { "green" } else { "red" },
+            amplifiers: s.amplifiers,
+            read: s.read,
+            teleoperating: s.teleoperating,
+            fault: s.fault.map(|(f, t)| FaultReport {
+                cause: f.to_string(),
+                at_s: t as f64 * 1e-6,
+            }),
+            station_fault: s.station_fault.map(|f| f.to_string()),
+            control_loop: s.loop_stats,
+            link_stats: link,
+            joints: JointsReport {
+                positions_deg: s.joints.positions.map(f64::to_degrees),
+                command_nm: s.joints.command,
+                estimated_torque_nm: s.joints.estimated_torque,
+            },
+        }
+    }
+}

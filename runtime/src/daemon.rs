@@ -1,0 +1,345 @@
+//! Starting and stopping a daemon: the control thread, the link task, the
+//! operator endpoint and the logger, joined by preallocated wait-free
+//! structures. Used by the `leader` and `follower` executables and by
+//! `teleop demo`, which hosts both in one process.
+
+use crate::assemble::joint_limits;
+use crate::bridge::{Status, Truth};
+use crate::config::{AuthConfig, ConfigError, SimConfig};
+use crate::keyfile::{self, KeyFileError};
+use crate::link::{self, NetPorts, SharedLinkStats};
+use crate::node::{Node, Ports, Side, Timing};
+use crate::operator::{self, Operator};
+use crate::scenario;
+use crate::sides::{FollowerSim, LeaderSim};
+use std::net::SocketAddr;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use teleop_protocol::message::{AuthMode, Role};
+use teleop_protocol::session::Config;
+use teleop_protocol::validity::Limits;
+use tokio::sync::watch;
+use tracing::{info, warn};
+
+/// Why a daemon could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum DaemonError {
+    /// Bad configuration.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// Bad key file.
+    #[error(transparent)]
+    Key(#[from] KeyFileError),
+    /// Keyed authentication without a key file.
+    #[error("{file}: `link.key_file` is required with auth = \"keyed\" (create one with `teleop keygen FILE`), or set auth = \"puzzle-only\"")]
+    NoKey {
+        /// Configuration file.
+        file: String,
+    },
+    /// Socket or thread error.
+    #[error("{what}: {source}")]
+    Io {
+        /// What failed.
+        what: String,
+        /// Cause.
+        source: std::io::Error,
+    },
+}
+
+fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> DaemonError {
+    let what = what.into();
+    move |source| DaemonError::Io { what, source }
+}
+
+/// A running daemon.
+pub struct Running {
+    /// The operator interface (also served over HTTP).
+    pub operator: Arc<Operator>,
+    /// Where the operator endpoint listens.
+    pub operator_addr: SocketAddr,
+    /// Leader: where it listens for the follower.
+    pub link_addr: Option<SocketAddr>,
+    /// Simulator ground truth, updated every tick.
+    pub truth: triple_buffer::Output<Truth>,
+    stop_tx: watch::Sender<bool>,
+    control: Option<std::thread::JoinHandle<()>>,
+    tasks: Vec<tokio::task::JoinHandle<()>>,
+}
+
+impl Running {
+    /// Ask for a graceful stop.
+    pub fn stop(&self) {
+        let _ = self.stop_tx.send(true);
+    }
+
+    /// Wait for a stop (operator `/stop`, [`Running::stop`], or Ctrl-C), then
+    /// shut down: amplifiers off, shutdown notice to the partner, sockets closed.
+    pub async fn wait(mut self) {
+        let mut rx = self.stop_tx.subscribe();
+        tokio::select! {
+            _ = rx.wait_for(|s| *s) => {}
+            _ = tokio::signal::ctrl_c() => { let _ = self.stop_tx.send(true); }
+        }
+        if let Some(h) = self.control.take() {
+            let _ = tokio::task::spawn_blocking(move || h.join()).await;
+        }
+        for t in self.tasks.drain(..) {
+            let _ = tokio::time::timeout(Duration::from_secs(3), t).await;
+        }
+    }
+
+    /// The latest status snapshot.
+    pub fn status(&self) -> Status {
+        self.operator.snapshot()
+    }
+}
+
+fn protocol_config(cfg: &SimConfig, file: &str, role: Role) -> Result<Config, DaemonError> {
+    let key = match (cfg.link.auth, &cfg.link.key_file) {
+        (AuthConfig::Keyed, Some(p)) => Some(keyfile::load(p)?),
+        (AuthConfig::Keyed, None) => return Err(DaemonError::NoKey { file: file.into() }),
+        (AuthConfig::PuzzleOnly, _) => {
+            warn!(event = "auth", "auth = \"puzzle-only\": the link is NOT authenticated by a key; anyone who knows the bit-reversal rule can connect");
+            None
+        }
+    };
+    let jl = joint_limits(cfg, 0.0);
+    let max_torque = cfg
+        .follower
+        .torque_limit
+        .iter()
+        .fold(0.0f64, |a, &b| a.max(b));
+    Ok(Config {
+        role,
+        auth: match cfg.link.auth {
+            AuthConfig::Keyed => AuthMode::Keyed,
+            AuthConfig::PuzzleOnly => AuthMode::PuzzleOnly,
+        },
+        key,
+        identity: cfg.follower_daemon.identity.clone(),
+        allowed_identities: cfg.leader_daemon.allowed_identities.clone(),
+        watchdog_us: (cfg.link.watchdog_ms * 1e3) as u64,
+        handshake_timeout_us: (cfg.link.handshake_timeout_ms * 1e3) as u64,
+        max_rejected_streak: cfg.link.max_rejected_streak,
+        max_invalid_streak: cfg.link.max_invalid_streak,
+        limits: Limits {
+            position_min: jl.position_min.into(),
+            position_max: jl.position_max.into(),
+            velocity_max: jl.velocity_max[0],
+            operator_torque_max: 500.0,
+            reaction_torque_max: 2.0 * max_torque,
+            perturbation_max: 1e6,
+        },
+    })
+}
+
+struct Rings<S: Side> {
+    control: Ports<S>,
+    net: NetPorts<S::Local, S::Remote>,
+    commands: rtrb::Producer<crate::bridge::CommandRequest>,
+    status: triple_buffer::Output<Status>,
+    truth: triple_buffer::Output<Truth>,
+    log: rtrb::Consumer<crate::bridge::LogEvent>,
+}
+
+fn rings<S: Side>() -> Rings<S> {
+    let (in_tx, in_rx) = rtrb::RingBuffer::new(4096);
+    let (out_tx, out_rx) = rtrb::RingBuffer::new(4096);
+    let (cmd_tx, cmd_rx) = rtrb::RingBuffer::new(64);
+    let (log_tx, log_rx) = rtrb::RingBuffer::new(1024);
+    let (status_in, status_out) = triple_buffer::triple_buffer(&Status::default());
+    let (truth_in, truth_out) = triple_buffer::triple_buffer(&Truth::default());
+    Rings {
+        control: Ports {
+            inbound: in_rx,
+            commands: cmd_rx,
+            outbound: out_tx,
+            log: log_tx,
+            status: status_in,
+            truth: Some(truth_in),
+        },
+        net: NetPorts {
+            inbound: in_tx,
+            outbound: out_rx,
+        },
+        commands: cmd_tx,
+        status: status_out,
+        truth: truth_out,
+        log: log_rx,
+    }
+}
+
+fn spawn_control<S: Side>(
+    name: &str,
+    side: S,
+    ports: Ports<S>,
+    cfg: &SimConfig,
+    epoch: Instant,
+    stop: Arc<AtomicBool>,
+) -> Result<std::thread::JoinHandle<()>, DaemonError> {
+    let timing = Timing {
+        period: Duration::from_secs_f64(cfg.period()),
+        miss_threshold: Duration::from_secs_f64(cfg.realtime.miss_threshold_ms * 1e-3),
+        max_miss_streak: cfg.realtime.max_miss_streak,
+    };
+    let node = Node::new(side, ports, epoch);
+    std::thread::Builder::new()
+        .name(format!("{name}-control"))
+        .spawn(move || node.run(timing, stop))
+        .map_err(io("starting the control thread"))
+}
+
+struct Common {
+    operator: Arc<Operator>,
+    operator_addr: SocketAddr,
+    stop_tx: watch::Sender<bool>,
+    stop_flag: Arc<AtomicBool>,
+    tasks: Vec<tokio::task::JoinHandle<()>>,
+}
+
+async fn common(
+    side_name: &'static str,
+    operator_addr: &str,
+    commands: rtrb::Producer<crate::bridge::CommandRequest>,
+    status: triple_buffer::Output<Status>,
+    log: rtrb::Consumer<crate::bridge::LogEvent>,
+    stats: SharedLinkStats,
+) -> Result<Common, DaemonError> {
+    let (stop_tx, mut stop_rx) = watch::channel(false);
+    let stop_flag = Arc::new(AtomicBool::new(false));
+    let operator = Arc::new(Operator::new(
+        side_name,
+        commands,
+        status,
+        stats,
+        stop_tx.clone(),
+    ));
+    let listener = tokio::net::TcpListener::bind(operator_addr)
+        .await
+        .map_err(io(format!("operator endpoint {operator_addr}")))?;
+    let addr = listener.local_addr().map_err(io("operator endpoint"))?;
+    let app = operator::router(operator.clone());
+    let mut shut = stop_tx.subscribe();
+    let mut tasks = vec![tokio::spawn(async move {
+        let _ = axum::serve(listener, app)
+            .with_graceful_shutdown(async move {
+                let _ = shut.wait_for(|s| *s).await;
+            })
+            .await;
+    })];
+    let flag = stop_flag.clone();
+    tasks.push(tokio::spawn(async move {
+        let _ = stop_rx.wait_for(|s| *s).await;
+        flag.store(true, Ordering::Relaxed);
+    }));
+    tasks.push(tokio::spawn(crate::logging::run(side_name, log)));
+    info!(side = side_name, event = "start", operator = %addr, "operator endpoint listening; amplifiers off");
+    Ok(Common {
+        operator,
+        operator_addr: addr,
+        stop_tx,
+        stop_flag,
+        tasks,
+    })
+}
+
+/// Start the leader daemon. `file` names the configuration in messages.
+///
+/// # Errors
+/// [`DaemonError`] for bad configuration, keys or sockets.
+pub async fn start_leader(cfg: &SimConfig, file: &str) -> Result<Running, DaemonError> {
+    let epoch = Instant::now();
+    let sc = scenario::find(&cfg.leader_daemon.scenario).ok_or_else(|| ConfigError::Invalid {
+        file: file.into(),
+        key: "leader_daemon.scenario".into(),
+        message: "unknown".into(),
+    })?;
+    let side = LeaderSim::new(cfg, &sc, file)?;
+    let pcfg = protocol_config(cfg, file, Role::Leader)?;
+    let r = rings::<LeaderSim>();
+    let stats = SharedLinkStats::default();
+    let mut c = common(
+        "leader",
+        &cfg.leader_daemon.operator,
+        r.commands,
+        r.status,
+        r.log,
+        stats.clone(),
+    )
+    .await?;
+    let listener = tokio::net::TcpListener::bind(&cfg.leader_daemon.listen)
+        .await
+        .map_err(io(format!("listening on {}", cfg.leader_daemon.listen)))?;
+    let link_addr = listener.local_addr().map_err(io("listener"))?;
+    info!(side = "leader", event = "start", listen = %link_addr, "waiting for the follower");
+    let control = spawn_control("leader", side, r.control, cfg, epoch, c.stop_flag.clone())?;
+    c.tasks.push(tokio::spawn(link::serve(
+        listener,
+        pcfg,
+        r.net,
+        stats,
+        epoch,
+        c.stop_tx.subscribe(),
+    )));
+    Ok(Running {
+        operator: c.operator,
+        operator_addr: c.operator_addr,
+        link_addr: Some(link_addr),
+        truth: r.truth,
+        stop_tx: c.stop_tx,
+        control: Some(control),
+        tasks: c.tasks,
+    })
+}
+
+/// Start the follower daemon; it connects to `cfg.follower_daemon.connect` and
+/// reconnects after every loss.
+///
+/// # Errors
+/// [`DaemonError`] for bad configuration, keys or sockets.
+pub async fn start_follower(cfg: &SimConfig, file: &str) -> Result<Running, DaemonError> {
+    let epoch = Instant::now();
+    let fd = &cfg.follower_daemon;
+    let sc = scenario::find(&fd.scenario).ok_or_else(|| ConfigError::Invalid {
+        file: file.into(),
+        key: "follower_daemon.scenario".into(),
+        message: "unknown".into(),
+    })?;
+    let side = FollowerSim::new(cfg, &sc, file)?;
+    let pcfg = protocol_config(cfg, file, Role::Follower)?;
+    let r = rings::<FollowerSim>();
+    let stats = SharedLinkStats::default();
+    let mut c = common(
+        "follower",
+        &fd.operator,
+        r.commands,
+        r.status,
+        r.log,
+        stats.clone(),
+    )
+    .await?;
+    let control = spawn_control("follower", side, r.control, cfg, epoch, c.stop_flag.clone())?;
+    let backoff = (
+        Duration::from_secs_f64(fd.reconnect_min_ms * 1e-3),
+        Duration::from_secs_f64(fd.reconnect_max_ms * 1e-3),
+    );
+    c.tasks.push(tokio::spawn(link::connect(
+        fd.connect.clone(),
+        pcfg,
+        r.net,
+        stats,
+        epoch,
+        backoff,
+        c.stop_tx.subscribe(),
+    )));
+    Ok(Running {
+        operator: c.operator,
+        operator_addr: c.operator_addr,
+        link_addr: None,
+        truth: r.truth,
+        stop_tx: c.stop_tx,
+        control: Some(control),
+        tasks: c.tasks,
+    })
+}

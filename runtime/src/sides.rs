@@ -1,0 +1,293 @@
+//! The two sides with simulated hardware (`backend = "sim"`): the stations of
+//! `teleop-control` driving the plants of `teleop-sim` in real time.
+//!
+//! A real driver implements the station's hardware trait
+//! (`LeaderHardware` / `FollowerHardware`) instead of the simulated plant.
+
+use crate::assemble::{follower_station, leader_station, v3};
+use crate::bridge::{Joints, Truth};
+use crate::config::{ConfigError, SimConfig};
+use crate::node::Side;
+use crate::scenario::Scenario;
+use nalgebra::Vector3;
+use teleop_control::follower;
+use teleop_control::station::{
+    FollowerActuation, FollowerHardware, FollowerStation, LeaderHardware, LeaderStation,
+};
+use teleop_protocol::message::{FollowerState, LeaderState};
+use teleop_protocol::safety::{Refused, Side as SafetySide};
+use teleop_sim::operator::Operator;
+use teleop_sim::{HydraulicArm, LeaderDevice, Wall};
+
+/// The leader: impedance station and simulated leader device with the operator's hand.
+pub struct LeaderSim {
+    station: LeaderStation<3>,
+    device: LeaderDevice,
+    inertia: Vector3<f64>,
+    joints: Joints,
+    truth: Truth,
+}
+
+impl LeaderSim {
+    /// Build from configuration and the scenario the operator plays.
+    ///
+    /// # Errors
+    /// [`ConfigError`] for unstable gains or bad parameters.
+    pub fn new(cfg: &SimConfig, scenario: &Scenario, file: &str) -> Result<Self, ConfigError> {
+        // Both arms start where the script stands at its start time.
+        let start = scenario
+            .trajectory
+            .sample(cfg.leader_daemon.script_start_s)
+            .0;
+        let operator = Operator {
+            stiffness: v3(cfg.operator.stiffness),
+            damping: v3(cfg.operator.damping),
+            trajectory: scenario.trajectory.clone(),
+        };
+        let mut device = LeaderDevice::new(cfg.leader_device, operator, start, cfg.run.seed);
+        device.run_script(false);
+        device.set_script_rate(cfg.leader_daemon.script_rate);
+        device.seek_script(cfg.leader_daemon.script_start_s);
+        Ok(Self {
+            station: leader_station(cfg, file)?,
+            device,
+            inertia: v3(cfg.leader_device.inertia) / (1.0 + cfg.mismatch.inertia),
+            joints: Joints::default(),
+            truth: Truth::default(),
+        })
+    }
+}
+
+impl Side for LeaderSim {
+    type Local = LeaderState;
+    type Remote = FollowerState;
+    const SIDE: SafetySide = SafetySide::Leader;
+
+    fn partner_flags(r: &FollowerState) -> (bool, bool) {
+        (r.amplifiers, r.read)
+    }
+
+    fn set_amplifiers(&mut self, on: bool) {
+        self.device.set_amplifiers(on);
+    }
+
+    fn set_teleoperation(&mut self, on: bool) {
+        if on {
+            self.station.clear_fault();
+        }
+        self.device.run_script(on);
+    }
+
+    fn check_read(&self, _: Option<&FollowerState>) -> Result<(), Refused> {
+        Ok(())
+    }
+
+    fn tick(
+        &mut self,
+        remote: Option<&FollowerState>,
+        teleoperating: bool,
+        (amplifiers, read): (bool, bool),
+        now_us: u64,
+        dt: f64,
+    ) -> Result<LeaderState, teleop_control::station::Fault> {
+        let mut state = LeaderState {
+            time_us: now_us,
+            positions: [0.0; 3],
+            velocities: [0.0; 3],
+            operator_torque: [0.0; 3],
+            amplifiers,
+            read,
+        };
+        let tau_e = remote.map_or_else(Vector3::zeros, |r| v3(r.reaction_torque));
+        let result = if teleoperating {
+            let t = self.station.tick(&mut self.device, &tau_e, dt);
+            state.positions = t.positions.into();
+            self.joints.command = t.torque.into();
+            match (t.output, t.fault) {
+                (Some(o), _) => {
+                    state.velocities = o.estimate.velocity.into();
+                    state.operator_torque = o.operator_torque.into();
+                    self.joints.estimated_torque = state.operator_torque;
+                    self.truth.perturbation_torque =
+                        self.inertia.component_mul(&o.estimate.perturbation).into();
+                    Ok(())
+                }
+                (None, f) => {
+                    Err(f.unwrap_or(teleop_control::station::Fault::NonFiniteCommand { joint: 0 }))
+                }
+            }
+        } else {
+            state.positions = self.device.read().into();
+            self.device.write(&Vector3::zeros());
+            self.joints.command = [0.0; 3];
+            Ok(())
+        };
+        self.joints.positions = state.positions;
+        self.truth.time_us = now_us;
+        self.truth.teleoperating = teleoperating;
+        self.truth.positions = self.device.position().into();
+        self.truth.tau_h = self.device.hand_torque().into();
+        self.device.step(dt);
+        result.map(|()| state)
+    }
+
+    fn emergency_stop(&mut self) {
+        self.device.write(&Vector3::zeros());
+        self.device.set_amplifiers(false);
+    }
+
+    fn joints(&self) -> Joints {
+        self.joints
+    }
+
+    fn truth(&self) -> Option<Truth> {
+        Some(self.truth)
+    }
+}
+
+/// The follower: TSMCSPO station and the simulated hydraulic arm with its environment.
+pub struct FollowerSim {
+    station: FollowerStation,
+    arm: HydraulicArm,
+    inertia: Vector3<f64>,
+    max_misalignment: f64,
+    joints: Joints,
+    truth: Truth,
+}
+
+impl FollowerSim {
+    /// Build from configuration and the scenario (start pose, wall).
+    ///
+    /// # Errors
+    /// [`ConfigError`] for unstable gains or bad parameters.
+    pub fn new(cfg: &SimConfig, scenario: &Scenario, file: &str) -> Result<Self, ConfigError> {
+        let station = follower_station(cfg, scenario.start, file)?;
+        let wall = scenario.contact.then(|| {
+            let (stiffness, damping) = cfg.environment.contact();
+            Wall {
+                joint: 2,
+                position: cfg.environment.position_deg.to_radians(),
+                direction: 1.0,
+                stiffness,
+                damping,
+            }
+        });
+        Ok(Self {
+            inertia: station.controller().model().inertia,
+            station,
+            arm: HydraulicArm::new(
+                cfg.plant,
+                wall,
+                scenario.start,
+                cfg.run.seed.wrapping_add(1),
+            ),
+            max_misalignment: cfg.follower_daemon.max_misalignment_deg.to_radians(),
+            joints: Joints::default(),
+            truth: Truth::default(),
+        })
+    }
+}
+
+impl Side for FollowerSim {
+    type Local = FollowerState;
+    type Remote = LeaderState;
+    const SIDE: SafetySide = SafetySide::Follower;
+
+    fn partner_flags(r: &LeaderState) -> (bool, bool) {
+        (r.amplifiers, r.read)
+    }
+
+    fn set_amplifiers(&mut self, on: bool) {
+        self.arm.set_amplifiers(on);
+    }
+
+    fn set_teleoperation(&mut self, on: bool) {
+        if on {
+            self.station.clear_fault();
+        }
+    }
+
+    fn check_read(&self, remote: Option<&LeaderState>) -> Result<(), Refused> {
+        let Some(r) = remote else {
+            return Err(Refused::LeaderNotReading);
+        };
+        let worst = (0..3)
+            .map(|j| (r.positions[j] - self.joints.positions[j]).abs())
+            .fold(0.0, f64::max);
+        if worst > self.max_misalignment {
+            return Err(Refused::NotAligned);
+        }
+        Ok(())
+    }
+
+    fn tick(
+        &mut self,
+        remote: Option<&LeaderState>,
+        teleoperating: bool,
+        (amplifiers, read): (bool, bool),
+        now_us: u64,
+        dt: f64,
+    ) -> Result<FollowerState, teleop_control::station::Fault> {
+        let mut state = FollowerState {
+            echo_time_us: remote.map_or(0, |r| r.time_us),
+            positions: [0.0; 3],
+            perturbation: [0.0; 3],
+            reaction_torque: [0.0; 3],
+            amplifiers,
+            read,
+        };
+        let result = match (teleoperating, remote) {
+            (true, Some(r)) => {
+                let leader = follower::LeaderState {
+                    position: v3(r.positions),
+                    velocity: v3(r.velocities),
+                    operator_torque: v3(r.operator_torque),
+                };
+                let t = self.station.tick(&mut self.arm, &leader, dt);
+                state.positions = t.sensors.positions.into();
+                self.joints.command = [0.0; 3];
+                match (t.output, t.fault) {
+                    (Some(o), _) => {
+                        self.joints.command = o.torque.into();
+                        state.perturbation = o.estimate.perturbation.into();
+                        state.reaction_torque = o.reaction_torque.into();
+                        self.joints.estimated_torque = state.reaction_torque;
+                        self.truth.perturbation_torque =
+                            self.inertia.component_mul(&o.estimate.perturbation).into();
+                        Ok(())
+                    }
+                    (None, f) => Err(
+                        f.unwrap_or(teleop_control::station::Fault::NonFiniteCommand { joint: 0 })
+                    ),
+                }
+            }
+            _ => {
+                state.positions = self.arm.read().positions.into();
+                self.arm.write(&FollowerActuation::SAFE);
+                self.joints.command = [0.0; 3];
+                Ok(())
+            }
+        };
+        self.joints.positions = state.positions;
+        self.truth.time_us = now_us;
+        self.truth.teleoperating = teleoperating;
+        self.truth.positions = self.arm.position().into();
+        self.truth.tau_e_hat = state.reaction_torque;
+        self.truth.tau_e = self.arm.contact_torque().into();
+        self.arm.step(dt);
+        result.map(|()| state)
+    }
+
+    fn emergency_stop(&mut self) {
+        self.arm.write(&FollowerActuation::SAFE);
+        self.arm.set_amplifiers(false);
+    }
+
+    fn joints(&self) -> Joints {
+        self.joints
+    }
+
+    fn truth(&self) -> Option<Truth> {
+        Some(self.truth)
+    }
+}
