@@ -279,6 +279,13 @@ impl Connection {
         Ok(())
     }
 
+    /// Send any session message without the range check, as a faulty or
+    /// hostile peer would. Only with the `test-peer` feature, for tests.
+    #[cfg(feature = "test-peer")]
+    pub fn send_unchecked(&mut self, msg: &Message) {
+        self.send_sealed(msg);
+    }
+
     /// Check timers: the handshake deadline before authorisation, the watchdog after.
     pub fn handle_timeout(&mut self, now_us: u64) {
         match self.state {

@@ -208,7 +208,18 @@ pub async fn session<L: WireState, R: WireState>(
         }
         last_counters = c;
     }
+    // Lingering close: send FIN, then drain until the peer's FIN. Closing a
+    // socket with unread data makes the kernel send RST, which can destroy our
+    // last frames (Shutdown, Close) before the peer has read them.
+    // The drain runs detached, so the leader's session slot frees at once.
     let _ = wr.shutdown().await;
+    tokio::spawn(async move {
+        let _ = tokio::time::timeout(Duration::from_millis(500), async {
+            while matches!(rd.read(&mut buf).await, Ok(n) if n > 0) {}
+        })
+        .await;
+        drop(wr);
+    });
     let (kind, fault) = ended.unwrap_or((Ended::Lost, Fault::ConnectionLost));
     let _ = ports.inbound.push(Inbound::LinkDown(fault));
     kind

@@ -1,0 +1,432 @@
+//! The `leader` and `follower` executables over loopback: the procedure, the
+//! refusals, connection loss, a stalled link, hostile bytes, replay and
+//! forgery, a second follower, and bad data on the wire. Timings are printed,
+//! and asserted only against generous bounds.
+
+mod support;
+
+use std::time::{Duration, Instant};
+use support::*;
+use teleop_protocol::message::{FollowerState, Message};
+use teleop_protocol::session::Event;
+use teleop_protocol::CloseCode;
+
+const LEADER: &str = env!("CARGO_BIN_EXE_leader");
+const FOLLOWER: &str = env!("CARGO_BIN_EXE_follower");
+
+fn pair(dir: &Dir, net: &Net, connect: u16, extra: &str) -> (Proc, Proc) {
+    let key = dir.0.join("k");
+    if !key.exists() {
+        teleop_runtime::keyfile::generate(&key).unwrap();
+    }
+    let cfg = config(net, &key, connect, extra);
+    let leader = Proc::spawn(LEADER, dir, "leader", &cfg);
+    let follower = Proc::spawn(FOLLOWER, dir, "follower", &cfg);
+    (leader, follower)
+}
+
+fn deg(v: &serde_json::Value, j: usize) -> f64 {
+    v["joints"]["positions_deg"][j].as_f64().unwrap()
+}
+
+#[test]
+fn two_processes_handshake_teleoperate_and_track() {
+    let _g = serial();
+    let (dir, net) = (Dir::new("track"), Net::new());
+    let (leader, follower) = pair(&dir, &net, net.link, "script_rate = 4.0\n");
+    // amplifiers are down until the operator acts
+    assert!(
+        wait_status(net.leader_op, 10.0, |s| s["link"] == "green").is_some(),
+        "{}",
+        leader.log_text()
+    );
+    assert_eq!(status(net.leader_op).unwrap()["amplifiers"], false);
+    assert_eq!(status(net.follower_op).unwrap()["amplifiers"], false);
+    start_teleoperation(&net);
+    let mut worst: f64 = 0.0;
+    let mut moved: f64 = 0.0;
+    for _ in 0..40 {
+        std::thread::sleep(Duration::from_millis(200));
+        let (l, f) = (
+            status(net.leader_op).unwrap(),
+            status(net.follower_op).unwrap(),
+        );
+        assert_eq!(
+            (l["teleoperating"].as_bool(), f["teleoperating"].as_bool()),
+            (Some(true), Some(true))
+        );
+        worst = worst.max((deg(&l, 2) - deg(&f, 2)).abs());
+        moved = moved.max(deg(&f, 2));
+    }
+    println!("end effector moved to {moved:.1} deg; worst |leader - follower| seen over /status: {worst:.4} deg");
+    assert!(moved > 20.0, "the operator script did not run");
+    assert!(
+        worst < 0.6865,
+        "tracking {worst} deg is worse than 000 reports"
+    );
+    let l = status(net.leader_op).unwrap();
+    println!("leader link stats: {}", l["link_stats"]);
+    assert!(l["link_stats"]["rtt"]["count"].as_u64().unwrap() > 100);
+    // graceful stop: the follower hears the shutdown notice and powers down
+    assert_eq!(post(net.leader_op, "/stop").0, 200);
+    assert!(
+        wait_status(net.follower_op, 5.0, |s| s["amplifiers"] == false
+            && s["link"] == "red")
+        .is_some()
+    );
+    let fs = status(net.follower_op).unwrap();
+    assert!(
+        fs["fault"]["cause"].as_str().unwrap().contains("shut down"),
+        "{fs}"
+    );
+    drop(follower);
+    assert!(
+        leader.log_text().contains("teleoperation"),
+        "structured events logged"
+    );
+}
+
+fn leader_alone(tag: &str) -> (Dir, Net, Proc, [u8; 32]) {
+    let (dir, net) = (Dir::new(tag), Net::new());
+    let key_path = dir.key("k");
+    let key = teleop_runtime::keyfile::load(&key_path).unwrap();
+    let leader = Proc::spawn(
+        LEADER,
+        &dir,
+        "leader",
+        &config(&net, &key_path, net.link, ""),
+    );
+    assert!(
+        wait_status(net.leader_op, 10.0, |_| true).is_some(),
+        "leader did not start"
+    );
+    (dir, net, leader, key)
+}
+
+fn assert_never_on(net: &Net) {
+    let s = status(net.leader_op).unwrap();
+    assert_eq!(
+        (s["link"].as_str(), s["amplifiers"].as_bool()),
+        (Some("red"), Some(false)),
+        "{s}"
+    );
+    let (code, body) = post(net.leader_op, "/switch-on");
+    assert_eq!(code, 409, "{body}");
+    assert!(body.contains("link is not up"), "{body}");
+}
+
+#[test]
+fn wrong_puzzle_unknown_identity_and_wrong_key_are_each_refused() {
+    let _g = serial();
+    let (_dir, net, _leader, key) = leader_alone("refuse");
+    // wrong key
+    let mut p = Peer::connect(net.link, peer_config(Some([0x42; 32]), "follower-1"));
+    assert_eq!(closed(&p.pump(3.0)), Some(CloseCode::BadKey));
+    assert_never_on(&net);
+    // unknown identity
+    let mut p = Peer::connect(net.link, peer_config(Some(key), "intruder"));
+    assert_eq!(closed(&p.pump(3.0)), Some(CloseCode::UnknownIdentity));
+    assert_never_on(&net);
+    // wrong bit-reversal answer, from a hand-written client
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(("127.0.0.1", net.link)).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(3))).unwrap();
+    let send = |s: &mut std::net::TcpStream, m: &Message| {
+        let mut b = [0u8; 128];
+        s.write_all(&teleop_protocol::frame::encode(m.encode(&mut b).unwrap()))
+            .unwrap();
+    };
+    use teleop_protocol::message::{AuthMode, Role};
+    send(
+        &mut s,
+        &Message::Hello {
+            version: 1,
+            role: Role::Follower,
+            auth: AuthMode::Keyed,
+        },
+    );
+    send(
+        &mut s,
+        &Message::Identity {
+            name: "follower-1".into(),
+        },
+    );
+    send(&mut s, &Message::PuzzleAnswer { answer: 12345 });
+    let mut bytes = Vec::new();
+    let _ = s.read_to_end(&mut bytes);
+    let mut d = teleop_protocol::frame::FrameDecoder::new();
+    d.push(&bytes);
+    let msgs: Vec<_> = std::iter::from_fn(|| d.next_payload().ok().flatten())
+        .map(|p| Message::decode(&p).unwrap())
+        .collect();
+    assert_eq!(
+        msgs.last(),
+        Some(&Message::Close {
+            code: CloseCode::BadPuzzle
+        }),
+        "{msgs:?}"
+    );
+    assert_never_on(&net);
+    // and the right key still gets in
+    let mut p = Peer::connect(net.link, peer_config(Some(key), "follower-1"));
+    assert!(
+        p.pump(3.0)
+            .iter()
+            .any(|e| matches!(e, Event::Authorised { .. }))
+            || p.conn.is_authorised()
+    );
+}
+
+#[test]
+fn kill_9_of_either_side_powers_the_other_down() {
+    let _g = serial();
+    let (dir, net) = (Dir::new("kill"), Net::new());
+    let (leader, mut follower) = pair(&dir, &net, net.link, "");
+    start_teleoperation(&net);
+    let t = Instant::now();
+    follower.kill9();
+    wait_status(net.leader_op, 5.0, |s| s["amplifiers"] == false)
+        .expect("leader never powered down");
+    println!("follower kill -9 -> leader amplifiers off observed {:.1} ms after the kill (includes /status polling)", t.elapsed().as_secs_f64() * 1e3);
+    let s = status(net.leader_op).unwrap();
+    println!("leader fault: {}", s["fault"]);
+    assert!(s["fault"]["cause"].is_string());
+    drop(leader);
+
+    let (dir, net) = (Dir::new("kill2"), Net::new());
+    let (mut leader, follower) = pair(&dir, &net, net.link, "");
+    start_teleoperation(&net);
+    let t = Instant::now();
+    leader.kill9();
+    wait_status(net.follower_op, 5.0, |s| s["amplifiers"] == false)
+        .expect("follower never powered down");
+    println!("leader kill -9 -> follower amplifiers off observed {:.1} ms after the kill (includes /status polling)", t.elapsed().as_secs_f64() * 1e3);
+    let s = status(net.follower_op).unwrap();
+    println!("follower fault: {}", s["fault"]);
+    assert!(s["fault"]["cause"].is_string());
+    // the follower keeps trying to reconnect and stays down
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(status(net.follower_op).unwrap()["amplifiers"], false);
+    drop(follower);
+}
+
+#[test]
+fn a_stalled_link_powers_both_sides_down_within_the_watchdog() {
+    let _g = serial();
+    let (dir, net) = (Dir::new("stall"), Net::new());
+    let proxy = Proxy::start(net.link);
+    let (_leader, _follower) = pair(&dir, &net, proxy.port, "");
+    start_teleoperation(&net);
+    let t = Instant::now();
+    proxy.set(STALL);
+    let both = (0..2)
+        .map(|i| {
+            let port = if i == 0 {
+                net.leader_op
+            } else {
+                net.follower_op
+            };
+            wait_status(port, 5.0, |s| s["amplifiers"] == false).map(|_| t.elapsed())
+        })
+        .collect::<Vec<_>>();
+    let (l, f) = (
+        both[0].expect("leader stayed on"),
+        both[1].expect("follower stayed on"),
+    );
+    println!(
+        "proxy stalled: leader off after {:.1} ms, follower off after {:.1} ms (watchdog 200 ms)",
+        l.as_secs_f64() * 1e3,
+        f.as_secs_f64() * 1e3
+    );
+    // The side whose watchdog fires first closes; the other may see the close first.
+    let causes: Vec<String> = [net.leader_op, net.follower_op]
+        .iter()
+        .map(|&p| {
+            status(p).unwrap()["fault"]["cause"]
+                .as_str()
+                .unwrap_or("")
+                .to_string()
+        })
+        .collect();
+    println!(
+        "causes recorded: leader {:?}, follower {:?}",
+        causes[0], causes[1]
+    );
+    assert!(causes.iter().any(|c| c.contains("Watchdog")), "{causes:?}");
+    // generous: watchdog 200 ms plus scheduling on a loaded host
+    assert!(l < Duration::from_secs(2) && f < Duration::from_secs(2));
+}
+
+#[test]
+fn hostile_bytes_are_dropped_and_a_correct_follower_is_still_served() {
+    let _g = serial();
+    let (_dir, net, leader, key) = leader_alone("hostile");
+    use std::io::{Read, Write};
+    let attempts: Vec<(&str, Vec<u8>)> = vec![
+        (
+            "oversized length prefix",
+            vec![0xff, 0xff, 0xff, 0x7f, 1, 2, 3],
+        ),
+        ("zero length", vec![0, 0, 0, 0]),
+        ("malformed message", vec![3, 0, 0, 0, 0xee, 0xee, 0xee]),
+        (
+            "random bytes",
+            (0..200u32)
+                .map(|i| (i.wrapping_mul(2654435761) >> 13) as u8)
+                .collect(),
+        ),
+    ];
+    for (what, bytes) in attempts {
+        let mut s = std::net::TcpStream::connect(("127.0.0.1", net.link)).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(3))).unwrap();
+        s.write_all(&bytes).unwrap();
+        let mut rest = Vec::new();
+        let _ = s.read_to_end(&mut rest); // the leader closes the connection
+        println!(
+            "{what}: connection closed by the leader ({} bytes back)",
+            rest.len()
+        );
+    }
+    // half-open: connects and says nothing; the handshake timeout (2 s) drops it
+    let mut half = std::net::TcpStream::connect(("127.0.0.1", net.link)).unwrap();
+    half.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let t = Instant::now();
+    let mut rest = Vec::new();
+    let _ = half.read_to_end(&mut rest);
+    println!(
+        "half-open connection dropped after {:.2} s",
+        t.elapsed().as_secs_f64()
+    );
+    assert!(t.elapsed() < Duration::from_secs(5));
+    let log = leader.log_text();
+    assert!(!log.contains("panicked"), "{log}");
+    assert!(
+        log.contains("ProtocolViolation"),
+        "each was closed with a protocol violation"
+    );
+    let mut p = Peer::connect(net.link, peer_config(Some(key), "follower-1"));
+    p.pump(2.0);
+    assert!(
+        p.conn.is_authorised(),
+        "the leader no longer serves a correct follower"
+    );
+}
+
+#[test]
+fn replayed_and_forged_frames_are_rejected_on_the_live_link() {
+    let _g = serial();
+    let (dir, net) = (Dir::new("replay"), Net::new());
+    let proxy = Proxy::start(net.link);
+    let (_leader, _follower) = pair(&dir, &net, proxy.port, "");
+    start_teleoperation(&net);
+    let rejected = || {
+        status(net.follower_op).unwrap()["link_stats"]["rejected"]
+            .as_u64()
+            .unwrap()
+    };
+    assert_eq!(rejected(), 0);
+    proxy.set(REPLAY_ONE);
+    assert!(
+        wait_status(net.follower_op, 3.0, |s| s["link_stats"]["rejected"] == 1).is_some(),
+        "replay not rejected"
+    );
+    proxy.set(CORRUPT_ONE);
+    assert!(
+        wait_status(net.follower_op, 3.0, |s| s["link_stats"]["rejected"] == 2).is_some(),
+        "bad MAC not rejected"
+    );
+    // isolated rejections are counted, the session goes on
+    std::thread::sleep(Duration::from_millis(200));
+    let s = status(net.follower_op).unwrap();
+    assert_eq!(s["teleoperating"], true, "{s}");
+}
+
+#[test]
+fn a_second_follower_is_refused_without_disturbing_the_live_session() {
+    let _g = serial();
+    let (dir, net) = (Dir::new("second"), Net::new());
+    let (leader, _follower) = pair(&dir, &net, net.link, "");
+    start_teleoperation(&net);
+    let before = status(net.leader_op).unwrap()["link_stats"]["received"]
+        .as_u64()
+        .unwrap();
+    let key = teleop_runtime::keyfile::load(&dir.0.join("k")).unwrap();
+    let mut intruder = Peer::connect(net.link, peer_config(Some(key), "follower-1"));
+    assert_eq!(closed(&intruder.pump(3.0)), Some(CloseCode::Busy));
+    std::thread::sleep(Duration::from_millis(300));
+    let s = status(net.leader_op).unwrap();
+    assert_eq!(s["teleoperating"], true, "{s}");
+    assert!(
+        s["link_stats"]["received"].as_u64().unwrap() > before + 100,
+        "the live session stalled"
+    );
+    assert_eq!(s["link_stats"]["refused_connections"], 1);
+    assert!(leader.log_text().contains("second follower refused"));
+}
+
+#[test]
+fn non_finite_and_out_of_range_values_on_the_wire_trip_the_safe_state() {
+    let _g = serial();
+    let (_dir, net, leader, key) = leader_alone("inject");
+    let mut p = Peer::connect(net.link, peer_config(Some(key), "follower-1"));
+    let ev = p.pump(1.0);
+    assert!(
+        p.conn.is_authorised(),
+        "{:?} {}",
+        closed(&ev),
+        leader.log_text()
+    );
+    assert_eq!(post(net.leader_op, "/switch-on").0, 200);
+    let good = FollowerState {
+        echo_time_us: 0,
+        positions: [0.0, 0.5, 0.0],
+        perturbation: [0.0; 3],
+        reaction_torque: [0.0; 3],
+        amplifiers: true,
+        read: false,
+    };
+    p.conn.send(&Message::FollowerState(good)).unwrap();
+    p.pump(0.2);
+    assert_eq!(status(net.leader_op).unwrap()["amplifiers"], true);
+    // the sender-side check refuses it ...
+    let mut bad = good;
+    bad.reaction_torque[2] = f64::NAN;
+    assert!(
+        p.conn.send(&Message::FollowerState(bad)).is_err(),
+        "a NaN must never be sent"
+    );
+    // ... so a faulty peer bypasses it
+    for v in [f64::NAN, f64::INFINITY, 1e9] {
+        bad.reaction_torque[2] = v;
+        p.conn.send_unchecked(&Message::FollowerState(bad));
+    }
+    let events = p.pump(2.0);
+    assert_eq!(closed(&events), Some(CloseCode::InvalidData));
+    assert!(wait_status(net.leader_op, 3.0, |s| s["amplifiers"] == false).is_some());
+    let s = status(net.leader_op).unwrap();
+    assert!(
+        s["fault"]["cause"]
+            .as_str()
+            .unwrap()
+            .contains("InvalidData"),
+        "{s}"
+    );
+    assert_eq!(s["link_stats"]["invalid"], 3);
+}
+
+#[test]
+fn group_readable_key_files_are_refused_with_the_fix() {
+    let _g = serial();
+    let (dir, net) = (Dir::new("perm"), Net::new());
+    let key = dir.key("k");
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o640)).unwrap();
+    }
+    let mut p = Proc::spawn(LEADER, &dir, "leader", &config(&net, &key, net.link, ""));
+    let status = p.child.wait().unwrap();
+    assert!(!status.success());
+    let log = p.log_text();
+    assert!(log.contains("chmod 600"), "{log}");
+}
