@@ -129,3 +129,41 @@ fn bad_input_is_a_clear_error_not_a_panic() {
     assert!(!err.contains("panicked"));
     std::fs::remove_file(&cfg).ok();
 }
+
+/// The demo's whole path (key, daemons, procedure, teleoperation, graceful
+/// stop, report) on a short slice of ee-contact played fast.
+#[test]
+fn demo_walks_the_procedure_and_reports_the_contact() {
+    let out = teleop(&[
+        "demo",
+        "--script-start",
+        "92",
+        "--script-rate",
+        "6",
+        "--json",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    for step in [
+        "leader   SwitchOn   -> ok",
+        "follower SwitchOn   -> ok",
+        "leader   Read       -> ok",
+        "follower Read       -> ok",
+        "stopping gracefully",
+    ] {
+        assert!(err.contains(step), "missing {step:?} in\n{err}");
+    }
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let rt = &v["report"]["reaction_torque"];
+    assert!(rt["peak_true_nm"].as_f64().unwrap() > 300.0, "{rt}");
+    // loose: the slice is played at 6x, much faster than the scenario
+    assert!(rt["relative_rmse"].as_f64().unwrap() < 0.3, "{rt}");
+    assert!(v["leader"]["link_stats"]["rtt"]["count"].as_u64().unwrap() > 1000);
+    assert_eq!(v["leader"]["link_stats"]["rejected"], 0);
+    assert!(
+        v["follower"]["control_loop"]["period"]["count"]
+            .as_u64()
+            .unwrap()
+            > 5000
+    );
+}

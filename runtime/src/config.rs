@@ -121,7 +121,7 @@ impl Default for LinkConfig {
         Self {
             auth: AuthConfig::Keyed,
             key_file: None,
-            watchdog_ms: 100.0,
+            watchdog_ms: 250.0,
             handshake_timeout_ms: 2000.0,
             max_rejected_streak: 3,
             max_invalid_streak: 3,

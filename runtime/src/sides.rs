@@ -161,7 +161,13 @@ impl FollowerSim {
     /// # Errors
     /// [`ConfigError`] for unstable gains or bad parameters.
     pub fn new(cfg: &SimConfig, scenario: &Scenario, file: &str) -> Result<Self, ConfigError> {
-        let station = follower_station(cfg, scenario.start, file)?;
+        // The simulated arm starts where the operator's script stands at its
+        // start time, as the leader does (real hardware is wherever it is).
+        let start = scenario
+            .trajectory
+            .sample(cfg.leader_daemon.script_start_s)
+            .0;
+        let station = follower_station(cfg, start, file)?;
         let wall = scenario.contact.then(|| {
             let (stiffness, damping) = cfg.environment.contact();
             Wall {
@@ -175,12 +181,7 @@ impl FollowerSim {
         Ok(Self {
             inertia: station.controller().model().inertia,
             station,
-            arm: HydraulicArm::new(
-                cfg.plant,
-                wall,
-                scenario.start,
-                cfg.run.seed.wrapping_add(1),
-            ),
+            arm: HydraulicArm::new(cfg.plant, wall, start, cfg.run.seed.wrapping_add(1)),
             max_misalignment: cfg.follower_daemon.max_misalignment_deg.to_radians(),
             joints: Joints::default(),
             truth: Truth::default(),
