@@ -9,6 +9,7 @@ use crate::scenario;
 use anyhow::{bail, Context, Result};
 use serde::Serialize;
 use std::time::{Duration, Instant};
+use teleop_protocol::safety::Refused;
 use teleop_runtime::bridge::{OperatorCommand, StatusReport};
 use teleop_runtime::daemon::{self, Running};
 
@@ -108,9 +109,26 @@ pub async fn run(opts: DemoOptions) -> Result<DemoReport> {
     command(&leader, "leader", OperatorCommand::SwitchOn).await?;
     command(&follower, "follower", OperatorCommand::SwitchOn).await?;
     command(&leader, "leader", OperatorCommand::Read).await?;
-    // The follower learns of the leader's Read from the leader's next state frame.
-    tokio::time::sleep(Duration::from_millis(50)).await;
-    command(&follower, "follower", OperatorCommand::Read).await?;
+    // The follower learns of the leader's Read from the leader's next state
+    // frame; on a loaded host that can take a while, so retry as an operator would.
+    let until = Instant::now() + Duration::from_secs(5);
+    loop {
+        let r = follower.operator.command(OperatorCommand::Read).await;
+        let waiting = r.error.as_deref() == Some(&Refused::LeaderNotReading.to_string());
+        if r.ok || !waiting || Instant::now() > until {
+            eprintln!(
+                "  {:<8} {:<10} -> {}",
+                "follower",
+                "Read",
+                r.error.as_deref().unwrap_or("ok")
+            );
+            if !r.ok {
+                bail!("follower: Read refused: {}", r.error.unwrap_or_default());
+            }
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
     wait_for("teleoperation", 5.0, || {
         leader.status().teleoperating && follower.status().teleoperating
     })
