@@ -3,11 +3,11 @@
 //! (handshake of 000 §4.1 plus keyed authentication), and offers the local
 //! operator endpoint (`GET /status`, `POST /switch-on|/switch-off|/read|/stop`).
 
-use anyhow::Result;
 use clap::Parser;
 use std::path::PathBuf;
-use teleop_runtime::config::SimConfig;
-use teleop_runtime::logging::{self, LogFormat};
+use std::process::ExitCode;
+use teleop_runtime::daemon::{self, Options, Which};
+use teleop_runtime::logging::LogFormat;
 
 #[derive(Parser)]
 #[command(name = "leader", version, about = "teleop leader daemon (TCP server)")]
@@ -29,31 +29,20 @@ struct Cli {
     show_default_config: bool,
 }
 
-fn main() -> Result<()> {
+fn main() -> ExitCode {
     let cli = Cli::parse();
-    if cli.show_default_config {
-        print!("{}", toml::to_string(&SimConfig::default())?);
-        return Ok(());
-    }
-    let (mut cfg, file) = match &cli.config {
-        Some(p) => (SimConfig::load(p)?, p.display().to_string()),
-        None => (SimConfig::default(), "<defaults>".into()),
+    let opts = Options {
+        config: cli.config,
+        link: cli.listen,
+        operator: cli.operator,
+        log_format: cli.log_format,
+        show_default_config: cli.show_default_config,
     };
-    if let Some(a) = cli.listen {
-        cfg.leader_daemon.listen = a;
+    match daemon::main(Which::Leader, opts) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("leader: {e}");
+            ExitCode::FAILURE
+        }
     }
-    if let Some(a) = cli.operator {
-        cfg.leader_daemon.operator = a;
-    }
-    cfg.validate(&file)?;
-    logging::init(cli.log_format);
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()?;
-    rt.block_on(async {
-        let running = teleop_runtime::daemon::start_leader(&cfg, &file).await?;
-        running.wait().await;
-        Ok(())
-    })
 }

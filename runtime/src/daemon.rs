@@ -343,3 +343,73 @@ pub async fn start_follower(cfg: &SimConfig, file: &str) -> Result<Running, Daem
         tasks: c.tasks,
     })
 }
+
+/// Which daemon an executable is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Which {
+    /// The `leader` executable.
+    Leader,
+    /// The `follower` executable.
+    Follower,
+}
+
+/// Command-line options common to both executables.
+#[derive(Debug, Clone)]
+pub struct Options {
+    /// TOML configuration file.
+    pub config: Option<std::path::PathBuf>,
+    /// Leader: listen address; follower: leader address.
+    pub link: Option<String>,
+    /// Operator endpoint address.
+    pub operator: Option<String>,
+    /// Log format.
+    pub log_format: crate::logging::LogFormat,
+    /// Print the default configuration and exit.
+    pub show_default_config: bool,
+}
+
+/// The whole of a daemon executable: configuration, logging, runtime, run until stopped.
+///
+/// # Errors
+/// Configuration, key, socket or runtime errors, for the caller to print.
+pub fn main(which: Which, opts: Options) -> Result<(), Box<dyn std::error::Error>> {
+    if opts.show_default_config {
+        print!("{}", toml::to_string(&SimConfig::default())?);
+        return Ok(());
+    }
+    let (mut cfg, file) = match &opts.config {
+        Some(p) => (SimConfig::load(p)?, p.display().to_string()),
+        None => (SimConfig::default(), "<defaults>".into()),
+    };
+    let (link, operator) = match which {
+        Which::Leader => (
+            &mut cfg.leader_daemon.listen,
+            &mut cfg.leader_daemon.operator,
+        ),
+        Which::Follower => (
+            &mut cfg.follower_daemon.connect,
+            &mut cfg.follower_daemon.operator,
+        ),
+    };
+    if let Some(a) = opts.link {
+        *link = a;
+    }
+    if let Some(a) = opts.operator {
+        *operator = a;
+    }
+    cfg.validate(&file)?;
+    crate::logging::init(opts.log_format);
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    rt.block_on(async {
+        let running = match which {
+            Which::Leader => start_leader(&cfg, &file).await?,
+            Which::Follower => start_follower(&cfg, &file).await?,
+        };
+        running.wait().await;
+        Ok::<(), DaemonError>(())
+    })?;
+    Ok(())
+}
