@@ -1,5 +1,5 @@
-//! The control tick does not allocate: both stations and both plants are
-//! stepped for thousands of ticks under a counting global allocator.
+//! The control tick does not allocate: both stations and both plants, and
+//! a daemon's whole control loop, run under a counting global allocator.
 //!
 //! Only allocations made by the test's own thread are counted (the test
 //! harness's threads may allocate at any time).
@@ -76,6 +76,143 @@ fn lockstep_ticks_do_not_allocate() {
         after - before,
         0,
         "the tick allocated {} times",
+        after - before
+    );
+}
+
+/// A side that delegates to the real one and counts the control thread's
+/// allocations once teleoperation runs, until the node stops.
+struct Counted<S> {
+    inner: S,
+    ticks: u32,
+}
+
+impl<S: teleop_runtime::node::Side> teleop_runtime::node::Side for Counted<S> {
+    type Local = S::Local;
+    type Remote = S::Remote;
+    const SIDE: teleop_protocol::safety::Side = S::SIDE;
+    fn partner_flags(r: &S::Remote) -> (bool, bool) {
+        S::partner_flags(r)
+    }
+    fn set_amplifiers(&mut self, on: bool) {
+        self.inner.set_amplifiers(on)
+    }
+    fn set_teleoperation(&mut self, on: bool) {
+        self.inner.set_teleoperation(on)
+    }
+    fn check_read(&self, r: Option<&S::Remote>) -> Result<(), teleop_protocol::safety::Refused> {
+        self.inner.check_read(r)
+    }
+    fn tick(
+        &mut self,
+        r: Option<&S::Remote>,
+        teleop: bool,
+        flags: (bool, bool),
+        now: u64,
+        dt: f64,
+    ) -> Result<S::Local, teleop_control::station::Fault> {
+        if teleop {
+            self.ticks += 1;
+            // from the second teleoperation tick on: the whole loop, not just the station
+            if self.ticks == 2 {
+                COUNTING.with(|c| c.set(true));
+            }
+        }
+        self.inner.tick(r, teleop, flags, now, dt)
+    }
+    fn emergency_stop(&mut self) {
+        COUNTING.with(|c| c.set(false));
+        self.inner.emergency_stop()
+    }
+    fn joints(&self) -> teleop_runtime::bridge::Joints {
+        self.inner.joints()
+    }
+    fn truth(&self) -> Option<teleop_runtime::bridge::Truth> {
+        self.inner.truth()
+    }
+}
+
+#[test]
+fn daemon_control_loop_does_not_allocate() {
+    use std::sync::atomic::AtomicBool;
+    use std::sync::Arc;
+    use std::time::{Duration, Instant};
+    use teleop_protocol::message::FollowerState;
+    use teleop_runtime::bridge::{CommandRequest, Inbound, OperatorCommand, Status, Truth};
+    use teleop_runtime::node::{Node, Ports, Timing};
+
+    let cfg = SimConfig::default();
+    let sc = scenario::find("ee-contact").unwrap();
+    let side = Counted {
+        inner: teleop_runtime::sides::LeaderSim::new(&cfg, &sc, "<test>").unwrap(),
+        ticks: 0,
+    };
+    let (mut in_tx, in_rx) = rtrb::RingBuffer::new(64);
+    let (mut cmd_tx, cmd_rx) = rtrb::RingBuffer::new(64);
+    let (out_tx, mut out_rx) = rtrb::RingBuffer::new(8192);
+    let (log_tx, _log_rx) = rtrb::RingBuffer::new(1024);
+    let (status_in, mut status) = triple_buffer::triple_buffer(&Status::default());
+    let (truth_in, _truth) = triple_buffer::triple_buffer(&Truth::default());
+    let ports = Ports {
+        inbound: in_rx,
+        commands: cmd_rx,
+        outbound: out_tx,
+        log: log_tx,
+        status: status_in,
+        truth: Some(truth_in),
+    };
+    let node = Node::new(side, ports, Instant::now());
+    let stop = Arc::new(AtomicBool::new(false));
+    let timing = Timing {
+        period: Duration::from_millis(1),
+        miss_threshold: Duration::from_secs(10),
+        max_miss_streak: 1000,
+    };
+    let s = stop.clone();
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let thread = std::thread::spawn(move || node.run(timing, s));
+    let partner = FollowerState {
+        echo_time_us: 0,
+        positions: [0.0; 3],
+        perturbation: [0.0; 3],
+        reaction_torque: [5.0; 3],
+        amplifiers: true,
+        read: true,
+    };
+    in_tx.push(Inbound::LinkUp).unwrap();
+    in_tx.push(Inbound::Remote(partner)).unwrap();
+    cmd_tx
+        .push(CommandRequest {
+            seq: 1,
+            command: OperatorCommand::SwitchOn,
+        })
+        .unwrap();
+    cmd_tx
+        .push(CommandRequest {
+            seq: 2,
+            command: OperatorCommand::Read,
+        })
+        .unwrap();
+    let t = Instant::now();
+    while !status.read().teleoperating {
+        assert!(t.elapsed() < Duration::from_secs(10), "no teleoperation");
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    // keep the partner's state flowing for ~0.5 s of 1 kHz ticks
+    for _ in 0..500 {
+        let _ = in_tx.push(Inbound::Remote(partner));
+        while out_rx.pop().is_ok() {}
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    assert!(status.read().teleoperating);
+    stop.store(true, Ordering::SeqCst);
+    thread.join().unwrap();
+    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    assert!(status.read().loop_stats.period.count > 300);
+    assert_eq!(
+        after - before,
+        0,
+        "the control loop allocated {} times",
         after - before
     );
 }
