@@ -99,6 +99,8 @@ pub struct Node<S: Side> {
     ack: (u64, Option<Refused>),
     panicked: bool,
     stats: LoopStats,
+    summary: crate::stats::LoopSummary,
+    ticks: u64,
     epoch: Instant,
 }
 
@@ -116,6 +118,8 @@ impl<S: Side> Node<S> {
             ack: (0, None),
             panicked: false,
             stats: LoopStats::default(),
+            summary: crate::stats::LoopSummary::default(),
+            ticks: 0,
             epoch,
         }
     }
@@ -269,6 +273,11 @@ impl<S: Side> Node<S> {
     }
 
     fn publish(&mut self, now_us: u64, finished: bool) {
+        // Percentiles scan the histogram: refresh them every 100 ticks, not every tick.
+        if self.ticks % 100 == 0 || finished {
+            self.summary = self.stats.summary();
+        }
+        self.ticks += 1;
         let status = Status {
             time_us: now_us,
             link: self.safety.link(),
@@ -277,7 +286,7 @@ impl<S: Side> Node<S> {
             teleoperating: self.safety.teleoperating(),
             fault: self.safety.fault(),
             station_fault: self.station_fault,
-            loop_stats: self.stats.summary(),
+            loop_stats: self.summary,
             joints: self.side.joints(),
             ack: self.ack,
             finished,
