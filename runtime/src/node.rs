@@ -273,10 +273,12 @@ impl<S: Side> Node<S> {
     }
 
     fn publish(&mut self, now_us: u64, finished: bool) {
-        // Percentiles scan the histogram: refresh them every 100 ticks, not every tick.
-        if self.ticks % 100 == 0 || finished {
+        // Percentiles scan the histogram: refresh them every 100 ticks; counters stay live.
+        if self.ticks.is_multiple_of(100) || finished {
             self.summary = self.stats.summary();
         }
+        self.summary.misses = self.stats.misses;
+        self.summary.skipped = self.stats.skipped;
         self.ticks += 1;
         let status = Status {
             time_us: now_us,
