@@ -378,6 +378,8 @@ fn non_finite_and_out_of_range_values_on_the_wire_trip_the_safe_state() {
     );
     assert_eq!(post(net.leader_op, "/switch-on").0, 200);
     let good = FollowerState {
+        time_us: 0,
+        echo_delay_us: 0,
         echo_time_us: 0,
         positions: [0.0, 0.5, 0.0],
         perturbation: [0.0; 3],

@@ -106,19 +106,16 @@ impl<S: teleop_runtime::node::Side> teleop_runtime::node::Side for Counted<S> {
     fn tick(
         &mut self,
         r: Option<&S::Remote>,
-        teleop: bool,
-        flags: (bool, bool),
-        now: u64,
-        dt: f64,
+        t: teleop_runtime::node::TickInput,
     ) -> Result<S::Local, teleop_control::station::Fault> {
-        if teleop {
+        if t.mode == teleop_runtime::node::Mode::Teleoperate {
             self.ticks += 1;
             // from the second teleoperation tick on: the whole loop, not just the station
             if self.ticks == 2 {
                 COUNTING.with(|c| c.set(true));
             }
         }
-        self.inner.tick(r, teleop, flags, now, dt)
+        self.inner.tick(r, t)
     }
     fn emergency_stop(&mut self) {
         COUNTING.with(|c| c.set(false));
@@ -139,7 +136,7 @@ fn daemon_control_loop_does_not_allocate() {
     use std::time::{Duration, Instant};
     use teleop_protocol::message::FollowerState;
     use teleop_runtime::bridge::{CommandRequest, Inbound, OperatorCommand, Status, Truth};
-    use teleop_runtime::node::{Node, Ports, Timing};
+    use teleop_runtime::node::{Node, Ports, Timing, Waker};
 
     let cfg = SimConfig::default();
     let sc = scenario::find("ee-contact").unwrap();
@@ -153,25 +150,33 @@ fn daemon_control_loop_does_not_allocate() {
     let (log_tx, _log_rx) = rtrb::RingBuffer::new(1024);
     let (status_in, mut status) = triple_buffer::triple_buffer(&Status::default());
     let (truth_in, _truth) = triple_buffer::triple_buffer(&Truth::default());
+    // The wake-up of the network task is part of the loop under test.
+    let (waker, wake_rx) = Waker::pair().unwrap();
     let ports = Ports {
         inbound: in_rx,
         commands: cmd_rx,
         outbound: out_tx,
+        signals: Arc::new(teleop_runtime::bridge::Signals::default()),
+        wake: Some(waker),
         log: log_tx,
         status: status_in,
         truth: Some(truth_in),
     };
-    let node = Node::new(side, ports, Instant::now());
     let stop = Arc::new(AtomicBool::new(false));
     let timing = Timing {
         period: Duration::from_millis(1),
         miss_threshold: Duration::from_secs(10),
         max_miss_streak: 1000,
+        max_stall: Duration::from_secs(10),
+        remote_timeout: Duration::from_secs(10),
     };
+    let node = Node::new(side, ports, timing, Instant::now());
     let s = stop.clone();
     let before = ALLOCATIONS.load(Ordering::SeqCst);
-    let thread = std::thread::spawn(move || node.run(timing, s));
+    let thread = std::thread::spawn(move || node.run(s));
     let partner = FollowerState {
+        time_us: 0,
+        echo_delay_us: 0,
         echo_time_us: 0,
         positions: [0.0; 3],
         perturbation: [0.0; 3],
@@ -202,6 +207,8 @@ fn daemon_control_loop_does_not_allocate() {
     for _ in 0..500 {
         let _ = in_tx.push(Inbound::Remote(partner));
         while out_rx.pop().is_ok() {}
+        let mut b = [0u8; 64];
+        while wake_rx.recv(&mut b).is_ok() {}
         std::thread::sleep(Duration::from_millis(1));
     }
     assert!(status.read().teleoperating);

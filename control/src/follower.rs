@@ -155,16 +155,16 @@ impl<const N: usize> FollowerController<N> {
                 + m.damping[j] * est.velocity[j]
                 + gravity[j];
             let lim = m.torque_limit[j];
-            let applied = if t.is_finite() {
-                t.clamp(-lim, lim)
-            } else {
-                0.0
-            };
+            // A non-finite torque is passed on, never hidden: the station
+            // faults on it and writes its safe command (replacing it by 0
+            // would drop the arm under gravity with no fault raised).
+            let applied = t.clamp(-lim, lim);
             saturated |= applied != t;
             torque[j] = applied;
             // The observer sees the control actually requested of the actuator.
-            ubar[j] = (applied - m.damping[j] * est.velocity[j] - gravity[j])
+            let u = (applied - m.damping[j] * est.velocity[j] - gravity[j])
                 / (m.inertia[j] * alpha3[j]);
+            ubar[j] = if u.is_finite() { u } else { 0.0 };
         }
         self.spo.advance(&ubar, dt);
         FollowerOutput {
@@ -237,7 +237,7 @@ mod tests {
     }
 
     #[test]
-    fn non_finite_input_never_commands_non_finite_torque() {
+    fn non_finite_input_is_reported_not_hidden_and_spares_the_observer() {
         let mut c = controller(5.0);
         let leader = LeaderState {
             position: Vector1::new(f64::NAN),
@@ -245,6 +245,15 @@ mod tests {
             operator_torque: Vector1::new(0.0),
         };
         let o = c.step(&Vector1::new(0.0), &Vector1::new(0.0), &leader, 1e-3);
-        assert!(o.torque[0].is_finite());
+        assert!(
+            o.torque[0].is_nan(),
+            "a NaN torque must reach the station's check"
+        );
+        let good = LeaderState {
+            position: Vector1::new(0.0),
+            ..leader
+        };
+        let o = c.step(&Vector1::new(0.0), &Vector1::new(0.0), &good, 1e-3);
+        assert!(o.torque[0].is_finite() && o.estimate.perturbation[0].is_finite());
     }
 }

@@ -21,6 +21,7 @@ pub mod presets;
 pub mod reaction;
 pub mod spo;
 pub mod station;
+pub mod supervision;
 pub mod tsmc;
 pub mod units;
 

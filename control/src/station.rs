@@ -13,6 +13,8 @@ use crate::arm::ArmParams;
 use crate::follower::{FollowerController, FollowerOutput, LeaderState};
 use crate::hydraulic::ForceLoop;
 use crate::leader::{LeaderController, LeaderOutput};
+use crate::supervision::RunawaySupervisor;
+pub use crate::supervision::{Fault, JointLimits, RemoteVariable, RunawayLimits};
 use crate::JointVector;
 use nalgebra::Vector3;
 
@@ -62,108 +64,6 @@ pub trait LeaderHardware<const N: usize> {
     fn write(&mut self, torque: &JointVector<N>);
 }
 
-/// Ranges that every variable must respect before it is used or sent.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct JointLimits<const N: usize> {
-    /// Lowest joint angle (rad).
-    pub position_min: JointVector<N>,
-    /// Highest joint angle (rad).
-    pub position_max: JointVector<N>,
-    /// Largest |velocity| (rad/s).
-    pub velocity_max: JointVector<N>,
-    /// Largest |torque| exchanged between the sides (N·m).
-    pub torque_max: JointVector<N>,
-}
-
-/// Why a station went to its safe state.
-#[derive(Debug, Clone, Copy, PartialEq)]
-#[non_exhaustive]
-pub enum Fault {
-    /// A sensor returned NaN or infinity.
-    NonFiniteSensor {
-        /// Joint (or cylinder chamber index) concerned.
-        joint: usize,
-    },
-    /// A measured joint angle left its range (rad).
-    PositionOutOfRange {
-        /// Joint.
-        joint: usize,
-        /// Value (rad).
-        value: f64,
-    },
-    /// A variable received from the other side is non-finite or out of range.
-    InvalidRemote {
-        /// Joint.
-        joint: usize,
-        /// Value (SI).
-        value: f64,
-    },
-    /// The controller produced a non-finite command.
-    NonFiniteCommand {
-        /// Joint.
-        joint: usize,
-    },
-}
-
-impl core::fmt::Display for Fault {
-    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        match *self {
-            Fault::NonFiniteSensor { joint } => {
-                write!(f, "non-finite sensor reading (channel {joint})")
-            }
-            Fault::PositionOutOfRange { joint, value } => {
-                write!(
-                    f,
-                    "joint {joint} position {:.3} deg out of range",
-                    value.to_degrees()
-                )
-            }
-            Fault::InvalidRemote { joint, value } => {
-                write!(
-                    f,
-                    "invalid value {value} from the other side (joint {joint})"
-                )
-            }
-            Fault::NonFiniteCommand { joint } => write!(f, "non-finite command (joint {joint})"),
-        }
-    }
-}
-
-impl<const N: usize> JointLimits<N> {
-    fn check_positions(&self, q: &JointVector<N>) -> Result<(), Fault> {
-        for j in 0..N {
-            if !q[j].is_finite() {
-                return Err(Fault::NonFiniteSensor { joint: j });
-            }
-            if q[j] < self.position_min[j] || q[j] > self.position_max[j] {
-                return Err(Fault::PositionOutOfRange {
-                    joint: j,
-                    value: q[j],
-                });
-            }
-        }
-        Ok(())
-    }
-
-    /// Check a leader state received by the follower.
-    fn check_leader_state(&self, s: &LeaderState<N>) -> Result<(), Fault> {
-        for j in 0..N {
-            let ok = s.position[j] >= self.position_min[j]
-                && s.position[j] <= self.position_max[j]
-                && s.velocity[j].abs() <= self.velocity_max[j]
-                && s.operator_torque[j].abs() <= self.torque_max[j];
-            if !ok {
-                let value = [s.position[j], s.velocity[j], s.operator_torque[j]]
-                    .into_iter()
-                    .find(|v| !v.is_finite())
-                    .unwrap_or(s.position[j]);
-                return Err(Fault::InvalidRemote { joint: j, value });
-            }
-        }
-        Ok(())
-    }
-}
-
 /// Result of one follower tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FollowerTick {
@@ -177,13 +77,16 @@ pub struct FollowerTick {
     pub fault: Option<Fault>,
 }
 
-/// Follower station: TSMCSPO, nominal gravity, and the two valve force loops.
+/// Follower station: TSMCSPO, nominal gravity, the two valve force loops, and
+/// the runaway supervisor.
 #[derive(Debug, Clone)]
 pub struct FollowerStation {
     controller: FollowerController<FOLLOWER_JOINTS>,
     nominal_arm: ArmParams,
     force_loops: [ForceLoop; 2],
     limits: JointLimits<FOLLOWER_JOINTS>,
+    supervisor: RunawaySupervisor<FOLLOWER_JOINTS, 4>,
+    last_spool: [f64; 2],
     fault: Option<Fault>,
 }
 
@@ -194,12 +97,15 @@ impl FollowerStation {
         nominal_arm: ArmParams,
         force_loops: [ForceLoop; 2],
         limits: JointLimits<FOLLOWER_JOINTS>,
+        runaway: RunawayLimits<FOLLOWER_JOINTS>,
     ) -> Self {
         Self {
             controller,
             nominal_arm,
             force_loops,
             limits,
+            supervisor: RunawaySupervisor::new(runaway),
+            last_spool: [0.0; 2],
             fault: None,
         }
     }
@@ -209,10 +115,13 @@ impl FollowerStation {
         self.fault
     }
 
-    /// Clear a latched fault and restart the observer (operator action).
+    /// Clear a latched fault and restart the observer and the supervisor's
+    /// history (operator action, at the start of teleoperation).
     pub fn clear_fault(&mut self) {
         self.fault = None;
         self.controller.reset();
+        self.supervisor.reset();
+        self.last_spool = [0.0; 2];
     }
 
     /// The follower controller.
@@ -220,7 +129,10 @@ impl FollowerStation {
         &self.controller
     }
 
-    /// One control period `dt` (s): read → check → TSMCSPO → force loops → check → write.
+    /// One control period `dt` (s): read → check sensors and the leader's
+    /// state → TSMCSPO → check the command and the motion → force loops →
+    /// check → write. Any failure writes [`FollowerActuation::SAFE`] in this
+    /// same tick and latches the fault.
     pub fn tick(
         &mut self,
         hw: &mut impl FollowerHardware,
@@ -239,6 +151,7 @@ impl FollowerStation {
             Ok((o, a)) => (Some(o), a),
             Err(_) => (None, FollowerActuation::SAFE),
         };
+        self.last_spool = actuation.spool;
         hw.write(&actuation);
         FollowerTick {
             output,
@@ -255,15 +168,22 @@ impl FollowerStation {
         dt: f64,
     ) -> Result<(FollowerOutput<FOLLOWER_JOINTS>, FollowerActuation), Fault> {
         self.limits.check_positions(&s.positions)?;
-        for (c, p) in s.pressures.iter().flatten().enumerate() {
-            if !p.is_finite() {
-                return Err(Fault::NonFiniteSensor { joint: 3 + c });
-            }
-        }
-        self.limits.check_leader_state(leader)?;
+        let [[p0, p1], [p2, p3]] = s.pressures;
+        self.supervisor
+            .check_pressures(&[p0, p1, p2, p3], &self.last_spool, dt)?;
+        self.limits
+            .check_leader(&leader.position, &leader.velocity, &leader.operator_torque)?;
         let q = s.positions;
         let gravity = self.nominal_arm.gravity(&q);
         let out = self.controller.step(&q, &gravity, leader, dt);
+        if let Some(j) = (0..FOLLOWER_JOINTS).find(|&j| !out.torque[j].is_finite()) {
+            return Err(Fault::NonFiniteCommand { joint: j });
+        }
+        self.supervisor
+            .check_motion(&q, &leader.position, &out.estimate.velocity)?;
+        let torque_limit = self.controller.model().torque_limit;
+        self.supervisor
+            .check_saturation(&out.torque, &torque_limit, dt)?;
         let mut spool = [0.0; 2];
         for (i, fl) in self.force_loops.iter().enumerate() {
             let j = i + 1;
@@ -362,14 +282,7 @@ impl<const N: usize> LeaderStation<N> {
         dt: f64,
     ) -> Result<LeaderOutput<N>, Fault> {
         self.limits.check_positions(q)?;
-        for j in 0..N {
-            if tau_e[j].is_nan() || tau_e[j].abs() > self.limits.torque_max[j] {
-                return Err(Fault::InvalidRemote {
-                    joint: j,
-                    value: tau_e[j],
-                });
-            }
-        }
+        self.limits.check_reaction(tau_e)?;
         let out = self.controller.step(q, tau_e, dt);
         if let Some(j) = (0..N).find(|&j| !out.torque[j].is_finite()) {
             return Err(Fault::NonFiniteCommand { joint: j });

@@ -17,6 +17,7 @@ pub mod auth;
 pub mod error;
 pub mod frame;
 pub mod message;
+pub mod params;
 pub mod safety;
 pub mod session;
 pub mod validity;
@@ -25,4 +26,4 @@ pub use error::{CloseCode, ProtocolError};
 pub use message::{FollowerState, LeaderState, Message};
 
 /// Protocol version exchanged first; a mismatch closes with [`CloseCode::VersionMismatch`].
-pub const PROTOCOL_VERSION: u16 = 1;
+pub const PROTOCOL_VERSION: u16 = 2;

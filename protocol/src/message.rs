@@ -1,6 +1,7 @@
 //! Messages, encoded with postcard 1.x (see `PROTOCOL.md`).
 
 use crate::error::CloseCode;
+use crate::params::SessionParameters;
 use serde::{Deserialize, Serialize};
 
 /// Which side a peer is.
@@ -29,6 +30,12 @@ pub const MAX_IDENTITY: usize = 64;
 pub struct LeaderState {
     /// Leader's clock at sending (µs), echoed by the follower for the round trip.
     pub time_us: u64,
+    /// Echo of the latest [`FollowerState::time_us`] received (µs; 0 = none yet).
+    pub echo_time_us: u64,
+    /// How long the sender held that echo between receiving it and sending
+    /// this frame (µs), stamped by its network layer: the partner's round trip
+    /// is `now − echo_time_us − echo_delay_us`, the network path alone.
+    pub echo_delay_us: u32,
     /// Joint positions (rad).
     pub positions: [f64; 3],
     /// Joint velocity estimates (rad/s).
@@ -44,8 +51,12 @@ pub struct LeaderState {
 /// What the follower sends each tick (SI units).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct FollowerState {
-    /// Echo of the latest [`LeaderState::time_us`] received (µs).
+    /// Follower's clock at sending (µs), echoed by the leader for the round trip.
+    pub time_us: u64,
+    /// Echo of the latest [`LeaderState::time_us`] received (µs; 0 = none yet).
     pub echo_time_us: u64,
+    /// As [`LeaderState::echo_delay_us`].
+    pub echo_delay_us: u32,
     /// Joint positions (rad).
     pub positions: [f64; 3],
     /// Perturbation estimates ψ̂ (rad/s²).
@@ -124,6 +135,14 @@ pub enum Message {
     Close {
         /// Why.
         code: CloseCode,
+    },
+    /// 14: the sender's session parameters and their digest; the first sealed
+    /// frame of each direction.
+    Parameters {
+        /// The values, so a mismatch can name the key.
+        parameters: SessionParameters,
+        /// SHA-256 of the postcard encoding of `parameters`.
+        digest: [u8; 32],
     },
 }
 

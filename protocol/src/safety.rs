@@ -8,9 +8,10 @@
 //! again over a re-established link clears it.
 
 use crate::error::CloseCode;
+use crate::params::Mismatch;
 
 /// Why the amplifiers went down.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 #[non_exhaustive]
 pub enum Fault {
     /// TCP connection closed or reset.
@@ -27,6 +28,46 @@ pub enum Fault {
     DeadlineOverrun,
     /// The control station rejected a sensor reading or command.
     ControlFault,
+    /// One control tick started this many milliseconds late (a freeze).
+    Stalled {
+        /// Lateness (ms).
+        ms: u32,
+    },
+    /// No state from the partner within the watchdog, whatever the network says.
+    RemoteStale,
+    /// The partner stopped reading: our bounded send queue overflowed.
+    SendQueueFull,
+    /// The handshake found the sides configured differently.
+    ParameterMismatch(Mismatch),
+}
+
+/// How a fault stops the machine, in IEC 60204-1 terms (see `SAFETY.md`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StopCategory {
+    /// Amplifiers off at once: the controller or its sensors cannot be trusted.
+    Zero,
+    /// Controlled stop (hold the current pose under control), then off: the
+    /// controller and its sensors are sound, only the partner is gone.
+    One,
+}
+
+impl Fault {
+    /// The stop this fault performs on a side that supports a controlled stop.
+    pub fn category(self) -> StopCategory {
+        match self {
+            Fault::ConnectionLost
+            | Fault::Closed(_)
+            | Fault::PartnerShutdown
+            | Fault::PartnerSwitchOff
+            | Fault::RemoteStale
+            | Fault::SendQueueFull => StopCategory::One,
+            Fault::ControlPanic
+            | Fault::DeadlineOverrun
+            | Fault::ControlFault
+            | Fault::Stalled { .. }
+            | Fault::ParameterMismatch(_) => StopCategory::Zero,
+        }
+    }
 }
 
 impl core::fmt::Display for Fault {
@@ -39,6 +80,12 @@ impl core::fmt::Display for Fault {
             Fault::ControlPanic => write!(f, "control thread panicked"),
             Fault::DeadlineOverrun => write!(f, "control deadline overrun streak"),
             Fault::ControlFault => write!(f, "control station safe state"),
+            Fault::Stalled { ms } => write!(f, "control loop stalled: one tick {ms} ms late"),
+            Fault::RemoteStale => write!(f, "no state from the partner within the watchdog"),
+            Fault::SendQueueFull => {
+                write!(f, "the partner stopped reading (send queue full)")
+            }
+            Fault::ParameterMismatch(m) => write!(f, "configuration mismatch: {m}"),
         }
     }
 }
@@ -72,7 +119,7 @@ pub enum Refused {
 }
 
 /// A change the daemon logs (one structured event each).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Change {
     /// Link green/red.
     Link(bool),
@@ -149,6 +196,12 @@ impl Safety {
     /// Take the changes since the last call (for logging).
     pub fn drain_changes(&mut self) -> impl Iterator<Item = Change> + '_ {
         self.changes.drain(..)
+    }
+
+    /// Take the oldest change not yet taken. Keeps the buffer's capacity, so
+    /// a caller that takes every change each tick never allocates.
+    pub fn next_change(&mut self) -> Option<Change> {
+        (!self.changes.is_empty()).then(|| self.changes.remove(0))
     }
 
     fn update(&mut self) {

@@ -10,6 +10,7 @@ use crate::auth::{self, Opener, Sealer};
 use crate::error::{CloseCode, ProtocolError};
 use crate::frame::{self, FrameDecoder};
 use crate::message::{AuthMode, FollowerState, LeaderState, Message, Role};
+use crate::params::{Mismatch, SessionParameters};
 use crate::validity::{Limits, Violation};
 use crate::PROTOCOL_VERSION;
 use std::collections::VecDeque;
@@ -37,6 +38,8 @@ pub struct Config {
     pub max_invalid_streak: u32,
     /// Ranges of the exchanged variables.
     pub limits: Limits,
+    /// What the peer must share with us (checked in the handshake).
+    pub parameters: SessionParameters,
 }
 
 /// Something the caller must act on.
@@ -59,6 +62,9 @@ pub enum Event {
     Rejected(ProtocolError),
     /// A received variable was out of range and not used.
     InvalidData(Violation),
+    /// The peer's session parameters differ from ours; the connection closes
+    /// with `ConfigMismatch`.
+    ParameterMismatch(Mismatch),
     /// The connection is finished: flush the transmit queue and close the socket.
     Closed {
         /// Why.
@@ -91,6 +97,7 @@ enum State {
     AwaitKeyChallenge,
     AwaitKeyResponse,
     AwaitKeyConfirm,
+    AwaitParameters,
     AwaitAuthorised,
     Session,
     Closed,
@@ -107,6 +114,7 @@ impl State {
             State::AwaitKeyChallenge => "await-key-challenge",
             State::AwaitKeyResponse => "await-key-response",
             State::AwaitKeyConfirm => "await-key-confirm",
+            State::AwaitParameters => "await-parameters",
             State::AwaitAuthorised => "await-authorised",
             State::Session => "session",
             State::Closed => "closed",
@@ -330,10 +338,23 @@ impl Connection {
         if let Some(opener) = self.opener.as_mut() {
             match opener.open(payload) {
                 Ok(m) => {
-                    self.rejected_streak = 0;
                     self.counters.received += 1;
-                    self.last_valid_us = now_us;
-                    self.handle_message(m);
+                    // Only a frame that is accepted and used feeds the
+                    // watchdog and clears the rejection streak: a peer that
+                    // sends well-tagged frames of the wrong kind must not keep
+                    // the session alive.
+                    let rejected = self.counters.rejected;
+                    if self.handle_message(m) {
+                        self.rejected_streak = 0;
+                        self.last_valid_us = now_us;
+                    } else if self.state == State::Session && self.counters.rejected > rejected {
+                        // A well-sealed frame of a kind not allowed here. (An
+                        // out-of-range state counts in the invalid streak.)
+                        self.rejected_streak += 1;
+                        if self.rejected_streak >= self.cfg.max_rejected_streak {
+                            self.close(CloseCode::TooManyRejected);
+                        }
+                    }
                 }
                 Err(e) => {
                     self.counters.rejected += 1;
@@ -351,8 +372,9 @@ impl Connection {
         match Message::decode(payload) {
             Ok(m) => {
                 self.counters.received += 1;
-                self.last_valid_us = now_us;
-                self.handle_message(m);
+                if self.handle_message(m) {
+                    self.last_valid_us = now_us;
+                }
             }
             Err(e) => {
                 self.counters.rejected += 1;
@@ -384,6 +406,29 @@ impl Connection {
         self.opener = Some(Opener::new(key, theirs));
     }
 
+    /// Our parameters, first sealed frame of our direction.
+    fn send_parameters(&mut self) {
+        let parameters = self.cfg.parameters;
+        self.send_sealed(&Message::Parameters {
+            parameters,
+            digest: parameters.digest(),
+        });
+    }
+
+    /// Compare the peer's parameters with ours; on a difference, report it and close.
+    fn check_parameters(&mut self, theirs: &SessionParameters, digest: &[u8; 32]) -> bool {
+        if theirs.digest() != *digest {
+            self.close(CloseCode::ProtocolViolation);
+            return false;
+        }
+        if let Some(m) = self.cfg.parameters.first_difference(theirs) {
+            self.events.push_back(Event::ParameterMismatch(m));
+            self.close(CloseCode::ConfigMismatch);
+            return false;
+        }
+        true
+    }
+
     fn authorise(&mut self) {
         self.state = State::Session;
         let peer = match self.cfg.role {
@@ -393,7 +438,9 @@ impl Connection {
         self.events.push_back(Event::Authorised { peer });
     }
 
-    fn handle_message(&mut self, m: Message) {
+    /// Act on one decoded message. Returns whether it was accepted and used
+    /// (only such frames feed the watchdog).
+    fn handle_message(&mut self, m: Message) -> bool {
         use Message as M;
         let key = self.cfg.key.unwrap_or([0; 32]);
         match (self.state, self.cfg.role, m) {
@@ -411,10 +458,12 @@ impl Connection {
                     if role == Role::Leader {
                         self.send_clear(&self.hello());
                     }
-                    return self.close(CloseCode::VersionMismatch);
+                    self.close(CloseCode::VersionMismatch);
+                    return false;
                 }
                 if peer_role == role || auth != self.cfg.auth {
-                    return self.close(CloseCode::ConfigMismatch);
+                    self.close(CloseCode::ConfigMismatch);
+                    return false;
                 }
                 match role {
                     Role::Leader => {
@@ -432,7 +481,8 @@ impl Connection {
             }
             (State::AwaitIdentity, Role::Leader, M::Identity { name }) => {
                 if !self.cfg.allowed_identities.contains(&name) {
-                    return self.close(CloseCode::UnknownIdentity);
+                    self.close(CloseCode::UnknownIdentity);
+                    return false;
                 }
                 self.peer_identity = name;
                 self.send_clear(&M::Puzzle {
@@ -447,25 +497,25 @@ impl Connection {
                 self.state = if self.keyed() {
                     State::AwaitKeyChallenge
                 } else {
-                    State::AwaitAuthorised
+                    State::AwaitParameters
                 };
                 if !self.keyed() {
                     self.start_session_keys();
+                    self.send_parameters();
                 }
             }
             (State::AwaitPuzzleAnswer, Role::Leader, M::PuzzleAnswer { answer }) => {
                 if answer != auth::puzzle_answer(self.puzzle) {
-                    return self.close(CloseCode::BadPuzzle);
+                    self.close(CloseCode::BadPuzzle);
+                    return false;
                 }
                 if self.keyed() {
                     self.send_clear(&M::KeyChallenge { nonce: self.nonce });
                     self.state = State::AwaitKeyResponse;
                 } else {
                     self.start_session_keys();
-                    self.send_sealed(&M::Authorised {
-                        watchdog_ms: (self.cfg.watchdog_us / 1000) as u32,
-                    });
-                    self.authorise();
+                    self.send_parameters();
+                    self.state = State::AwaitParameters;
                 }
             }
             (State::AwaitKeyChallenge, Role::Follower, M::KeyChallenge { nonce }) => {
@@ -485,33 +535,59 @@ impl Connection {
                     &self.peer_identity,
                     &mac,
                 ) {
-                    return self.close(CloseCode::BadKey);
+                    self.close(CloseCode::BadKey);
+                    return false;
                 }
                 self.peer_nonce = nonce;
                 self.send_clear(&M::KeyConfirm {
                     mac: auth::leader_proof(&key, &self.nonce, &nonce),
                 });
                 self.start_session_keys();
-                self.send_sealed(&M::Authorised {
-                    watchdog_ms: (self.cfg.watchdog_us / 1000) as u32,
-                });
-                self.authorise();
+                self.send_parameters();
+                self.state = State::AwaitParameters;
             }
             (State::AwaitKeyConfirm, Role::Follower, M::KeyConfirm { mac }) => {
                 if !auth::verify_leader_proof(&key, &self.peer_nonce, &self.nonce, &mac) {
-                    return self.close(CloseCode::BadKey);
+                    self.close(CloseCode::BadKey);
+                    return false;
                 }
                 self.start_session_keys();
-                self.state = State::AwaitAuthorised;
+                self.send_parameters();
+                self.state = State::AwaitParameters;
             }
-            (State::AwaitAuthorised, Role::Follower, M::Authorised { .. }) => self.authorise(),
+            (State::AwaitParameters, role, M::Parameters { parameters, digest }) => {
+                if !self.check_parameters(&parameters, &digest) {
+                    return false;
+                }
+                match role {
+                    Role::Leader => {
+                        self.send_sealed(&M::Authorised {
+                            watchdog_ms: self.cfg.parameters.watchdog_ms,
+                        });
+                        self.authorise();
+                    }
+                    Role::Follower => self.state = State::AwaitAuthorised,
+                }
+            }
+            (State::AwaitAuthorised, Role::Follower, M::Authorised { watchdog_ms }) => {
+                // Already compared in Parameters; a different value here is a
+                // peer that contradicts itself.
+                if watchdog_ms != self.cfg.parameters.watchdog_ms {
+                    self.close(CloseCode::ConfigMismatch);
+                    return false;
+                }
+                self.authorise();
+            }
             (State::Session, Role::Follower, M::LeaderState(s)) => {
                 match self.cfg.limits.check_leader(&s) {
                     Ok(()) => {
                         self.invalid_streak = 0;
                         self.events.push_back(Event::Leader(s));
                     }
-                    Err(v) => self.invalid(v),
+                    Err(v) => {
+                        self.invalid(v);
+                        return false;
+                    }
                 }
             }
             (State::Session, Role::Leader, M::FollowerState(s)) => {
@@ -520,7 +596,10 @@ impl Connection {
                         self.invalid_streak = 0;
                         self.events.push_back(Event::Follower(s));
                     }
-                    Err(v) => self.invalid(v),
+                    Err(v) => {
+                        self.invalid(v);
+                        return false;
+                    }
                 }
             }
             (State::Session, _, M::SwitchOff) => self.events.push_back(Event::PartnerSwitchOff),
@@ -536,8 +615,10 @@ impl Connection {
                 if state != State::Session {
                     self.close(CloseCode::ProtocolViolation);
                 }
+                return false;
             }
         }
+        true
     }
 
     fn invalid(&mut self, v: Violation) {

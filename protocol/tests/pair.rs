@@ -36,6 +36,15 @@ fn cfg(role: Role, key: [u8; 32], auth: AuthMode) -> Config {
         max_rejected_streak: 3,
         max_invalid_streak: 3,
         limits: limits(),
+        parameters: teleop_protocol::params::SessionParameters {
+            period_us: 1000,
+            joints: 3,
+            watchdog_ms: 20,
+            force_gain: [0.02; 3],
+            target_inertia: [0.06; 3],
+            target_damping: [0.8; 3],
+            target_stiffness: [0.5; 3],
+        },
     }
 }
 
@@ -78,6 +87,8 @@ fn pair(lk: [u8; 32], fk: [u8; 32]) -> (Connection, Connection) {
 fn leader_state(x: f64) -> LeaderState {
     LeaderState {
         time_us: 5,
+        echo_time_us: 0,
+        echo_delay_us: 0,
         positions: [x, 0.1, 0.2],
         velocities: [0.0; 3],
         operator_torque: [1.0; 3],
@@ -104,6 +115,8 @@ fn keyed_handshake_then_states_flow_both_ways() {
     );
     l.send(&Message::LeaderState(leader_state(0.5))).unwrap();
     let fs = FollowerState {
+        time_us: 0,
+        echo_delay_us: 0,
         echo_time_us: 5,
         positions: [0.5, 0.1, 0.2],
         perturbation: [0.0; 3],
@@ -152,7 +165,7 @@ fn wrong_puzzle_answer_is_refused() {
     };
     l.handle_bytes(
         &clear(&Message::Hello {
-            version: 1,
+            version: teleop_protocol::PROTOCOL_VERSION,
             role: Role::Follower,
             auth: AuthMode::Keyed,
         }),
@@ -171,7 +184,7 @@ fn wrong_puzzle_answer_is_refused() {
     let mut l = Connection::server(cfg(Role::Leader, KEY, AuthMode::Keyed), NL, PUZZLE, 0);
     l.handle_bytes(
         &clear(&Message::Hello {
-            version: 1,
+            version: teleop_protocol::PROTOCOL_VERSION,
             role: Role::Follower,
             auth: AuthMode::Keyed,
         }),
@@ -264,6 +277,8 @@ fn watchdog_closes_after_silence_and_not_before() {
     l.handle_timeout(20_000);
     assert!(l.is_authorised());
     f.send(&Message::FollowerState(FollowerState {
+        time_us: 0,
+        echo_delay_us: 0,
         echo_time_us: 0,
         positions: [0.0; 3],
         perturbation: [0.0; 3],
@@ -308,7 +323,9 @@ fn out_of_range_values_are_never_sent_and_trip_the_receiver() {
     // The same values injected at the wire by a peer that knows the session key.
     let sk = auth::session_key(&KEY, &NL, &NF);
     let mut evil = Sealer::new(Some(sk), b'L');
-    evil.seal(&Message::SwitchOff).unwrap(); // seq 1 was the Authorised frame
+    // seq 1 and 2 were the Parameters and Authorised frames
+    evil.seal(&Message::SwitchOff).unwrap();
+    evil.seal(&Message::SwitchOff).unwrap();
     for (i, bad) in [f64::NAN, 10.0, f64::NEG_INFINITY].into_iter().enumerate() {
         let p = evil.seal(&Message::LeaderState(leader_state(bad))).unwrap();
         f.handle_bytes(&frame::encode(&p), i as u64);

@@ -37,6 +37,8 @@ fn message() -> impl Strategy<Value = Message> {
                 |(time_us, positions, velocities, operator_torque, amplifiers, read)| {
                     Message::LeaderState(LeaderState {
                         time_us,
+                        echo_time_us: time_us / 2,
+                        echo_delay_us: 7,
                         positions,
                         velocities,
                         operator_torque,
@@ -56,7 +58,9 @@ fn message() -> impl Strategy<Value = Message> {
             .prop_map(
                 |(echo_time_us, positions, perturbation, reaction_torque, amplifiers, read)| {
                     Message::FollowerState(FollowerState {
+                        time_us: echo_time_us / 3,
                         echo_time_us,
+                        echo_delay_us: 5,
                         positions,
                         perturbation,
                         reaction_torque,
@@ -89,6 +93,15 @@ fn server() -> Connection {
         max_rejected_streak: 3,
         max_invalid_streak: 3,
         limits,
+        parameters: teleop_protocol::params::SessionParameters {
+            period_us: 1000,
+            joints: 3,
+            watchdog_ms: 20,
+            force_gain: [0.02; 3],
+            target_inertia: [0.06; 3],
+            target_damping: [0.8; 3],
+            target_stiffness: [0.5; 3],
+        },
     };
     Connection::server(cfg, [2; 32], 3, 0)
 }

@@ -4,6 +4,7 @@
 use teleop_protocol::auth::{self, Sealer};
 use teleop_protocol::frame;
 use teleop_protocol::message::{AuthMode, Role};
+use teleop_protocol::params::SessionParameters;
 use teleop_protocol::{LeaderState, Message};
 
 /// Hex bytes of the code block that follows `<!-- example: NAME -->` in PROTOCOL.md.
@@ -32,7 +33,7 @@ fn clear(m: &Message) -> Vec<u8> {
 
 fn hello() -> Vec<u8> {
     clear(&Message::Hello {
-        version: 1,
+        version: 2,
         role: Role::Follower,
         auth: AuthMode::Keyed,
     })
@@ -44,12 +45,45 @@ fn puzzle() -> Vec<u8> {
     })
 }
 
+fn params() -> SessionParameters {
+    SessionParameters {
+        period_us: 1000,
+        joints: 3,
+        watchdog_ms: 50,
+        force_gain: [0.02; 3],
+        target_inertia: [0.06, 0.06, 0.04],
+        target_damping: [0.8, 0.8, 0.5],
+        target_stiffness: [0.5; 3],
+    }
+}
+
+fn sealed_parameters() -> Vec<u8> {
+    let sk = auth::session_key(&[0x11; 32], &[0xA1; 32], &[0xB2; 32]);
+    let mut s = Sealer::new(Some(sk), b'L');
+    let parameters = params();
+    frame::encode(
+        &s.seal(&Message::Parameters {
+            parameters,
+            digest: parameters.digest(),
+        })
+        .unwrap(),
+    )
+}
+
 fn sealed_state() -> Vec<u8> {
     let sk = auth::session_key(&[0x11; 32], &[0xA1; 32], &[0xB2; 32]);
     let mut s = Sealer::new(Some(sk), b'L');
-    s.seal(&Message::Authorised { watchdog_ms: 20 }).unwrap();
+    let parameters = params();
+    s.seal(&Message::Parameters {
+        parameters,
+        digest: parameters.digest(),
+    })
+    .unwrap();
+    s.seal(&Message::Authorised { watchdog_ms: 50 }).unwrap();
     let state = LeaderState {
         time_us: 1000,
+        echo_time_us: 900,
+        echo_delay_us: 40,
         positions: [0.5, 0.0, -0.25],
         velocities: [0.0; 3],
         operator_torque: [1.5, 0.0, 0.0],
@@ -64,11 +98,12 @@ fn document_examples_match_the_implementation() {
     assert_eq!(example("hello"), hello());
     assert_eq!(example("puzzle"), puzzle());
     assert_eq!(example("sealed-leader-state"), sealed_state());
+    assert_eq!(example("sealed-parameters"), sealed_parameters());
     // and they decode back
     assert_eq!(
         Message::decode(&hello()[4..]).unwrap(),
         Message::Hello {
-            version: 1,
+            version: 2,
             role: Role::Follower,
             auth: AuthMode::Keyed
         }
@@ -77,4 +112,21 @@ fn document_examples_match_the_implementation() {
         auth::puzzle_answer(0x0123_4567_89AB_CDEF),
         0xF7B3_D591_E6A2_C480
     );
+}
+
+/// Prints the examples' bytes (run with `--ignored --nocapture` after a wire change).
+#[test]
+#[ignore]
+fn print_examples() {
+    for (name, b) in [
+        ("hello", hello()),
+        ("sealed-parameters", sealed_parameters()),
+        ("sealed-leader-state", sealed_state()),
+    ] {
+        let hex: Vec<String> = b.iter().map(|x| format!("{x:02x}")).collect();
+        println!("{name}:");
+        for line in hex.chunks(16) {
+            println!("{}", line.join(" "));
+        }
+    }
 }

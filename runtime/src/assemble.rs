@@ -131,6 +131,7 @@ pub fn follower_station(
         nominal_arm,
         force_loops,
         joint_limits(cfg, 500.0),
+        f.safety.limits(),
     ))
 }
 

@@ -4,8 +4,92 @@
 
 use crate::stats::{LinkSummary, LoopSummary};
 use serde::Serialize;
+use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
 use teleop_protocol::safety::{Change, Fault, Refused};
 use teleop_protocol::CloseCode;
+
+/// The messages between the control thread and the network that must never
+/// be dropped: flags beside the rings, set by one side and taken by the
+/// other. A ring can be full; a flag cannot.
+#[derive(Debug, Default)]
+pub struct Signals {
+    /// Network → control: a session ended. Set after the ring's
+    /// [`Inbound::LinkDown`] (which carries the cause); the control thread
+    /// powers down on it even when the ring dropped that event. The network
+    /// waits for it to be taken before it reports a new session up.
+    link_lost: AtomicBool,
+    /// Control → network: close the session with this code (+1; 0 = none).
+    close: AtomicU8,
+    /// Control → network: tell the partner our operator switched off.
+    switch_off: AtomicBool,
+    /// Control → network: graceful stop: `Shutdown`, then `Close{Normal}`.
+    shutdown: AtomicBool,
+}
+
+impl Signals {
+    /// Network: a session ended.
+    pub fn set_link_lost(&self) {
+        self.link_lost.store(true, Ordering::SeqCst);
+    }
+    /// Control: take the link-lost flag.
+    pub fn take_link_lost(&self) -> bool {
+        self.link_lost.swap(false, Ordering::SeqCst)
+    }
+    /// Network: whether the control thread has not yet taken a link loss.
+    pub fn link_lost_pending(&self) -> bool {
+        self.link_lost.load(Ordering::SeqCst)
+    }
+    /// Control: ask the network to close the session (the first code is kept).
+    pub fn request_close(&self, code: CloseCode) {
+        let _first_wins =
+            self.close
+                .compare_exchange(0, code as u8 + 1, Ordering::SeqCst, Ordering::SeqCst);
+    }
+    /// Network: take a close request.
+    pub fn take_close(&self) -> Option<CloseCode> {
+        match self.close.swap(0, Ordering::SeqCst) {
+            0 => None,
+            n => Some(close_code(n - 1)),
+        }
+    }
+    /// Control: our operator switched off.
+    pub fn request_switch_off(&self) {
+        self.switch_off.store(true, Ordering::SeqCst);
+    }
+    /// Network: take a switch-off notice.
+    pub fn take_switch_off(&self) -> bool {
+        self.switch_off.swap(false, Ordering::SeqCst)
+    }
+    /// Control: graceful stop.
+    pub fn request_shutdown(&self) {
+        self.shutdown.store(true, Ordering::SeqCst);
+    }
+    /// Network: whether a graceful stop was asked for (not cleared).
+    pub fn shutdown_requested(&self) -> bool {
+        self.shutdown.load(Ordering::SeqCst)
+    }
+}
+
+fn close_code(n: u8) -> CloseCode {
+    use CloseCode as C;
+    [
+        C::Normal,
+        C::VersionMismatch,
+        C::ConfigMismatch,
+        C::UnknownIdentity,
+        C::BadPuzzle,
+        C::BadKey,
+        C::ProtocolViolation,
+        C::TooManyRejected,
+        C::Watchdog,
+        C::InvalidData,
+        C::ControlFailure,
+        C::Busy,
+    ]
+    .get(usize::from(n))
+    .copied()
+    .unwrap_or(C::ControlFailure)
+}
 
 /// Network → control.
 #[derive(Debug, Clone, Copy)]
@@ -22,17 +106,13 @@ pub enum Inbound<R> {
     PartnerShutdown,
 }
 
-/// Control → network.
+/// Control → network: this tick's state for the partner. A full ring drops
+/// it (the network is not draining, so the state is stale anyway); the
+/// messages that must arrive go through [`Signals`].
 #[derive(Debug, Clone, Copy)]
 pub enum Outbound<L> {
     /// This tick's state for the partner.
     State(L),
-    /// Tell the partner our operator switched off.
-    SwitchOff,
-    /// Graceful stop: `Shutdown`, then `Close{Normal}`.
-    Shutdown,
-    /// Close the session because of a local failure.
-    Close(CloseCode),
 }
 
 /// An operator action.
@@ -74,6 +154,13 @@ pub enum LogEvent {
         /// Consecutive misses.
         streak: u32,
     },
+    /// One tick started later than the stall bound.
+    Stall {
+        /// Lateness (ms).
+        ms: u32,
+    },
+    /// A controlled (category-1) stop finished; the amplifiers are now off.
+    ControlledStopDone,
 }
 
 /// Joint values shown in `/status` (SI).
@@ -113,8 +200,10 @@ pub struct Status {
     pub time_us: u64,
     /// Link green.
     pub link: bool,
-    /// Amplifiers powered.
+    /// Amplifiers powered (by the operator's procedure).
     pub amplifiers: bool,
+    /// A controlled stop is holding the pose, amplifiers still powered.
+    pub holding: bool,
     /// Read pressed on this side.
     pub read: bool,
     /// Teleoperation running.
@@ -125,6 +214,8 @@ pub struct Status {
     pub station_fault: Option<teleop_control::station::Fault>,
     /// Control loop statistics.
     pub loop_stats: LoopSummary,
+    /// Log events dropped because the logger's ring was full.
+    pub dropped_logs: u64,
     /// Latest joint values.
     pub joints: Joints,
     /// Last operator command handled: its sequence number and outcome.
@@ -142,6 +233,8 @@ pub struct StatusReport {
     pub link: &'static str,
     /// Amplifiers powered.
     pub amplifiers: bool,
+    /// A controlled stop is holding the pose before the amplifiers go off.
+    pub holding: bool,
     /// Read pressed.
     pub read: bool,
     /// Teleoperation running.
@@ -152,6 +245,8 @@ pub struct StatusReport {
     pub station_fault: Option<String>,
     /// Control loop statistics (µs).
     pub control_loop: LoopSummary,
+    /// Log events the control thread had to drop (logger ring full).
+    pub dropped_logs: u64,
     /// Link statistics.
     pub link_stats: LinkSummary,
     /// Joint values, angles in degrees.
@@ -185,6 +280,7 @@ impl StatusReport {
             side,
             link: if s.link { "green" } else { "red" },
             amplifiers: s.amplifiers,
+            holding: s.holding,
             read: s.read,
             teleoperating: s.teleoperating,
             fault: s.fault.map(|(f, t)| FaultReport {
@@ -193,6 +289,7 @@ impl StatusReport {
             }),
             station_fault: s.station_fault.map(|f| f.to_string()),
             control_loop: s.loop_stats,
+            dropped_logs: s.dropped_logs,
             link_stats: link,
             joints: JointsReport {
                 positions_deg: s.joints.positions.map(f64::to_degrees),

@@ -12,6 +12,9 @@ use std::path::Path;
 use teleop_control::impedance::ImpedanceFeedforward;
 use teleop_sim::{HydraulicArmParams, LeaderDeviceParams};
 
+mod safety;
+pub use safety::FollowerSafetyConfig;
+
 /// A configuration error, naming the file and the key.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -183,6 +186,10 @@ pub struct FollowerDaemonConfig {
     pub reconnect_max_ms: f64,
     /// Read is refused while any joint differs from the leader by more (deg), 0.1 ..= 180.
     pub max_misalignment_deg: f64,
+    /// Category-1 stop: on a link fault during teleoperation the follower holds
+    /// its pose under control this long before the amplifiers go off (ms),
+    /// 0 ..= 5000; 0 = category 0 (off at once). See `SAFETY.md`.
+    pub controlled_stop_ms: f64,
 }
 
 impl Default for FollowerDaemonConfig {
@@ -196,6 +203,7 @@ impl Default for FollowerDaemonConfig {
             reconnect_min_ms: 100.0,
             reconnect_max_ms: 2000.0,
             max_misalignment_deg: 5.0,
+            controlled_stop_ms: 300.0,
         }
     }
 }
@@ -208,6 +216,10 @@ pub struct RealtimeConfig {
     pub miss_threshold_ms: f64,
     /// Consecutive deadline misses that fault the control loop, 1 ..= 10000.
     pub max_miss_streak: u32,
+    /// A single tick later than this powers down (ms), 1 ..= 10000. Absent: 40 %
+    /// of the link watchdog, so the local loop gives up before the partner's
+    /// watchdog does (20 ms with the 50 ms watchdog, 100 ms with 250 ms).
+    pub max_stall_ms: Option<f64>,
 }
 
 impl Default for RealtimeConfig {
@@ -215,6 +227,7 @@ impl Default for RealtimeConfig {
         Self {
             miss_threshold_ms: 5.0,
             max_miss_streak: 5,
+            max_stall_ms: None,
         }
     }
 }
@@ -297,6 +310,8 @@ pub struct FollowerConfig {
     pub force_loop_bandwidth: f64,
     /// Largest joint torque the controller commands (N·m), 1 ..= 1e5.
     pub torque_limit: [f64; 3],
+    /// Runaway supervision.
+    pub safety: FollowerSafetyConfig,
 }
 
 impl Default for FollowerConfig {
@@ -312,6 +327,7 @@ impl Default for FollowerConfig {
             feedforward: ImpedanceFeedforward::Corrected,
             force_loop_bandwidth: 150.0,
             torque_limit: [800.0, 4000.0, 1500.0],
+            safety: FollowerSafetyConfig::default(),
         }
     }
 }
@@ -555,6 +571,7 @@ impl SimConfig {
             2000.0,
         )?;
         c.all("follower.torque_limit", &f.torque_limit, 1.0, 1e5)?;
+        f.safety.validate(&c)?;
         let l = &self.leader;
         c.all("leader.target_inertia", &l.target_inertia, 1e-4, 100.0)?;
         c.all("leader.target_damping", &l.target_damping, 0.0, 1000.0)?;
@@ -700,6 +717,15 @@ impl SimConfig {
             1.0,
             10_000.0,
         )?;
+        if let Some(ms) = self.realtime.max_stall_ms {
+            c.range("realtime.max_stall_ms", ms, 1.0, 10_000.0)?;
+        }
+        c.range(
+            "follower_daemon.controlled_stop_ms",
+            fd.controlled_stop_ms,
+            0.0,
+            5000.0,
+        )?;
         Ok(())
     }
 
@@ -741,6 +767,14 @@ impl SimConfig {
             )?;
         }
         Ok(())
+    }
+
+    /// The single-tick lateness that powers down (ms): `realtime.max_stall_ms`,
+    /// or 40 % of the link watchdog.
+    pub fn max_stall_ms(&self) -> f64 {
+        self.realtime
+            .max_stall_ms
+            .unwrap_or(0.4 * self.link.watchdog_ms)
     }
 
     /// Control period (s).

@@ -131,7 +131,22 @@ fn protocol_config(cfg: &SimConfig, file: &str, role: Role) -> Result<Config, Da
             reaction_torque_max: 2.0 * max_torque,
             perturbation_max: 1e6,
         },
+        parameters: session_parameters(cfg),
     })
+}
+
+/// What both sides must share, from the configuration (compared in the handshake).
+pub fn session_parameters(cfg: &SimConfig) -> teleop_protocol::params::SessionParameters {
+    let l = &cfg.leader;
+    teleop_protocol::params::SessionParameters {
+        period_us: (cfg.period() * 1e6).round() as u32,
+        joints: 3,
+        watchdog_ms: cfg.link.watchdog_ms.round() as u32,
+        force_gain: l.force_gain,
+        target_inertia: l.target_inertia,
+        target_damping: l.target_damping,
+        target_stiffness: l.target_stiffness,
+    }
 }
 
 struct Rings<S: Side> {
@@ -143,18 +158,22 @@ struct Rings<S: Side> {
     log: rtrb::Consumer<crate::bridge::LogEvent>,
 }
 
-fn rings<S: Side>() -> Rings<S> {
+fn rings<S: Side>() -> Result<Rings<S>, DaemonError> {
+    let signals = Arc::new(crate::bridge::Signals::default());
+    let (waker, wake_rx) = crate::node::Waker::pair().map_err(io("wake-up socket pair"))?;
     let (in_tx, in_rx) = rtrb::RingBuffer::new(4096);
     let (out_tx, out_rx) = rtrb::RingBuffer::new(4096);
     let (cmd_tx, cmd_rx) = rtrb::RingBuffer::new(64);
     let (log_tx, log_rx) = rtrb::RingBuffer::new(1024);
     let (status_in, status_out) = triple_buffer::triple_buffer(&Status::default());
     let (truth_in, truth_out) = triple_buffer::triple_buffer(&Truth::default());
-    Rings {
+    Ok(Rings {
         control: Ports {
             inbound: in_rx,
             commands: cmd_rx,
             outbound: out_tx,
+            signals: signals.clone(),
+            wake: Some(waker),
             log: log_tx,
             status: status_in,
             truth: Some(truth_in),
@@ -162,12 +181,14 @@ fn rings<S: Side>() -> Rings<S> {
         net: NetPorts {
             inbound: in_tx,
             outbound: out_rx,
+            signals,
+            wake: wake_rx,
         },
         commands: cmd_tx,
         status: status_out,
         truth: truth_out,
         log: log_rx,
-    }
+    })
 }
 
 fn spawn_control<S: Side>(
@@ -182,11 +203,13 @@ fn spawn_control<S: Side>(
         period: Duration::from_secs_f64(cfg.period()),
         miss_threshold: Duration::from_secs_f64(cfg.realtime.miss_threshold_ms * 1e-3),
         max_miss_streak: cfg.realtime.max_miss_streak,
+        max_stall: Duration::from_secs_f64(cfg.max_stall_ms() * 1e-3),
+        remote_timeout: Duration::from_secs_f64(cfg.link.watchdog_ms * 1e-3),
     };
-    let node = Node::new(side, ports, epoch);
+    let node = Node::new(side, ports, timing, epoch);
     std::thread::Builder::new()
         .name(format!("{name}-control"))
-        .spawn(move || node.run(timing, stop))
+        .spawn(move || node.run(stop))
         .map_err(io("starting the control thread"))
 }
 
@@ -257,7 +280,7 @@ pub async fn start_leader(cfg: &SimConfig, file: &str) -> Result<Running, Daemon
     })?;
     let side = LeaderSim::new(cfg, &sc, file)?;
     let pcfg = protocol_config(cfg, file, Role::Leader)?;
-    let r = rings::<LeaderSim>();
+    let r = rings::<LeaderSim>()?;
     let stats = SharedLinkStats::default();
     let mut c = common(
         "leader",
@@ -308,7 +331,7 @@ pub async fn start_follower(cfg: &SimConfig, file: &str) -> Result<Running, Daem
     })?;
     let side = FollowerSim::new(cfg, &sc, file)?;
     let pcfg = protocol_config(cfg, file, Role::Follower)?;
-    let r = rings::<FollowerSim>();
+    let r = rings::<FollowerSim>()?;
     let stats = SharedLinkStats::default();
     let mut c = common(
         "follower",

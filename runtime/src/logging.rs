@@ -87,5 +87,18 @@ fn emit(side: &'static str, e: LogEvent) {
             streak,
             "control deadlines missed"
         ),
+        LogEvent::Stall { ms } => error!(
+            side,
+            event = "fault",
+            cause = "stall",
+            late_ms = ms,
+            "control tick started {ms} ms late"
+        ),
+        LogEvent::ControlledStopDone => info!(
+            side,
+            event = "amplifiers",
+            on = false,
+            "controlled stop done: pose held, amplifiers off"
+        ),
     }
 }

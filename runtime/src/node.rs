@@ -3,22 +3,40 @@
 //! the operator endpoint.
 //!
 //! Per tick: drain what the network and the operator sent → apply it to the
-//! safety machine → power the amplifiers as it says → run the station (or
-//! hold the safe state) → hand this tick's state to the network → publish a
-//! status snapshot. A panic in the tick is caught: the amplifiers are powered
-//! down, the cause latched, and the loop continues in the safe state only.
+//! safety machine → check the loop's own timing and the partner's freshness →
+//! power the amplifiers as it says → run the station (teleoperate, hold under
+//! control, or safe state) → hand this tick's state to the network → publish
+//! a status snapshot. A panic in the tick is caught: the amplifiers are
+//! powered down, the cause latched, and the loop continues in the safe state
+//! only.
+//!
+//! The pacing ([`Pacer`]) is apart from the step ([`Node::step`]), so tests
+//! drive a node in simulated time with any lateness they want to inject.
 
 use crate::bridge::{
-    CommandRequest, Inbound, Joints, LogEvent, OperatorCommand, Outbound, Status, Truth,
+    CommandRequest, Inbound, Joints, LogEvent, OperatorCommand, Outbound, Signals, Status, Truth,
 };
 use crate::stats::LoopStats;
 use rtrb::{Consumer, Producer};
+use std::os::unix::net::UnixDatagram;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use teleop_protocol::safety::{Command, Fault, Refused, Safety, Side as SafetySide};
+use teleop_protocol::safety::{Command, Fault, Refused, Safety, Side as SafetySide, StopCategory};
 use teleop_protocol::CloseCode;
+
+/// What a side's hardware does this tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// Safe state: zero torque, valves centred.
+    Off,
+    /// Follow the partner.
+    Teleoperate,
+    /// Controlled stop (category 1): hold the pose of the first `Hold` tick
+    /// under control; the amplifiers go off when the hold time is over.
+    Hold,
+}
 
 /// One side's hardware and controller as the control thread drives them.
 pub trait Side: Send + 'static {
@@ -35,23 +53,27 @@ pub trait Side: Send + 'static {
     fn set_amplifiers(&mut self, on: bool);
     /// Teleoperation starts (`true`: restart the observers) or stops.
     fn set_teleoperation(&mut self, on: bool);
+    /// How long a category-1 stop holds the pose before the amplifiers go off
+    /// (zero: this side always stops in category 0).
+    fn controlled_stop(&self) -> Duration {
+        Duration::ZERO
+    }
     /// Extra conditions for Read on this side.
     ///
     /// # Errors
     /// The reason it is refused.
     fn check_read(&self, remote: Option<&Self::Remote>) -> Result<(), Refused>;
-    /// One control period: run the station if `teleoperating`, hold the safe
-    /// state otherwise; `flags` = this side's (amplifiers, read) to report.
+    /// One control period. `dt` (s) is the step the controller integrates
+    /// (the measured period, clamped to what its observers tolerate);
+    /// `elapsed` (s) is the true time since the previous tick, by which a
+    /// simulated plant advances. `flags` = this side's (amplifiers, read) to report.
     ///
     /// # Errors
     /// The station's fault; the station has already written its safe command.
     fn tick(
         &mut self,
         remote: Option<&Self::Remote>,
-        teleoperating: bool,
-        flags: (bool, bool),
-        now_us: u64,
-        dt: f64,
+        tick: TickInput,
     ) -> Result<Self::Local, teleop_control::station::Fault>;
     /// Write the safe command whatever state the controller is in (after a panic).
     fn emergency_stop(&mut self);
@@ -59,6 +81,21 @@ pub trait Side: Send + 'static {
     fn joints(&self) -> Joints;
     /// Simulator ground truth, if the backend has one.
     fn truth(&self) -> Option<Truth>;
+}
+
+/// What [`Side::tick`] is told.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickInput {
+    /// What to do.
+    pub mode: Mode,
+    /// This side's (amplifiers, read), for its state.
+    pub flags: (bool, bool),
+    /// Control-clock time (µs).
+    pub now_us: u64,
+    /// Controller step (s).
+    pub dt: f64,
+    /// True time since the previous tick (s).
+    pub elapsed: f64,
 }
 
 /// Timing of the control loop.
@@ -70,6 +107,94 @@ pub struct Timing {
     pub miss_threshold: Duration,
     /// Consecutive misses that fault the loop.
     pub max_miss_streak: u32,
+    /// A single tick later than this powers down (a freeze).
+    pub max_stall: Duration,
+    /// No new state from the partner for this long, while the link is up,
+    /// powers down, whatever the network task reports.
+    pub remote_timeout: Duration,
+}
+
+/// Timing of one tick, from the [`Pacer`] (or a test).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TickTime {
+    /// How late the tick started after its deadline.
+    pub late: Duration,
+    /// Time since the previous tick started (the period for the first).
+    pub elapsed: Duration,
+    /// Ticks skipped to resynchronise after a stall.
+    pub skipped: u64,
+}
+
+/// Absolute-deadline pacing: sleeps to each deadline; after a stall it
+/// resynchronises instead of bursting through the missed ticks.
+#[derive(Debug)]
+pub struct Pacer {
+    period: Duration,
+    deadline: Instant,
+    last_start: Option<Instant>,
+}
+
+impl Pacer {
+    /// The first deadline is one period from now.
+    pub fn new(period: Duration) -> Self {
+        Self {
+            period,
+            deadline: Instant::now() + period,
+            last_start: None,
+        }
+    }
+
+    /// Sleep until the next deadline and time the tick that starts.
+    pub fn wait(&mut self) -> TickTime {
+        let now = Instant::now();
+        if self.deadline > now {
+            std::thread::sleep(self.deadline - now);
+        }
+        let start = Instant::now();
+        let late = start.saturating_duration_since(self.deadline);
+        let elapsed = self
+            .last_start
+            .map_or(self.period, |p| start.saturating_duration_since(p));
+        self.last_start = Some(start);
+        let mut skipped = 0;
+        if late > self.period {
+            skipped = (late.as_nanos() / self.period.as_nanos()) as u64;
+            self.deadline = start;
+        }
+        self.deadline += self.period;
+        TickTime {
+            late,
+            elapsed,
+            skipped,
+        }
+    }
+}
+
+/// Wakes the network task when a state is ready: one datagram on a Unix
+/// socket pair, sent without blocking. A syscall, no allocation, no lock.
+#[derive(Debug)]
+pub struct Waker(UnixDatagram);
+
+impl Waker {
+    /// A waker and the socket the network task waits on (both non-blocking).
+    ///
+    /// # Errors
+    /// If the socket pair cannot be made.
+    pub fn pair() -> std::io::Result<(Self, UnixDatagram)> {
+        let (tx, rx) = UnixDatagram::pair()?;
+        tx.set_nonblocking(true)?;
+        rx.set_nonblocking(true)?;
+        Ok((Self(tx), rx))
+    }
+
+    fn wake(&self) {
+        // A full socket buffer means wake-ups are already pending; a closed
+        // one means the network task is gone, which the staleness watchdog
+        // and the link-lost flag handle. Neither is an error here.
+        if let Err(e) = self.0.send(&[1]) {
+            debug_assert!(e.kind() != std::io::ErrorKind::InvalidInput);
+        }
+    }
 }
 
 /// The control thread's ends of the exchange structures.
@@ -80,6 +205,10 @@ pub struct Ports<S: Side> {
     pub commands: Consumer<CommandRequest>,
     /// To the network.
     pub outbound: Producer<Outbound<S::Local>>,
+    /// Flags shared with the network that cannot be dropped.
+    pub signals: Arc<Signals>,
+    /// Wakes the network task after each state (none in tests without a network).
+    pub wake: Option<Waker>,
     /// To the logger.
     pub log: Producer<LogEvent>,
     /// Status snapshot.
@@ -93,132 +222,204 @@ pub struct Node<S: Side> {
     side: S,
     safety: Safety,
     ports: Ports<S>,
+    timing: Timing,
     remote: Option<S::Remote>,
+    last_remote_us: u64,
     teleoperating: bool,
+    hold_until_us: Option<u64>,
     station_fault: Option<teleop_control::station::Fault>,
     ack: (u64, Option<Refused>),
     panicked: bool,
+    miss_streak: u32,
     stats: LoopStats,
     summary: crate::stats::LoopSummary,
+    dropped_logs: u64,
     ticks: u64,
     epoch: Instant,
 }
 
 impl<S: Side> Node<S> {
     /// A node; amplifiers are commanded off at once.
-    pub fn new(mut side: S, ports: Ports<S>, epoch: Instant) -> Self {
+    pub fn new(mut side: S, ports: Ports<S>, timing: Timing, epoch: Instant) -> Self {
         side.set_amplifiers(false);
         Self {
             side,
             safety: Safety::new(S::SIDE),
             ports,
+            timing,
             remote: None,
+            last_remote_us: 0,
             teleoperating: false,
+            hold_until_us: None,
             station_fault: None,
             ack: (0, None),
             panicked: false,
+            miss_streak: 0,
             stats: LoopStats::default(),
             summary: crate::stats::LoopSummary::default(),
+            dropped_logs: 0,
             ticks: 0,
             epoch,
         }
     }
 
-    fn now_us(&self) -> u64 {
-        self.epoch.elapsed().as_micros() as u64
-    }
-
     /// Run until `stop` is set, then power down, tell the partner, and return.
-    pub fn run(mut self, timing: Timing, stop: Arc<AtomicBool>) {
-        let period = timing.period;
-        let dt = period.as_secs_f64();
-        let mut deadline = Instant::now() + period;
-        let mut last_start: Option<Instant> = None;
-        let mut streak = 0u32;
+    pub fn run(mut self, stop: Arc<AtomicBool>) {
+        let mut pacer = Pacer::new(self.timing.period);
         loop {
-            let now = Instant::now();
-            if deadline > now {
-                std::thread::sleep(deadline - now);
-            }
-            let start = Instant::now();
-            let late = start.saturating_duration_since(deadline);
-            self.stats.lateness.record(late.as_secs_f64() * 1e6);
-            if let Some(prev) = last_start {
-                self.stats.period.record((start - prev).as_secs_f64() * 1e6);
-            }
-            last_start = Some(start);
-            if late > timing.miss_threshold {
-                self.stats.misses += 1;
-                streak += 1;
-            } else {
-                streak = 0;
-            }
-            // After a stall, resynchronise instead of bursting through missed ticks.
-            if late > period {
-                self.stats.skipped += (late.as_nanos() / period.as_nanos()) as u64;
-                deadline = start;
-            }
-            deadline += period;
-            let now_us = self.now_us();
-            if streak >= timing.max_miss_streak && self.safety.fault().is_none() {
-                let _ = self.ports.log.push(LogEvent::Overrun { streak });
-                self.fail(Fault::DeadlineOverrun, now_us);
-            }
-            let stopping = stop.load(Ordering::Relaxed);
-            if self.panicked {
-                self.side.emergency_stop();
-                self.drain_inputs(now_us);
-            } else if catch_unwind(AssertUnwindSafe(|| self.tick(now_us, dt))).is_err() {
-                self.panicked = true;
-                self.side.emergency_stop();
-                let _ = self.ports.log.push(LogEvent::Panic);
-                self.fail(Fault::ControlPanic, now_us);
-            }
-            if stopping {
-                let _ = self.safety.command(Command::SwitchOff);
-                self.side.set_amplifiers(false);
-                self.side.emergency_stop();
-                let _ = self.ports.outbound.push(Outbound::Shutdown);
-                self.log_changes();
-                self.publish(now_us, true);
+            let t = pacer.wait();
+            let now_us = self.epoch.elapsed().as_micros() as u64;
+            if self.step(t, now_us, stop.load(Ordering::Relaxed)) {
                 return;
             }
-            self.publish(now_us, false);
+        }
+    }
+
+    /// One tick at control-clock time `now_us` (µs) with the timing `t`;
+    /// `stopping` powers down, tells the partner and finishes. Returns whether
+    /// the node has finished.
+    pub fn step(&mut self, t: TickTime, now_us: u64, stopping: bool) -> bool {
+        self.stats.lateness.record(t.late.as_secs_f64() * 1e6);
+        if self.ticks > 0 {
+            self.stats.period.record(t.elapsed.as_secs_f64() * 1e6);
+        }
+        self.stats.skipped += t.skipped;
+        if t.late > self.timing.miss_threshold {
+            self.stats.misses += 1;
+            self.miss_streak += 1;
+        } else {
+            self.miss_streak = 0;
+        }
+        if t.late > self.timing.max_stall {
+            let ms = t.late.as_millis().min(u128::from(u32::MAX)) as u32;
+            self.log(LogEvent::Stall { ms });
+            if self.safety.amplifiers() || self.hold_until_us.is_some() {
+                self.fail(Fault::Stalled { ms }, now_us);
+            }
+        }
+        if self.miss_streak >= self.timing.max_miss_streak && self.safety.fault().is_none() {
+            self.log(LogEvent::Overrun {
+                streak: self.miss_streak,
+            });
+            self.fail(Fault::DeadlineOverrun, now_us);
+        }
+        let period = self.timing.period.as_secs_f64();
+        let elapsed = t.elapsed.as_secs_f64();
+        // The observers integrate the measured step, but never more than two
+        // periods: beyond that their forward-Euler poles leave the unit
+        // circle. Longer gaps are stalls and have powered down above.
+        let dt = elapsed.clamp(0.25 * period, 2.0 * period);
+        if self.panicked {
+            self.side.emergency_stop();
+            self.drain_inputs(now_us);
+        } else if catch_unwind(AssertUnwindSafe(|| self.tick(now_us, dt, elapsed))).is_err() {
+            self.panicked = true;
+            self.hold_until_us = None;
+            self.side.emergency_stop();
+            self.log(LogEvent::Panic);
+            self.fail(Fault::ControlPanic, now_us);
+        }
+        if stopping {
+            let _ = self.safety.command(Command::SwitchOff);
+            self.side.set_amplifiers(false);
+            self.side.emergency_stop();
+            self.ports.signals.request_shutdown();
+            self.wake();
+            self.log_changes();
+            self.publish(now_us, true);
+            return true;
+        }
+        self.publish(now_us, false);
+        false
+    }
+
+    fn log(&mut self, e: LogEvent) {
+        if self.ports.log.push(e).is_err() {
+            self.dropped_logs += 1;
+        }
+    }
+
+    fn wake(&self) {
+        if let Some(w) = &self.ports.wake {
+            w.wake();
         }
     }
 
     fn fail(&mut self, fault: Fault, now_us: u64) {
+        let was_teleoperating = self.teleoperating;
         self.safety.raise(fault, now_us);
-        self.side.set_amplifiers(false);
-        let _ = self
-            .ports
-            .outbound
-            .push(Outbound::Close(CloseCode::ControlFailure));
+        self.begin_stop(fault, was_teleoperating, now_us);
+        self.side.set_amplifiers(self.hold_until_us.is_some());
+        self.ports.signals.request_close(CloseCode::ControlFailure);
+        self.wake();
         self.log_changes();
+    }
+
+    /// A category-1 fault during teleoperation holds the pose under control
+    /// for the side's controlled-stop time; anything else stops at once.
+    fn begin_stop(&mut self, fault: Fault, was_teleoperating: bool, now_us: u64) {
+        let hold = self.side.controlled_stop();
+        self.hold_until_us = match fault.category() {
+            StopCategory::One if was_teleoperating && !hold.is_zero() && !self.panicked => {
+                Some(now_us + hold.as_micros() as u64)
+            }
+            StopCategory::One => self.hold_until_us,
+            StopCategory::Zero => None,
+        };
+    }
+
+    fn link_down(&mut self, fault: Fault, now_us: u64) {
+        let was_teleoperating = self.teleoperating;
+        self.remote = None;
+        self.safety.link_down(fault, now_us);
+        self.begin_stop(fault, was_teleoperating, now_us);
+    }
+
+    fn raise(&mut self, fault: Fault, now_us: u64) {
+        let was_teleoperating = self.teleoperating;
+        self.safety.raise(fault, now_us);
+        self.begin_stop(fault, was_teleoperating, now_us);
     }
 
     fn drain_inputs(&mut self, now_us: u64) {
         while let Ok(m) = self.ports.inbound.pop() {
             match m {
-                Inbound::LinkUp => self.safety.link_up(),
-                Inbound::LinkDown(f) => {
-                    self.remote = None;
-                    self.safety.link_down(f, now_us);
+                Inbound::LinkUp => {
+                    self.safety.link_up();
+                    self.last_remote_us = now_us;
                 }
+                Inbound::LinkDown(f) => self.link_down(f, now_us),
                 Inbound::Remote(r) => {
                     let (a, read) = S::partner_flags(&r);
                     self.remote = Some(r);
+                    self.last_remote_us = now_us;
                     self.safety.partner(a, read);
                 }
-                Inbound::PartnerSwitchOff => self.safety.raise(Fault::PartnerSwitchOff, now_us),
-                Inbound::PartnerShutdown => self.safety.raise(Fault::PartnerShutdown, now_us),
+                Inbound::PartnerSwitchOff => self.raise(Fault::PartnerSwitchOff, now_us),
+                Inbound::PartnerShutdown => self.raise(Fault::PartnerShutdown, now_us),
             }
+        }
+        // The backstop for a LinkDown the ring could not take.
+        if self.ports.signals.take_link_lost() && self.safety.link() {
+            self.link_down(Fault::ConnectionLost, now_us);
+        }
+        let stale = now_us.saturating_sub(self.last_remote_us)
+            > self.timing.remote_timeout.as_micros() as u64;
+        if self.safety.link() && stale {
+            let was_teleoperating = self.teleoperating;
+            if self.safety.fault().is_none() || self.safety.amplifiers() {
+                self.safety.raise(Fault::RemoteStale, now_us);
+                self.begin_stop(Fault::RemoteStale, was_teleoperating, now_us);
+                self.ports.signals.request_close(CloseCode::Watchdog);
+            }
+            self.remote = None;
         }
         while let Ok(req) = self.ports.commands.pop() {
             let result = match req.command {
                 OperatorCommand::SwitchOn => self.safety.command(Command::SwitchOn),
                 OperatorCommand::SwitchOff => {
-                    let _ = self.ports.outbound.push(Outbound::SwitchOff);
+                    self.ports.signals.request_switch_off();
+                    self.hold_until_us = None;
                     self.safety.command(Command::SwitchOff)
                 }
                 OperatorCommand::Read if self.panicked => Err(Refused::AmplifiersOff),
@@ -227,7 +428,7 @@ impl<S: Side> Node<S> {
                     .check_read(self.remote.as_ref())
                     .and_then(|()| self.safety.command(Command::Read)),
             };
-            let _ = self.ports.log.push(match result {
+            self.log(match result {
                 Ok(()) => LogEvent::Accepted(req.command),
                 Err(r) => LogEvent::Refused(req.command, r),
             });
@@ -240,35 +441,58 @@ impl<S: Side> Node<S> {
         self.log_changes();
     }
 
-    fn tick(&mut self, now_us: u64, dt: f64) {
+    fn tick(&mut self, now_us: u64, dt: f64, elapsed: f64) {
         self.drain_inputs(now_us);
         let teleop = self.safety.teleoperating();
         if teleop != self.teleoperating {
             self.side.set_teleoperation(teleop);
             self.teleoperating = teleop;
         }
-        self.side.set_amplifiers(self.safety.amplifiers());
+        if teleop || self.safety.amplifiers() {
+            self.hold_until_us = None;
+        }
+        if self.hold_until_us.is_some_and(|u| now_us >= u) {
+            self.hold_until_us = None;
+            self.log(LogEvent::ControlledStopDone);
+        }
+        let holding = self.hold_until_us.is_some();
+        self.side
+            .set_amplifiers(self.safety.amplifiers() || holding);
         let flags = (self.safety.amplifiers(), self.safety.read());
-        match self
-            .side
-            .tick(self.remote.as_ref(), teleop, flags, now_us, dt)
-        {
+        let mode = match (teleop, holding) {
+            (true, _) => Mode::Teleoperate,
+            (false, true) => Mode::Hold,
+            (false, false) => Mode::Off,
+        };
+        let input = TickInput {
+            mode,
+            flags,
+            now_us,
+            dt,
+            elapsed,
+        };
+        match self.side.tick(self.remote.as_ref(), input) {
             Ok(local) => {
-                // A full ring means the network is not draining: the state is stale anyway.
-                let _ = self.ports.outbound.push(Outbound::State(local));
+                // A full ring means the network is not draining: the state is
+                // stale anyway, and the partner's watchdog handles it.
+                if self.ports.outbound.push(Outbound::State(local)).is_ok() {
+                    self.wake();
+                }
             }
             Err(f) => {
                 self.station_fault = Some(f);
-                let _ = self.ports.log.push(LogEvent::Station(f));
+                self.log(LogEvent::Station(f));
+                self.hold_until_us = None;
                 self.fail(Fault::ControlFault, now_us);
+                self.side.set_amplifiers(false);
             }
         }
         self.log_changes();
     }
 
     fn log_changes(&mut self) {
-        for c in self.safety.drain_changes() {
-            let _ = self.ports.log.push(LogEvent::Safety(c));
+        while let Some(c) = self.safety.next_change() {
+            self.log(LogEvent::Safety(c));
         }
     }
 
@@ -284,11 +508,13 @@ impl<S: Side> Node<S> {
             time_us: now_us,
             link: self.safety.link(),
             amplifiers: self.safety.amplifiers(),
+            holding: self.hold_until_us.is_some(),
             read: self.safety.read(),
             teleoperating: self.safety.teleoperating(),
             fault: self.safety.fault(),
             station_fault: self.station_fault,
             loop_stats: self.summary,
+            dropped_logs: self.dropped_logs,
             joints: self.side.joints(),
             ack: self.ack,
             finished,

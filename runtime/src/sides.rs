@@ -7,7 +7,7 @@
 use crate::assemble::{follower_station, leader_station, v3};
 use crate::bridge::{Joints, Truth};
 use crate::config::{ConfigError, SimConfig};
-use crate::node::Side;
+use crate::node::{Mode, Side, TickInput};
 use crate::scenario::Scenario;
 use nalgebra::Vector3;
 use teleop_control::follower;
@@ -19,9 +19,25 @@ use teleop_protocol::safety::{Refused, Side as SafetySide};
 use teleop_sim::operator::Operator;
 use teleop_sim::{HydraulicArm, LeaderDevice, Wall};
 
+/// The longest real-time gap a simulated plant is advanced over at once (s);
+/// longer freezes are cut to it (the loop has powered down by then).
+const MAX_ADVANCE_S: f64 = 5.0;
+
+/// Advance a simulated plant by the true time `elapsed` (s) since the
+/// previous tick, in steps no longer than `period` (s), so that a stall of
+/// the control loop lets the plant move on as a real one would.
+fn advance(elapsed: f64, period: f64, mut step: impl FnMut(f64)) {
+    let elapsed = elapsed.clamp(0.0, MAX_ADVANCE_S);
+    let n = (elapsed / period).ceil().max(1.0);
+    for _ in 0..n as u32 {
+        step(elapsed / n);
+    }
+}
+
 /// The leader: impedance station and simulated leader device with the operator's hand.
 pub struct LeaderSim {
     station: LeaderStation<3>,
+    period: f64,
     device: LeaderDevice,
     inertia: Vector3<f64>,
     joints: Joints,
@@ -50,6 +66,7 @@ impl LeaderSim {
         device.seek_script(cfg.leader_daemon.script_start_s);
         Ok(Self {
             station: leader_station(cfg, file)?,
+            period: cfg.period(),
             device,
             inertia: v3(cfg.leader_device.inertia) / (1.0 + cfg.mismatch.inertia),
             joints: Joints::default(),
@@ -85,13 +102,18 @@ impl Side for LeaderSim {
     fn tick(
         &mut self,
         remote: Option<&FollowerState>,
-        teleoperating: bool,
-        (amplifiers, read): (bool, bool),
-        now_us: u64,
-        dt: f64,
+        t: TickInput,
     ) -> Result<LeaderState, teleop_control::station::Fault> {
+        let (amplifiers, read) = t.flags;
+        let (now_us, dt) = (t.now_us, t.dt);
+        let device = &mut self.device;
+        advance(t.elapsed, self.period, |h| device.step(h));
+        // The leader's motors hold nothing: its controlled stop is category 0.
+        let teleoperating = t.mode == Mode::Teleoperate;
         let mut state = LeaderState {
             time_us: now_us,
+            echo_time_us: remote.map_or(0, |r| r.time_us),
+            echo_delay_us: 0,
             positions: [0.0; 3],
             velocities: [0.0; 3],
             operator_torque: [0.0; 3],
@@ -127,7 +149,6 @@ impl Side for LeaderSim {
         self.truth.teleoperating = teleoperating;
         self.truth.positions = self.device.position().into();
         self.truth.tau_h = self.device.hand_torque().into();
-        self.device.step(dt);
         result.map(|()| state)
     }
 
@@ -148,6 +169,9 @@ impl Side for LeaderSim {
 /// The follower: TSMCSPO station and the simulated hydraulic arm with its environment.
 pub struct FollowerSim {
     station: FollowerStation,
+    period: f64,
+    controlled_stop: std::time::Duration,
+    hold: Option<Vector3<f64>>,
     arm: HydraulicArm,
     inertia: Vector3<f64>,
     max_misalignment: f64,
@@ -179,6 +203,11 @@ impl FollowerSim {
             }
         });
         Ok(Self {
+            period: cfg.period(),
+            controlled_stop: std::time::Duration::from_secs_f64(
+                cfg.follower_daemon.controlled_stop_ms * 1e-3,
+            ),
+            hold: None,
             inertia: station.controller().model().inertia,
             station,
             arm: HydraulicArm::new(cfg.plant, wall, start, cfg.run.seed.wrapping_add(1)),
@@ -221,29 +250,54 @@ impl Side for FollowerSim {
         Ok(())
     }
 
+    fn controlled_stop(&self) -> std::time::Duration {
+        self.controlled_stop
+    }
+
     fn tick(
         &mut self,
         remote: Option<&LeaderState>,
-        teleoperating: bool,
-        (amplifiers, read): (bool, bool),
-        now_us: u64,
-        dt: f64,
+        t: TickInput,
     ) -> Result<FollowerState, teleop_control::station::Fault> {
+        let (amplifiers, read) = t.flags;
+        let (now_us, dt) = (t.now_us, t.dt);
+        let arm = &mut self.arm;
+        advance(t.elapsed, self.period, |h| arm.step(h));
+        let target = match (t.mode, remote) {
+            (Mode::Teleoperate, Some(r)) => Some(follower::LeaderState {
+                position: v3(r.positions),
+                velocity: v3(r.velocities),
+                operator_torque: v3(r.operator_torque),
+            }),
+            // Category-1 stop: hold the pose of the first held tick, at rest,
+            // under the same controller.
+            (Mode::Hold, _) => {
+                let here = Vector3::from(self.joints.positions);
+                let hold = *self.hold.get_or_insert(here);
+                Some(follower::LeaderState {
+                    position: hold,
+                    velocity: Vector3::zeros(),
+                    operator_torque: Vector3::zeros(),
+                })
+            }
+            _ => None,
+        };
+        if t.mode != Mode::Hold {
+            self.hold = None;
+        }
         let mut state = FollowerState {
+            time_us: now_us,
             echo_time_us: remote.map_or(0, |r| r.time_us),
+            echo_delay_us: 0,
             positions: [0.0; 3],
             perturbation: [0.0; 3],
             reaction_torque: [0.0; 3],
             amplifiers,
             read,
         };
-        let result = match (teleoperating, remote) {
-            (true, Some(r)) => {
-                let leader = follower::LeaderState {
-                    position: v3(r.positions),
-                    velocity: v3(r.velocities),
-                    operator_torque: v3(r.operator_torque),
-                };
+        let teleoperating = t.mode == Mode::Teleoperate;
+        let result = match target {
+            Some(leader) => {
                 let t = self.station.tick(&mut self.arm, &leader, dt);
                 state.positions = t.sensors.positions.into();
                 self.joints.command = [0.0; 3];
@@ -275,7 +329,6 @@ impl Side for FollowerSim {
         self.truth.positions = self.arm.position().into();
         self.truth.tau_e_hat = state.reaction_torque;
         self.truth.tau_e = self.arm.contact_torque().into();
-        self.arm.step(dt);
         result.map(|()| state)
     }
 

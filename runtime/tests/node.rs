@@ -1,27 +1,35 @@
-//! The control thread's fault handling with a scripted side: a panic in the
-//! tick, a deadline-overrun streak, and the operator procedure.
+//! The control thread's fault handling with a scripted side, stepped in
+//! simulated time: a panic in the tick, a deadline-overrun streak, a single
+//! long freeze, a partner gone stale, a link-down the ring dropped, the
+//! controlled stop, and the step the controller integrates after a stall.
+//! Every test asserts that the amplifiers are commanded off and after how
+//! many ticks of simulated time, and prints it.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use teleop_protocol::safety::{Fault, Refused, Side as SafetySide};
+use teleop_protocol::CloseCode;
 use teleop_runtime::bridge::{
-    CommandRequest, Inbound, Joints, OperatorCommand, Outbound, Status, Truth,
+    CommandRequest, Inbound, Joints, OperatorCommand, Outbound, Signals, Status, Truth,
 };
-use teleop_runtime::node::{Node, Ports, Side, Timing};
+use teleop_runtime::node::{Mode, Node, Ports, Side, TickInput, TickTime, Timing};
 
-/// A side that records amplifier power and misbehaves on request.
+const PERIOD: Duration = Duration::from_millis(1);
+
+/// A side that records amplifier power and what it was told, and misbehaves on request.
 struct Scripted {
     amplifiers: Arc<AtomicBool>,
     panic_after: Option<u32>,
-    sleep: Duration,
+    hold: Duration,
     ticks: u32,
+    last: Arc<std::sync::Mutex<Option<TickInput>>>,
 }
 
 impl Side for Scripted {
     type Local = u32;
     type Remote = (bool, bool);
-    const SIDE: SafetySide = SafetySide::Leader;
+    const SIDE: SafetySide = SafetySide::Follower;
     fn partner_flags(r: &(bool, bool)) -> (bool, bool) {
         *r
     }
@@ -29,23 +37,23 @@ impl Side for Scripted {
         self.amplifiers.store(on, Ordering::SeqCst);
     }
     fn set_teleoperation(&mut self, _: bool) {}
+    fn controlled_stop(&self) -> Duration {
+        self.hold
+    }
     fn check_read(&self, _: Option<&(bool, bool)>) -> Result<(), Refused> {
         Ok(())
     }
     fn tick(
         &mut self,
         _: Option<&(bool, bool)>,
-        teleop: bool,
-        _: (bool, bool),
-        _: u64,
-        _: f64,
+        t: TickInput,
     ) -> Result<u32, teleop_control::station::Fault> {
-        if teleop {
+        *self.last.lock().unwrap() = Some(t);
+        if t.mode == Mode::Teleoperate {
             self.ticks += 1;
             if self.panic_after.is_some_and(|n| self.ticks > n) {
                 panic!("injected fault in the control tick");
             }
-            std::thread::sleep(self.sleep);
         }
         Ok(self.ticks)
     }
@@ -61,171 +69,290 @@ impl Side for Scripted {
 }
 
 struct Harness {
+    node: Node<Scripted>,
     inbound: rtrb::Producer<Inbound<(bool, bool)>>,
     commands: rtrb::Producer<CommandRequest>,
-    outbound: rtrb::Consumer<Outbound<u32>>,
+    _outbound: rtrb::Consumer<Outbound<u32>>,
     status: triple_buffer::Output<Status>,
-    stop: Arc<AtomicBool>,
+    signals: Arc<Signals>,
     amplifiers: Arc<AtomicBool>,
-    thread: Option<std::thread::JoinHandle<()>>,
+    last: Arc<std::sync::Mutex<Option<TickInput>>>,
+    now_us: u64,
+    seq: u64,
 }
 
-fn start(panic_after: Option<u32>, sleep: Duration) -> Harness {
-    let (in_tx, in_rx) = rtrb::RingBuffer::new(64);
+fn start(panic_after: Option<u32>, hold: Duration, inbound_slots: usize) -> Harness {
+    let (in_tx, in_rx) = rtrb::RingBuffer::new(inbound_slots);
     let (cmd_tx, cmd_rx) = rtrb::RingBuffer::new(64);
     let (out_tx, out_rx) = rtrb::RingBuffer::new(100_000);
     let (log_tx, _log_rx) = rtrb::RingBuffer::new(100_000);
     let (status_in, status_out) = triple_buffer::triple_buffer(&Status::default());
     let amplifiers = Arc::new(AtomicBool::new(true)); // "in case they were up"
+    let last = Arc::new(std::sync::Mutex::new(None));
     let side = Scripted {
         amplifiers: amplifiers.clone(),
         panic_after,
-        sleep,
+        hold,
         ticks: 0,
+        last: last.clone(),
     };
+    let signals = Arc::new(Signals::default());
     let ports = Ports {
         inbound: in_rx,
         commands: cmd_rx,
         outbound: out_tx,
+        signals: signals.clone(),
+        wake: None,
         log: log_tx,
         status: status_in,
         truth: None,
     };
-    let node = Node::new(side, ports, Instant::now());
+    let timing = Timing {
+        period: PERIOD,
+        miss_threshold: Duration::from_millis(1),
+        max_miss_streak: 3,
+        max_stall: Duration::from_millis(20),
+        remote_timeout: Duration::from_millis(50),
+    };
+    let node = Node::new(side, ports, timing, Instant::now());
     assert!(
         !amplifiers.load(Ordering::SeqCst),
         "amplifiers commanded down at start"
     );
-    let stop = Arc::new(AtomicBool::new(false));
-    let timing = Timing {
-        period: Duration::from_millis(1),
-        miss_threshold: Duration::from_millis(1),
-        max_miss_streak: 3,
-    };
-    let s = stop.clone();
-    let thread = std::thread::spawn(move || node.run(timing, s));
     Harness {
+        node,
         inbound: in_tx,
         commands: cmd_tx,
-        outbound: out_rx,
+        _outbound: out_rx,
         status: status_out,
-        stop,
+        signals,
         amplifiers,
-        thread: Some(thread),
+        last,
+        now_us: 0,
+        seq: 0,
     }
 }
 
 impl Harness {
-    fn wait(&mut self, what: &str, pred: impl Fn(&Status) -> bool) -> Status {
-        let t = Instant::now();
-        loop {
-            let s = *self.status.read();
-            if pred(&s) {
-                return s;
+    /// One tick that starts `late` after its deadline.
+    fn step_late(&mut self, late: Duration) -> Status {
+        let elapsed = PERIOD + late;
+        self.now_us += elapsed.as_micros() as u64;
+        let t = TickTime {
+            late,
+            elapsed,
+            skipped: 0,
+        };
+        self.node.step(t, self.now_us, false);
+        *self.status.read()
+    }
+
+    fn step(&mut self) -> Status {
+        self.step_late(Duration::ZERO)
+    }
+
+    /// Step until `pred` holds; the number of ticks it took.
+    fn until(&mut self, what: &str, limit: u32, pred: impl Fn(&Status) -> bool) -> u32 {
+        for n in 1..=limit {
+            if pred(&self.step()) {
+                return n;
             }
-            assert!(
-                t.elapsed() < Duration::from_secs(10),
-                "timed out waiting for {what}: {s:?}"
-            );
-            std::thread::sleep(Duration::from_millis(1));
         }
+        panic!("{what} not within {limit} ticks: {:?}", self.status.read());
     }
 
-    fn command(&mut self, seq: u64, command: OperatorCommand) -> Option<Refused> {
-        self.commands.push(CommandRequest { seq, command }).unwrap();
-        self.wait("ack", |s| s.ack.0 == seq).ack.1
+    fn command(&mut self, command: OperatorCommand) -> Option<Refused> {
+        self.seq += 1;
+        self.commands
+            .push(CommandRequest {
+                seq: self.seq,
+                command,
+            })
+            .unwrap();
+        self.step().ack.1
     }
 
+    /// Link up, partner on and reading, both commands: teleoperation runs.
     fn teleoperate(&mut self) {
         assert_eq!(
-            self.command(1, OperatorCommand::SwitchOn),
+            self.command(OperatorCommand::SwitchOn),
             Some(Refused::LinkDown)
         );
         self.inbound.push(Inbound::LinkUp).unwrap();
         self.inbound.push(Inbound::Remote((true, true))).unwrap();
         assert_eq!(
-            self.command(2, OperatorCommand::Read),
+            self.command(OperatorCommand::Read),
             Some(Refused::AmplifiersOff)
         );
-        assert_eq!(self.command(3, OperatorCommand::SwitchOn), None);
-        assert_eq!(self.command(4, OperatorCommand::Read), None);
-        self.wait("teleoperation", |s| s.teleoperating);
+        assert_eq!(self.command(OperatorCommand::SwitchOn), None);
+        self.feed();
+        assert_eq!(self.command(OperatorCommand::Read), None);
+        self.feed();
+        assert!(self.step().teleoperating);
         assert!(self.amplifiers.load(Ordering::SeqCst));
     }
 
-    fn closes_with_control_failure(&mut self) -> bool {
-        std::iter::from_fn(|| self.outbound.pop().ok()).any(|o| {
-            matches!(
-                o,
-                Outbound::Close(teleop_protocol::CloseCode::ControlFailure)
-            )
-        })
+    /// The partner's state of this tick.
+    fn feed(&mut self) {
+        self.inbound.push(Inbound::Remote((true, true))).unwrap();
     }
-}
 
-impl Drop for Harness {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::SeqCst);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
+    fn off(&self) -> bool {
+        !self.amplifiers.load(Ordering::SeqCst)
     }
 }
 
 #[test]
 fn a_panic_in_the_tick_powers_down_latches_and_is_never_trusted_again() {
-    let mut h = start(Some(5), Duration::ZERO);
+    let mut h = start(Some(5), Duration::ZERO, 64);
     h.teleoperate();
-    let s = h.wait("the panic fault", |s| s.fault.is_some());
+    let n = h.until("the panic fault", 20, |s| s.fault.is_some());
+    let s = *h.status.read();
+    println!("panic → amplifiers off after {n} ticks");
     assert_eq!(s.fault.map(|f| f.0), Some(Fault::ControlPanic));
-    assert!(!s.amplifiers && !s.teleoperating);
-    assert!(
-        !h.amplifiers.load(Ordering::SeqCst),
-        "hardware powered down"
-    );
-    assert!(h.closes_with_control_failure(), "the partner is told");
+    assert!(!s.amplifiers && !s.teleoperating && h.off());
+    assert_eq!(h.signals.take_close(), Some(CloseCode::ControlFailure));
     // the loop is still alive and refuses to move again
-    assert_eq!(h.command(10, OperatorCommand::SwitchOn), None);
+    assert_eq!(h.command(OperatorCommand::SwitchOn), None);
     assert_eq!(
-        h.command(11, OperatorCommand::Read),
+        h.command(OperatorCommand::Read),
         Some(Refused::AmplifiersOff)
     );
-    std::thread::sleep(Duration::from_millis(20));
-    assert!(!h.amplifiers.load(Ordering::SeqCst));
+    for _ in 0..20 {
+        h.feed();
+        h.step();
+        assert!(h.off());
+    }
 }
 
 #[test]
 fn a_deadline_overrun_streak_powers_down() {
-    // Each teleoperation tick takes 20 ms against a 1 ms period and threshold.
-    let mut h = start(None, Duration::from_millis(20));
+    let mut h = start(None, Duration::ZERO, 64);
     h.teleoperate();
-    let s = h.wait("the overrun fault", |s| s.fault.is_some());
+    for _ in 0..2 {
+        h.feed();
+        assert!(h.step_late(Duration::from_millis(3)).fault.is_none());
+    }
+    h.feed();
+    let s = h.step_late(Duration::from_millis(3));
     assert_eq!(s.fault.map(|f| f.0), Some(Fault::DeadlineOverrun));
     assert!(s.loop_stats.misses >= 3, "{:?}", s.loop_stats);
-    assert!(!h.amplifiers.load(Ordering::SeqCst));
-    assert!(h.closes_with_control_failure());
+    assert!(h.off());
+    assert_eq!(h.signals.take_close(), Some(CloseCode::ControlFailure));
+}
+
+#[test]
+fn a_single_long_freeze_powers_down_in_that_tick() {
+    let mut h = start(None, Duration::from_millis(300), 64);
+    h.teleoperate();
+    h.feed();
+    // One 1 s freeze: the valves held their last command through it.
+    let s = h.step_late(Duration::from_secs(1));
+    println!("1 s freeze → amplifiers off in the first tick after it");
+    assert_eq!(s.fault.map(|f| f.0), Some(Fault::Stalled { ms: 1000 }));
+    assert!(h.off() && !s.holding, "a stall is a category-0 stop");
+    // a freeze while nothing is powered is logged but latches nothing
+    let mut idle = start(None, Duration::ZERO, 64);
+    assert!(idle.step_late(Duration::from_secs(1)).fault.is_none());
+}
+
+#[test]
+fn the_controller_step_after_a_stall_is_the_measured_one_clamped() {
+    let mut h = start(None, Duration::ZERO, 64);
+    h.teleoperate();
+    h.feed();
+    h.step_late(Duration::from_micros(500));
+    let t = h.last.lock().unwrap().unwrap();
+    assert!((t.dt - 1.5e-3).abs() < 1e-9 && (t.elapsed - 1.5e-3).abs() < 1e-9);
+    h.feed();
+    h.step_late(Duration::from_millis(10));
+    let t = h.last.lock().unwrap().unwrap();
+    assert!(
+        (t.elapsed - 11e-3).abs() < 1e-9,
+        "the plant sees the true time"
+    );
+    assert!(
+        (t.dt - 2e-3).abs() < 1e-9,
+        "the observers at most two periods"
+    );
+    assert!(
+        h.status.read().fault.is_none(),
+        "10 ms is below the stall bound"
+    );
+}
+
+#[test]
+fn a_partner_gone_stale_powers_down_whatever_the_network_says() {
+    let mut h = start(None, Duration::ZERO, 64);
+    h.teleoperate();
+    // The session task died: no link-down, no states, nothing.
+    let n = h.until("the staleness fault", 200, |s| s.fault.is_some());
+    let s = *h.status.read();
+    println!("partner silent → amplifiers off after {n} ticks (watchdog 50 ms)");
+    assert!((49..=53).contains(&n), "{n} ticks");
+    assert_eq!(s.fault.map(|f| f.0), Some(Fault::RemoteStale));
+    assert!(h.off());
+    assert_eq!(h.signals.take_close(), Some(CloseCode::Watchdog));
+}
+
+#[test]
+fn a_link_down_the_ring_dropped_still_powers_down() {
+    // A ring with room for 2: the link-down cannot get in.
+    let mut h = start(None, Duration::ZERO, 2);
+    h.teleoperate();
+    h.inbound.push(Inbound::Remote((true, true))).unwrap();
+    h.inbound.push(Inbound::Remote((true, true))).unwrap();
+    assert!(h
+        .inbound
+        .push(Inbound::LinkDown(Fault::ConnectionLost))
+        .is_err());
+    h.signals.set_link_lost();
+    let s = h.step();
+    println!("link-down dropped by a full ring → amplifiers off in 1 tick");
+    assert!(!s.link && !s.amplifiers);
+    assert_eq!(s.fault.map(|f| f.0), Some(Fault::ConnectionLost));
+    assert!(!h.signals.link_lost_pending(), "the flag is taken");
+}
+
+#[test]
+fn a_link_fault_stops_under_control_then_powers_off() {
+    let mut h = start(None, Duration::from_millis(30), 64);
+    h.teleoperate();
+    h.inbound
+        .push(Inbound::LinkDown(Fault::Closed(CloseCode::Watchdog)))
+        .unwrap();
+    let s = h.step();
+    assert!(!s.amplifiers && s.holding, "category 1: hold, powered");
+    assert!(!h.off());
+    assert_eq!(h.last.lock().unwrap().unwrap().mode, Mode::Hold);
+    let n = h.until("the end of the controlled stop", 100, |s| !s.holding);
+    println!("controlled stop held the pose for {} ms, then off", n + 1);
+    assert!((29..=31).contains(&(n + 1)), "{n}");
+    assert!(h.off());
+    assert_eq!(h.last.lock().unwrap().unwrap().mode, Mode::Off);
 }
 
 #[test]
 fn link_loss_powers_down_and_switching_on_again_needs_the_link() {
-    let mut h = start(None, Duration::ZERO);
+    let mut h = start(None, Duration::ZERO, 64);
     h.teleoperate();
     h.inbound
         .push(Inbound::LinkDown(Fault::ConnectionLost))
         .unwrap();
-    let s = h.wait("link down", |s| !s.link);
-    assert!(!s.amplifiers && s.fault.map(|f| f.0) == Some(Fault::ConnectionLost));
+    let s = h.step();
+    assert!(!s.link && !s.amplifiers && s.fault.map(|f| f.0) == Some(Fault::ConnectionLost));
+    assert!(h.off());
     assert_eq!(
-        h.command(20, OperatorCommand::SwitchOn),
+        h.command(OperatorCommand::SwitchOn),
         Some(Refused::LinkDown)
     );
     h.inbound.push(Inbound::LinkUp).unwrap();
-    h.wait("link up", |s| s.link);
+    assert!(h.step().link);
     assert!(
         h.status.read().fault.is_some(),
         "the fault stays latched until the operator acts"
     );
-    assert!(!h.amplifiers.load(Ordering::SeqCst));
-    assert_eq!(h.command(21, OperatorCommand::SwitchOn), None);
+    assert!(h.off());
+    assert_eq!(h.command(OperatorCommand::SwitchOn), None);
     assert!(h.status.read().fault.is_none());
 }

@@ -77,6 +77,7 @@ key_file = "{key}"
 watchdog_ms = 200.0
 [realtime]
 max_miss_streak = 10000
+max_stall_ms = 500.0
 [leader_daemon]
 listen = "127.0.0.1:{link}"
 operator = "127.0.0.1:{lop}"
@@ -225,6 +226,12 @@ pub fn peer_config(key: Option<[u8; 32]>, identity: &str) -> Config {
         max_rejected_streak: 3,
         max_invalid_streak: 3,
         limits: limits(),
+        parameters: {
+            // what the daemons of `config()` share
+            let mut c = teleop_runtime::config::SimConfig::default();
+            c.link.watchdog_ms = 200.0;
+            teleop_runtime::daemon::session_parameters(&c)
+        },
     }
 }
 
@@ -246,6 +253,8 @@ impl Peer {
         let epoch = Instant::now();
         let conn = Connection::client(cfg, rand::random(), 0);
         let heartbeat = Some(teleop_protocol::FollowerState {
+            time_us: 0,
+            echo_delay_us: 0,
             echo_time_us: 0,
             positions: [0.0, std::f64::consts::FRAC_PI_6, 0.0],
             perturbation: [0.0; 3],

@@ -1,0 +1,159 @@
+//! The session parameters both sides must share, exchanged in the first
+//! sealed frame of each direction and compared key by key (`PROTOCOL.md` §3.1).
+//!
+//! The follower's feed-forward uses the leader's target impedance and force
+//! gain (eq 41 of 000), both integrate with the same control period, and both
+//! watch the link with the same watchdog: a difference here is a silent
+//! control error, so the handshake refuses it and names the key.
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+/// What both sides must agree on (SI units).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SessionParameters {
+    /// Control period (µs).
+    pub period_us: u32,
+    /// Number of joints in the state frames.
+    pub joints: u8,
+    /// Link watchdog both sides apply (ms).
+    pub watchdog_ms: u32,
+    /// Force-reflection gain `k_f` (leader N·m per follower N·m).
+    pub force_gain: [f64; 3],
+    /// Target inertia `J_d` (kg·m²).
+    pub target_inertia: [f64; 3],
+    /// Target damping `B_d` (N·m·s/rad).
+    pub target_damping: [f64; 3],
+    /// Target stiffness `K` (N·m/rad).
+    pub target_stiffness: [f64; 3],
+}
+
+/// The first key at which two parameter sets differ.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Mismatch {
+    /// Configuration key (`run.period_ms`, `leader.force_gain`, …).
+    pub key: &'static str,
+    /// Joint index for per-joint keys.
+    pub joint: Option<u8>,
+    /// Our value, in the configuration's unit.
+    pub ours: f64,
+    /// The peer's value.
+    pub theirs: f64,
+}
+
+impl core::fmt::Display for Mismatch {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "`{}`", self.key)?;
+        if let Some(j) = self.joint {
+            write!(f, "[{j}]")?;
+        }
+        write!(
+            f,
+            " differs: {} here, {} on the peer",
+            self.ours, self.theirs
+        )
+    }
+}
+
+impl SessionParameters {
+    /// SHA-256 of the postcard encoding: the digest the handshake binds.
+    pub fn digest(&self) -> [u8; 32] {
+        let mut buf = [0u8; 128];
+        // 4 + 1 + 4 + 12 × 8 bytes at most: always fits.
+        let bytes = postcard::to_slice(self, &mut buf).map_or(&[][..], |b| &*b);
+        Sha256::digest(bytes).into()
+    }
+
+    /// The first difference from `theirs`, if any. Floats compare exactly:
+    /// both sides read them from the same configuration text.
+    pub fn first_difference(&self, theirs: &Self) -> Option<Mismatch> {
+        let scalar = |key, a: f64, b: f64| {
+            (a != b).then_some(Mismatch {
+                key,
+                joint: None,
+                ours: a,
+                theirs: b,
+            })
+        };
+        let vector = |key, a: &[f64; 3], b: &[f64; 3]| {
+            (0..3).find(|&j| a[j] != b[j]).map(|j| Mismatch {
+                key,
+                joint: Some(j as u8),
+                ours: a[j],
+                theirs: b[j],
+            })
+        };
+        scalar(
+            "run.period_ms",
+            f64::from(self.period_us) * 1e-3,
+            f64::from(theirs.period_us) * 1e-3,
+        )
+        .or_else(|| scalar("joints", self.joints.into(), theirs.joints.into()))
+        .or_else(|| {
+            scalar(
+                "link.watchdog_ms",
+                self.watchdog_ms.into(),
+                theirs.watchdog_ms.into(),
+            )
+        })
+        .or_else(|| vector("leader.force_gain", &self.force_gain, &theirs.force_gain))
+        .or_else(|| {
+            vector(
+                "leader.target_inertia",
+                &self.target_inertia,
+                &theirs.target_inertia,
+            )
+        })
+        .or_else(|| {
+            vector(
+                "leader.target_damping",
+                &self.target_damping,
+                &theirs.target_damping,
+            )
+        })
+        .or_else(|| {
+            vector(
+                "leader.target_stiffness",
+                &self.target_stiffness,
+                &theirs.target_stiffness,
+            )
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    pub(crate) fn example() -> SessionParameters {
+        SessionParameters {
+            period_us: 1000,
+            joints: 3,
+            watchdog_ms: 50,
+            force_gain: [0.02; 3],
+            target_inertia: [0.06, 0.06, 0.04],
+            target_damping: [0.8, 0.8, 0.5],
+            target_stiffness: [0.5; 3],
+        }
+    }
+
+    #[test]
+    fn names_the_first_differing_key_with_both_values() {
+        let a = example();
+        assert_eq!(a.first_difference(&a), None);
+        let mut b = a;
+        b.force_gain[1] = 0.03;
+        let m = a.first_difference(&b).unwrap();
+        assert_eq!(
+            m.to_string(),
+            "`leader.force_gain`[1] differs: 0.02 here, 0.03 on the peer"
+        );
+        assert_ne!(a.digest(), b.digest());
+        let mut c = a;
+        c.period_us = 2000;
+        assert_eq!(
+            a.first_difference(&c).unwrap().to_string(),
+            "`run.period_ms` differs: 1 here, 2 on the peer"
+        );
+    }
+}
