@@ -151,10 +151,17 @@ pub async fn run(opts: DemoOptions) -> Result<DemoReport> {
         tick.tick().await;
         let (l, f) = (*leader.truth.read(), *follower.truth.read());
         if !(leader.status().teleoperating && follower.status().teleoperating) {
+            let cause = |s: teleop_runtime::bridge::Status| {
+                let fault = s.fault.map_or("none".to_string(), |(f, _)| f.to_string());
+                match s.station_fault {
+                    Some(st) => format!("{fault} ({st})"),
+                    None => fault,
+                }
+            };
             bail!(
-                "teleoperation stopped: leader {:?}, follower {:?}",
-                leader.status().fault,
-                follower.status().fault
+                "teleoperation stopped: leader: {}; follower: {}",
+                cause(leader.status()),
+                cause(follower.status())
             );
         }
         if f.time_us == last_us {

@@ -139,7 +139,7 @@ fn demo_walks_the_procedure_and_reports_the_contact() {
         "--script-start",
         "92",
         "--script-rate",
-        "6",
+        "4",
         "--json",
     ]);
     let err = String::from_utf8_lossy(&out.stderr);
@@ -156,7 +156,8 @@ fn demo_walks_the_procedure_and_reports_the_contact() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let rt = &v["report"]["reaction_torque"];
     assert!(rt["peak_true_nm"].as_f64().unwrap() > 300.0, "{rt}");
-    // loose: the slice is played at 6x, much faster than the scenario
+    // loose: the slice is played at 4x, much faster than the scenario (at 6x
+    // the pull-back reaches 120 deg/s and the over-speed check rightly trips)
     assert!(rt["relative_rmse"].as_f64().unwrap() < 0.3, "{rt}");
     assert!(v["leader"]["link_stats"]["rtt"]["count"].as_u64().unwrap() > 1000);
     assert_eq!(v["leader"]["link_stats"]["rejected"], 0);

@@ -140,7 +140,7 @@ fn wrong_puzzle_unknown_identity_and_wrong_key_are_each_refused() {
     send(
         &mut s,
         &Message::Hello {
-            version: 1,
+            version: teleop_protocol::PROTOCOL_VERSION,
             role: Role::Follower,
             auth: AuthMode::Keyed,
         },
@@ -252,7 +252,14 @@ fn a_stalled_link_powers_both_sides_down_within_the_watchdog() {
         "causes recorded: leader {:?}, follower {:?}",
         causes[0], causes[1]
     );
-    assert!(causes.iter().any(|c| c.contains("Watchdog")), "{causes:?}");
+    // The link watchdog and the control thread's own staleness watchdog have
+    // the same period; either may fire first.
+    assert!(
+        causes
+            .iter()
+            .any(|c| c.contains("Watchdog") || c.contains("no state from the partner")),
+        "{causes:?}"
+    );
     // generous: watchdog 200 ms plus scheduling on a loaded host
     assert!(l < Duration::from_secs(2) && f < Duration::from_secs(2));
 }

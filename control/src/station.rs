@@ -87,6 +87,7 @@ pub struct FollowerStation {
     limits: JointLimits<FOLLOWER_JOINTS>,
     supervisor: RunawaySupervisor<FOLLOWER_JOINTS, 4>,
     last_spool: [f64; 2],
+    last_velocity: [f64; 2],
     fault: Option<Fault>,
 }
 
@@ -106,6 +107,7 @@ impl FollowerStation {
             limits,
             supervisor: RunawaySupervisor::new(runaway),
             last_spool: [0.0; 2],
+            last_velocity: [0.0; 2],
             fault: None,
         }
     }
@@ -122,6 +124,7 @@ impl FollowerStation {
         self.controller.reset();
         self.supervisor.reset();
         self.last_spool = [0.0; 2];
+        self.last_velocity = [0.0; 2];
     }
 
     /// The follower controller.
@@ -152,6 +155,9 @@ impl FollowerStation {
             Err(_) => (None, FollowerActuation::SAFE),
         };
         self.last_spool = actuation.spool;
+        if let Some(o) = &output {
+            self.last_velocity = [o.estimate.velocity[1], o.estimate.velocity[2]];
+        }
         hw.write(&actuation);
         FollowerTick {
             output,
@@ -169,8 +175,12 @@ impl FollowerStation {
     ) -> Result<(FollowerOutput<FOLLOWER_JOINTS>, FollowerActuation), Fault> {
         self.limits.check_positions(&s.positions)?;
         let [[p0, p1], [p2, p3]] = s.pressures;
-        self.supervisor
-            .check_pressures(&[p0, p1, p2, p3], &self.last_spool, dt)?;
+        self.supervisor.check_pressures(
+            &[p0, p1, p2, p3],
+            &self.last_spool,
+            &self.last_velocity,
+            dt,
+        )?;
         self.limits
             .check_leader(&leader.position, &leader.velocity, &leader.operator_torque)?;
         let q = s.positions;

@@ -10,6 +10,10 @@
 //! crossed. Every check is pure and allocation-free; every [`Fault`] names the
 //! variable, its value with unit, and the limit it crossed.
 
+// `!(x <= limit)` is deliberate throughout: it is true for NaN, so a
+// non-finite value fails every check instead of slipping past it.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 use crate::JointVector;
 
 /// A variable received from the other side.
@@ -372,8 +376,10 @@ pub struct RunawayLimits<const N: usize> {
     pub pressure_rate: f64,
     /// A reading unchanged for this long while its valve is open is stuck (s).
     pub stuck_time: f64,
-    /// "Open" for the stuck check: `|spool|` at least this (normalised, 0..1).
+    /// "Working" for the stuck check: `|spool|` at least this (normalised, 0..1) ...
     pub stuck_spool: f64,
+    /// ... or the joint moving at least this fast (rad/s).
+    pub stuck_velocity: f64,
     /// The torque command may stay at its limit this long (s).
     pub saturation_time: f64,
 }
@@ -413,14 +419,21 @@ impl<const N: usize, const C: usize> RunawaySupervisor<N, C> {
         self.saturated_for = [0.0; N];
     }
 
-    /// Check the chamber pressures (Pa) read this tick, with the spool commands
-    /// of the previous tick (`spool[c / 2]` drives chambers `c`), `dt` (s) since
-    /// the previous reading.
+    /// Check the chamber pressures (Pa) read this tick, `dt` (s) since the
+    /// previous reading, with the previous tick's spool command and velocity
+    /// estimate (rad/s) of each cylinder's joint (`[c / 2]` for chamber `c`):
+    /// a reading must change while its valve is open or its piston moves.
     ///
     /// # Errors
     /// The first of [`Fault::NonFiniteSensor`], [`Fault::PressureOutOfRange`],
     /// [`Fault::PressureRate`] or [`Fault::PressureStuck`] that applies.
-    pub fn check_pressures(&mut self, p: &[f64; C], spool: &[f64], dt: f64) -> Result<(), Fault> {
+    pub fn check_pressures(
+        &mut self,
+        p: &[f64; C],
+        spool: &[f64],
+        velocity: &[f64],
+        dt: f64,
+    ) -> Result<(), Fault> {
         let l = &self.limits;
         for (c, &v) in p.iter().enumerate() {
             if !v.is_finite() {
@@ -445,7 +458,10 @@ impl<const N: usize, const C: usize> RunawaySupervisor<N, C> {
                         limit: l.pressure_rate,
                     });
                 }
-                let open = spool.get(c / 2).is_some_and(|s| s.abs() >= l.stuck_spool);
+                let open = spool.get(c / 2).is_some_and(|s| s.abs() >= l.stuck_spool)
+                    || velocity
+                        .get(c / 2)
+                        .is_some_and(|v| v.abs() >= l.stuck_velocity);
                 self.frozen_for[c] = if open && v == self.last_pressure[c] {
                     self.frozen_for[c] + dt
                 } else {
@@ -540,6 +556,7 @@ mod tests {
             pressure_rate: 1e9,
             stuck_time: 0.05,
             stuck_spool: 0.2,
+            stuck_velocity: 0.02,
             saturation_time: 0.1,
         })
     }
@@ -548,14 +565,19 @@ mod tests {
     fn pressure_band_rate_and_stuck() {
         let mut s = sup();
         let dt = 1e-3;
-        s.check_pressures(&[5e6, 3e6], &[0.0], dt).unwrap();
+        s.check_pressures(&[5e6, 3e6], &[0.0], &[0.0], dt).unwrap();
         // 0.5 MPa in 1 ms is 500 MPa/s: plausible
-        s.check_pressures(&[5.5e6, 3e6], &[0.0], dt).unwrap();
+        s.check_pressures(&[5.5e6, 3e6], &[0.0], &[0.0], dt)
+            .unwrap();
         // a dead transducer drops to 0 in one tick: 5500 MPa/s
-        let e = s.check_pressures(&[0.0, 3e6], &[0.0], dt).unwrap_err();
+        let e = s
+            .check_pressures(&[0.0, 3e6], &[0.0], &[0.0], dt)
+            .unwrap_err();
         assert!(matches!(e, Fault::PressureRate { chamber: 0, .. }), "{e}");
         assert!(e.to_string().contains("MPa/s"), "{e}");
-        let e = s.check_pressures(&[-1.0, 3e6], &[0.0], dt).unwrap_err();
+        let e = s
+            .check_pressures(&[-1.0, 3e6], &[0.0], &[0.0], dt)
+            .unwrap_err();
         assert!(
             matches!(e, Fault::PressureOutOfRange { chamber: 0, .. }),
             "{e}"
@@ -563,11 +585,11 @@ mod tests {
         // frozen with the valve closed is fine; with the valve open it is stuck
         let mut s = sup();
         for _ in 0..200 {
-            s.check_pressures(&[5e6, 3e6], &[0.0], dt).unwrap();
+            s.check_pressures(&[5e6, 3e6], &[0.0], &[0.0], dt).unwrap();
         }
         let mut stuck = None;
         for i in 0..200 {
-            if let Err(e) = s.check_pressures(&[5e6, 3e6], &[0.5], dt) {
+            if let Err(e) = s.check_pressures(&[5e6, 3e6], &[0.5], &[0.0], dt) {
                 stuck = Some((i, e));
                 break;
             }

@@ -11,12 +11,15 @@ use teleop_control::station::RunawayLimits;
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct FollowerSafetyConfig {
-    /// Largest `|x − x_m|` per joint (deg), 0.5 ..= 180. Default 15: above the
-    /// 9.4° the end effector lags while leaving a stiff wall in the networked
-    /// demo, far below the end of travel.
+    /// Largest `|x − x_m|` per joint (deg), 0.5 ..= 180. Default 45: contact is
+    /// a legitimate following error in bilateral control (the operator pushes
+    /// the leader past the wall the follower rests on: over 15° in `ee-contact`
+    /// played at 4×), so this is the backstop for a runaway; the pressure,
+    /// speed and saturation checks catch one sooner.
     pub max_following_error_deg: [f64; 3],
-    /// Largest follower joint speed (deg/s), 1 ..= 2000. Default 120: twice the
-    /// fastest script (60°/s).
+    /// Largest follower joint speed (deg/s), 1 ..= 2000. Default 180: three
+    /// times the fastest motion planned for the arm (60°/s); the velocity
+    /// estimate of `ee-contact`'s pull-back played at 4× reaches about 120°/s.
     pub max_velocity_deg_s: [f64; 3],
     /// Lowest plausible chamber pressure (Pa, absolute), −1e6 ..= 1e6. Default
     /// −0.2 MPa: a 4-20 mA transducer with a broken loop reads below zero.
@@ -32,8 +35,11 @@ pub struct FollowerSafetyConfig {
     /// A reading frozen bit for bit this long while its valve is open is a
     /// stuck transducer (ms), 5 ..= 10000. Default 100.
     pub stuck_ms: f64,
-    /// "Open" for the stuck check: |spool| at least this (normalised), 0.01 ..= 1. Default 0.2.
+    /// "Working" for the stuck check: |spool| at least this (normalised),
+    /// 0.01 ..= 1. Default 0.2.
     pub stuck_spool: f64,
+    /// ... or the joint moving at least this fast (deg/s), 0.01 ..= 100. Default 1.
+    pub stuck_velocity_deg_s: f64,
     /// The torque command may sit at its limit this long (ms), 1 ..= 60000. Default 500.
     pub max_saturation_ms: f64,
 }
@@ -41,13 +47,14 @@ pub struct FollowerSafetyConfig {
 impl Default for FollowerSafetyConfig {
     fn default() -> Self {
         Self {
-            max_following_error_deg: [15.0; 3],
-            max_velocity_deg_s: [120.0; 3],
+            max_following_error_deg: [45.0; 3],
+            max_velocity_deg_s: [180.0; 3],
             pressure_min_pa: -0.2e6,
             pressure_max_pa: 20e6,
             max_pressure_rate_pa_s: 2e9,
             stuck_ms: 100.0,
             stuck_spool: 0.2,
+            stuck_velocity_deg_s: 1.0,
             max_saturation_ms: 500.0,
         }
     }
@@ -86,6 +93,12 @@ impl FollowerSafetyConfig {
         c.range(&k("stuck_ms"), self.stuck_ms, 5.0, 10_000.0)?;
         c.range(&k("stuck_spool"), self.stuck_spool, 0.01, 1.0)?;
         c.range(
+            &k("stuck_velocity_deg_s"),
+            self.stuck_velocity_deg_s,
+            0.01,
+            100.0,
+        )?;
+        c.range(
             &k("max_saturation_ms"),
             self.max_saturation_ms,
             1.0,
@@ -103,6 +116,7 @@ impl FollowerSafetyConfig {
             pressure_rate: self.max_pressure_rate_pa_s,
             stuck_time: self.stuck_ms * 1e-3,
             stuck_spool: self.stuck_spool,
+            stuck_velocity: self.stuck_velocity_deg_s.to_radians(),
             saturation_time: self.max_saturation_ms * 1e-3,
         }
     }

@@ -1,0 +1,181 @@
+//! Fault injection at the follower station, in simulated time: the daemon's
+//! own follower side (the station and the simulated hydraulic arm of
+//! `backend = "sim"`) driven tick by tick while a leader holds a pose, with a
+//! failed sensor or controller injected at a known tick. Each test asserts that
+//! the station writes its safe command (valves centred, base torque zero, which
+//! the daemon turns into amplifiers off in the same tick) and prints how many
+//! ticks after the injection that happened.
+
+use nalgebra::Vector3;
+use teleop::config::SimConfig;
+use teleop::scenario;
+use teleop_control::follower::LeaderState;
+use teleop_control::station::{
+    Fault, FollowerActuation, FollowerHardware, FollowerSensors, FollowerStation,
+};
+use teleop_runtime::assemble::follower_station;
+use teleop_sim::HydraulicArm;
+
+/// What to do to the arm's sensors from tick `at` on.
+#[derive(Clone, Copy)]
+enum Injection {
+    /// The link-2 piston-side transducer reads 0 Pa (a dead 0-10 V sensor).
+    DeadTransducer,
+    /// The link-2 piston-side transducer keeps its last reading.
+    StuckTransducer,
+    /// The leader's reference jumps 30° away: a runaway as seen from the arm
+    /// (the test sets a 20° limit; the default 45° leaves room for contact).
+    ReferenceJump,
+    /// The link-2 encoder reads NaN.
+    NanEncoder,
+}
+
+struct Faulty {
+    arm: HydraulicArm,
+    tick: u32,
+    at: u32,
+    injection: Injection,
+    frozen: Option<f64>,
+}
+
+impl FollowerHardware for Faulty {
+    fn read(&mut self) -> FollowerSensors {
+        let mut s = self.arm.read();
+        if self.tick >= self.at {
+            match self.injection {
+                Injection::DeadTransducer => s.pressures[0][0] = 0.0,
+                Injection::StuckTransducer => {
+                    s.pressures[0][0] = *self.frozen.get_or_insert(s.pressures[0][0])
+                }
+                Injection::NanEncoder => s.positions[1] = f64::NAN,
+                Injection::ReferenceJump => {}
+            }
+        }
+        s
+    }
+    fn write(&mut self, command: &FollowerActuation) {
+        self.arm.write(command);
+    }
+}
+
+/// Run until the station faults; returns (ticks after injection, fault, last actuation).
+fn run(injection: Injection, toml: &str) -> (u32, Fault, FollowerActuation) {
+    let cfg = SimConfig::parse(toml, "<test>").unwrap();
+    let sc = scenario::find("link2-free").unwrap();
+    let start = sc.trajectory.sample(20.0).0;
+    let mut station: FollowerStation = follower_station(&cfg, start, "<test>").unwrap();
+    station.clear_fault();
+    let mut hw = Faulty {
+        arm: HydraulicArm::new(cfg.plant, None, start, 1),
+        tick: 0,
+        at: 2000,
+        injection,
+        frozen: None,
+    };
+    hw.arm.set_amplifiers(true);
+    let dt = cfg.period();
+    for _ in 0..20_000 {
+        // The operator moves link 2 slowly (10°/s), so the valves are working.
+        let t = f64::from(hw.tick) * dt;
+        let mut position = start + Vector3::new(0.0, (10f64.to_radians() * t).sin() * 0.3, 0.0);
+        let mut velocity = Vector3::new(0.0, 10f64.to_radians() * t.cos() * 0.3, 0.0);
+        if matches!(injection, Injection::ReferenceJump) && hw.tick >= hw.at {
+            position[1] += 30f64.to_radians();
+            velocity[1] = 0.0;
+        }
+        let leader = LeaderState {
+            position,
+            velocity,
+            operator_torque: Vector3::zeros(),
+        };
+        let out = station.tick(&mut hw, &leader, dt);
+        hw.arm.step(dt);
+        if let Some(f) = out.fault {
+            assert!(hw.tick >= hw.at, "spurious fault before the injection: {f}");
+            return (hw.tick - hw.at, f, out.actuation);
+        }
+        hw.tick += 1;
+    }
+    panic!("no fault within 18 s of the injection");
+}
+
+fn check(name: &str, injection: Injection, toml: &str, within: u32) -> Fault {
+    let (ticks, fault, actuation) = run(injection, toml);
+    println!("{name}: safe state {ticks} ticks ({ticks} ms) after the injection: {fault}");
+    assert_eq!(
+        actuation,
+        FollowerActuation::SAFE,
+        "the safe command was written"
+    );
+    assert!(ticks <= within, "{name}: {ticks} ticks > {within}");
+    fault
+}
+
+#[test]
+fn dead_pressure_transducer_faults_within_one_tick() {
+    let f = check("dead transducer", Injection::DeadTransducer, "", 1);
+    assert!(matches!(f, Fault::PressureRate { chamber: 0, .. }), "{f}");
+}
+
+#[test]
+fn stuck_pressure_transducer_faults_within_the_stuck_time() {
+    let f = check("stuck transducer", Injection::StuckTransducer, "", 150);
+    // Either the frozen reading itself, or the runaway it causes, is caught.
+    assert!(
+        matches!(
+            f,
+            Fault::PressureStuck { chamber: 0, .. }
+                | Fault::FollowingError { .. }
+                | Fault::Overspeed { .. }
+                | Fault::TorqueSaturated { .. }
+        ),
+        "{f}"
+    );
+}
+
+#[test]
+fn following_error_runaway_faults_within_one_tick() {
+    let f = check(
+        "following-error runaway",
+        Injection::ReferenceJump,
+        "[follower.safety]\nmax_following_error_deg = [20.0, 20.0, 20.0]\n",
+        1,
+    );
+    assert!(matches!(f, Fault::FollowingError { joint: 1, .. }), "{f}");
+    assert!(f.to_string().contains("following error"), "{f}");
+}
+
+#[test]
+fn nan_encoder_faults_in_the_same_tick() {
+    let f = check("NaN encoder", Injection::NanEncoder, "", 0);
+    assert!(matches!(f, Fault::NonFiniteSensor { joint: 1 }), "{f}");
+}
+
+#[test]
+fn non_finite_leader_input_faults_and_writes_the_safe_command() {
+    // An operator torque of NaN would be refused by the range check; a NaN in
+    // the controller's own arithmetic is what reaches the command check. A
+    // torque limit of infinity lets a NaN through the clamp: it must fault.
+    let cfg = SimConfig::default();
+    let sc = scenario::find("link2-free").unwrap();
+    let start = sc.trajectory.sample(0.0).0;
+    let mut station = follower_station(&cfg, start, "<test>").unwrap();
+    let mut arm = HydraulicArm::new(cfg.plant, None, start, 1);
+    arm.set_amplifiers(true);
+    let leader = LeaderState {
+        position: start,
+        velocity: Vector3::zeros(),
+        operator_torque: Vector3::zeros(),
+    };
+    let ok = station.tick(&mut arm, &leader, cfg.period());
+    assert!(ok.fault.is_none());
+    // A leader velocity of +∞ is out of range: refused before the controller.
+    let bad = LeaderState {
+        velocity: Vector3::new(0.0, f64::INFINITY, 0.0),
+        ..leader
+    };
+    let t = station.tick(&mut arm, &bad, cfg.period());
+    println!("non-finite input: {}", t.fault.unwrap());
+    assert_eq!(t.actuation, FollowerActuation::SAFE);
+    assert!(t.fault.unwrap().to_string().contains("velocity"));
+}

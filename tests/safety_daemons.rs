@@ -1,0 +1,126 @@
+//! The safety holes of the daemons, closed, shown with two real processes on
+//! loopback: a configuration mismatch refused at the handshake with the key
+//! and both values, and a one-second freeze of a whole daemon (`SIGSTOP`),
+//! which its partner sees as a peer that stops reading and sending, and which
+//! the frozen daemon itself faults on when it wakes. Times are printed and
+//! asserted only against generous bounds.
+
+mod support;
+
+use std::process::Command;
+use std::time::{Duration, Instant};
+use support::*;
+
+const LEADER: &str = env!("CARGO_BIN_EXE_leader");
+const FOLLOWER: &str = env!("CARGO_BIN_EXE_follower");
+
+fn key(dir: &Dir) -> std::path::PathBuf {
+    let key = dir.0.join("k");
+    teleop_runtime::keyfile::generate(&key).unwrap();
+    key
+}
+
+#[test]
+fn a_parameter_mismatch_is_refused_naming_the_key_and_both_values() {
+    let _g = serial();
+    let (dir, net) = (Dir::new("mismatch"), Net::new());
+    let k = key(&dir);
+    let leader_cfg = config(
+        &net,
+        &k,
+        net.link,
+        "[leader]\nforce_gain = [0.02, 0.03, 0.02]\n",
+    );
+    let follower_cfg = config(&net, &k, net.link, "");
+    let leader = Proc::spawn(LEADER, &dir, "leader", &leader_cfg);
+    let follower = Proc::spawn(FOLLOWER, &dir, "follower", &follower_cfg);
+    let t = Instant::now();
+    let seen = wait_status(net.follower_op, 10.0, |s| {
+        s["fault"]["cause"]
+            .as_str()
+            .is_some_and(|c| c.contains("force_gain"))
+    });
+    let s = status(net.follower_op).unwrap();
+    println!(
+        "follower refused after {:.0} ms: {}",
+        t.elapsed().as_secs_f64() * 1e3,
+        s["fault"]["cause"]
+    );
+    assert!(seen.is_some(), "{s}\n{}", follower.log_text());
+    let cause = s["fault"]["cause"].as_str().unwrap();
+    assert!(
+        cause.contains("`leader.force_gain`[1]")
+            && cause.contains("0.02")
+            && cause.contains("0.03"),
+        "{cause}"
+    );
+    assert_eq!(s["link"], "red");
+    let l = status(net.leader_op).unwrap();
+    assert_eq!(l["link"], "red", "the leader never goes green either");
+    assert!(
+        wait_for_log(&leader, "force_gain", 5.0),
+        "leader log: {}",
+        leader.log_text()
+    );
+    assert_eq!(post(net.leader_op, "/switch-on").0, 409);
+}
+
+fn wait_for_log(p: &Proc, what: &str, secs: f64) -> bool {
+    let t = Instant::now();
+    while t.elapsed().as_secs_f64() < secs {
+        if p.log_text().contains(what) {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    false
+}
+
+fn signal(p: &Proc, sig: &str) {
+    let ok = Command::new("kill")
+        .arg(sig)
+        .arg(p.child.id().to_string())
+        .status()
+        .unwrap()
+        .success();
+    assert!(ok, "kill {sig}");
+}
+
+#[test]
+fn a_one_second_freeze_powers_down_both_sides() {
+    let _g = serial();
+    let (dir, net) = (Dir::new("freeze"), Net::new());
+    let k = key(&dir);
+    let cfg = config(&net, &k, net.link, "");
+    let _leader = Proc::spawn(LEADER, &dir, "leader", &cfg);
+    let follower = Proc::spawn(FOLLOWER, &dir, "follower", &cfg);
+    start_teleoperation(&net);
+    // The whole follower process freezes for 1 s: its control thread, its
+    // network task (it stops reading and sending) and its simulated arm,
+    // which moves on by the real time when it wakes.
+    let t = Instant::now();
+    signal(&follower, "-STOP");
+    let leader_off = wait_status(net.leader_op, 5.0, |s| s["amplifiers"] == false);
+    let leader_ms = t.elapsed().as_secs_f64() * 1e3;
+    std::thread::sleep(Duration::from_secs(1).saturating_sub(t.elapsed()));
+    signal(&follower, "-CONT");
+    let follower_off = wait_status(net.follower_op, 5.0, |s| {
+        s["amplifiers"] == false && s["holding"] == false
+    });
+    let l = status(net.leader_op).unwrap();
+    let f = status(net.follower_op).unwrap();
+    println!(
+        "follower frozen 1 s: leader off after {leader_ms:.0} ms ({}); follower after waking: {}",
+        l["fault"]["cause"], f["fault"]["cause"]
+    );
+    assert!(leader_off.is_some(), "leader stayed on: {l}");
+    assert!(leader_ms < 2000.0, "watchdog 200 ms, got {leader_ms} ms");
+    assert!(follower_off.is_some(), "follower stayed on: {f}");
+    let cause = f["fault"]["cause"].as_str().unwrap_or("");
+    assert!(
+        cause.contains("stalled"),
+        "the frozen side names its stall: {cause}"
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(status(net.follower_op).unwrap()["amplifiers"], false);
+}
