@@ -368,7 +368,9 @@ fn a_second_follower_is_refused_without_disturbing_the_live_session() {
         "the live session stalled"
     );
     assert_eq!(s["link_stats"]["refused_connections"], 1);
-    assert!(leader.log_text().contains("second follower refused"));
+    assert!(leader
+        .log_text()
+        .contains("authenticated follower refused: a session is live"));
 }
 
 #[test]

@@ -124,3 +124,54 @@ fn a_one_second_freeze_powers_down_both_sides() {
     std::thread::sleep(Duration::from_millis(300));
     assert_eq!(status(net.follower_op).unwrap()["amplifiers"], false);
 }
+
+#[test]
+fn idle_connections_cannot_keep_the_follower_out() {
+    use std::net::TcpStream;
+    let _g = serial();
+    let (dir, net) = (Dir::new("lockout"), Net::new());
+    let k = key(&dir);
+    let cfg = config(&net, &k, net.link, "max_pending_handshakes = 4\n");
+    let leader = Proc::spawn(LEADER, &dir, "leader", &cfg);
+    assert!(wait_status(net.leader_op, 10.0, |_| true).is_some());
+    // The attacker keeps reopening idle connections, more than the leader
+    // admits at once, for the whole test (bounded: 3000 connections, 15 s).
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let attacker = {
+        let stop = stop.clone();
+        let port = net.link;
+        std::thread::spawn(move || {
+            let mut open: std::collections::VecDeque<TcpStream> = Default::default();
+            let t = Instant::now();
+            let mut n = 0u32;
+            while !stop.load(std::sync::atomic::Ordering::SeqCst)
+                && n < 3000
+                && t.elapsed() < Duration::from_secs(15)
+            {
+                if let Ok(s) = TcpStream::connect(("127.0.0.1", port)) {
+                    open.push_back(s);
+                    n += 1;
+                }
+                if open.len() > 8 {
+                    open.pop_front();
+                }
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            n
+        })
+    };
+    std::thread::sleep(Duration::from_millis(300));
+    let t = Instant::now();
+    let _follower = Proc::spawn(FOLLOWER, &dir, "follower", &cfg);
+    let green = wait_status(net.follower_op, 10.0, |s| s["link"] == "green");
+    let took = t.elapsed();
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    let opened = attacker.join().unwrap();
+    println!(
+        "follower green {:.0} ms after its start (process start-up included) while the attacker opened {opened} idle connections",
+        took.as_secs_f64() * 1e3
+    );
+    assert!(green.is_some(), "follower kept out\n{}", leader.log_text());
+    assert!(opened > 20, "the attacker did not run");
+    assert!(took < Duration::from_secs(5), "{took:?}");
+}

@@ -150,6 +150,10 @@ pub struct LeaderDaemonConfig {
     pub script_rate: f64,
     /// Script time (s) the sim operator starts from, 0 ..= the scenario's duration.
     pub script_start_s: f64,
+    /// Handshakes that may run side by side, 1 ..= 1024; a connection beyond
+    /// this evicts the oldest pending one, so idle connections cannot keep the
+    /// follower out.
+    pub max_pending_handshakes: u32,
 }
 
 impl Default for LeaderDaemonConfig {
@@ -162,6 +166,7 @@ impl Default for LeaderDaemonConfig {
             scenario: "ee-contact".into(),
             script_rate: 1.0,
             script_start_s: 0.0,
+            max_pending_handshakes: 16,
         }
     }
 }
@@ -720,6 +725,12 @@ impl SimConfig {
         if let Some(ms) = self.realtime.max_stall_ms {
             c.range("realtime.max_stall_ms", ms, 1.0, 10_000.0)?;
         }
+        c.range(
+            "leader_daemon.max_pending_handshakes",
+            f64::from(self.leader_daemon.max_pending_handshakes),
+            1.0,
+            1024.0,
+        )?;
         c.range(
             "follower_daemon.controlled_stop_ms",
             fd.controlled_stop_ms,

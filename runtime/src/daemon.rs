@@ -303,6 +303,9 @@ pub async fn start_leader(cfg: &SimConfig, file: &str) -> Result<Running, Daemon
         r.net,
         stats,
         epoch,
+        link::Handshakes {
+            max_pending: cfg.leader_daemon.max_pending_handshakes as usize,
+        },
         c.stop_tx.subscribe(),
     )));
     Ok(Running {

@@ -1,0 +1,202 @@
+//! The session loop: moves the control thread's states and signals to the
+//! connection and the partner's states and events back, with the watchdog
+//! and the round-trip measurement.
+
+use super::wire::Wire;
+use super::{lock, now_us, Ended, Net, SharedLinkStats, WireState, RESERVED_SLOTS, TIMER};
+use crate::bridge::{Inbound, Outbound, Signals};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use teleop_protocol::message::Message;
+use teleop_protocol::safety::Fault;
+use teleop_protocol::session::{Connection, Event};
+use teleop_protocol::CloseCode;
+use tokio::io::AsyncReadExt;
+use tokio::sync::watch;
+use tracing::{error, info, warn};
+
+/// Wait until the control thread has taken the previous session's loss, so
+/// that it can never see a new link-up before the old link-down.
+pub(super) async fn link_loss_taken(signals: Arc<Signals>) {
+    while signals.link_lost_pending() {
+        tokio::time::sleep(Duration::from_millis(1)).await;
+    }
+}
+
+/// What the session loop does next.
+enum Wakeup {
+    Read(std::io::Result<usize>),
+    Control,
+    Timer,
+    Stop,
+}
+
+/// Drive a connection, usually just authorised by [`handshake`], until it
+/// ends; reports link up and down to the control thread. A connection that
+/// the handshake left closed is reported as lost with its cause.
+pub(super) async fn session<L: WireState, R: WireState>(
+    mut w: Wire,
+    mut conn: Connection,
+    net: &mut Net<L, R>,
+    stats: &SharedLinkStats,
+    epoch: Instant,
+    stop: &mut watch::Receiver<bool>,
+) -> Ended {
+    let peer = w.peer.clone();
+    // Requests left from before this session do not apply to it.
+    net.ports.signals.take_close();
+    net.ports.signals.take_switch_off();
+    net.drain();
+    let mut wake_buf = [0u8; 64];
+    let mut timer = tokio::time::interval(TIMER);
+    timer.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut authorised = false;
+    let mut ended: Option<(Ended, Fault)> = None;
+    let mut last_counters = conn.counters();
+    let mut last_echo = 0u64;
+    // When the partner's latest timestamps arrived (theirs, our µs), for the
+    // hold time stamped on our echo of them.
+    let mut arrivals = [(0u64, 0u64); 8];
+    let mut next_arrival = 0usize;
+    let mut stopping = false;
+    let mut shutdown_sent = false;
+    let mut first = true;
+    while ended.is_none() {
+        // The first pass handles what the handshake left queued (Authorised).
+        if !first {
+            let wakeup = tokio::select! {
+                r = w.rd.read(&mut w.buf) => Wakeup::Read(r),
+                _ = net.wake.recv(&mut wake_buf) => Wakeup::Control,
+                _ = timer.tick() => Wakeup::Timer,
+                _ = stop.changed(), if !stopping => Wakeup::Stop,
+            };
+            let now = now_us(epoch);
+            match wakeup {
+                Wakeup::Read(Ok(0) | Err(_)) => {
+                    if !conn.is_closed() {
+                        warn!(event = "link", peer = %peer, "connection closed or reset by peer");
+                    }
+                    ended = Some((Ended::Lost, Fault::ConnectionLost));
+                }
+                Wakeup::Read(Ok(n)) => conn.handle_bytes(&w.buf[..n], now),
+                Wakeup::Control => while net.wake.try_recv(&mut wake_buf).is_ok() {},
+                Wakeup::Timer => conn.handle_timeout(now),
+                // The control thread raises the shutdown signal when it stops; wait for it.
+                Wakeup::Stop => stopping = true,
+            }
+        }
+        first = false;
+        // What the control thread asked for, then its states.
+        let signals = &net.ports.signals;
+        if let Some(code) = signals.take_close() {
+            conn.close(code);
+        }
+        if signals.take_switch_off() && authorised {
+            send(&mut conn, &Message::SwitchOff);
+        }
+        if signals.shutdown_requested() && !shutdown_sent {
+            shutdown_sent = true;
+            stopping = true;
+            if authorised {
+                send(
+                    &mut conn,
+                    &Message::Shutdown {
+                        reason: CloseCode::Normal,
+                    },
+                );
+            }
+            conn.close(CloseCode::Normal);
+        }
+        while let Ok(Outbound::State(mut s)) = net.ports.outbound.pop() {
+            if authorised && !conn.is_closed() {
+                if let Some(&(_, at)) = arrivals.iter().find(|a| a.0 == s.echoed() && a.0 > 0) {
+                    let held = now_us(epoch).saturating_sub(at);
+                    s.set_echo_delay(held.min(u64::from(u32::MAX)) as u32);
+                }
+                send(&mut conn, &s.into_message());
+            }
+        }
+        if let Err(f) = w.flush(&mut conn) {
+            ended.get_or_insert((Ended::Lost, f));
+        }
+        while let Some(e) = conn.poll_event() {
+            match &e {
+                Event::Authorised { peer: id } => {
+                    authorised = true;
+                    lock(stats).sessions += 1;
+                    info!(event = "link", status = "green", peer = %peer, identity = %id, "link up: session authorised");
+                    net.event(Inbound::LinkUp);
+                }
+                Event::PartnerSwitchOff => {
+                    info!(event = "partner", "partner switched off");
+                    net.event(Inbound::PartnerSwitchOff);
+                }
+                Event::PartnerShutdown(reason) => {
+                    info!(event = "partner", reason = ?reason, "partner shut down");
+                    net.event(Inbound::PartnerShutdown);
+                }
+                Event::Rejected(err) => warn!(event = "rejected", error = %err, "frame rejected"),
+                Event::InvalidData(v) => {
+                    warn!(event = "invalid-data", direction = "receive", error = %v, "state not used")
+                }
+                Event::ParameterMismatch(m) => {
+                    error!(event = "link", peer = %peer, mismatch = %m, "refused: the two sides are configured differently: {m}");
+                    ended.get_or_insert((Ended::Lost, Fault::ParameterMismatch(*m)));
+                }
+                Event::Closed { code, by_peer } => {
+                    let who = if *by_peer { "peer" } else { "us" };
+                    if *code == CloseCode::Normal {
+                        info!(event = "link", status = "red", code = ?code, by = who, "session closed");
+                    } else {
+                        warn!(event = "link", status = "red", code = ?code, by = who, "session closed");
+                    }
+                    let kind = if stopping {
+                        Ended::Stopped
+                    } else {
+                        Ended::Lost
+                    };
+                    ended.get_or_insert((kind, Fault::Closed(*code)));
+                }
+                _ => {
+                    if let Some(r) = R::from_event(&e) {
+                        let now = now_us(epoch);
+                        arrivals[next_arrival] = (r.time_us(), now);
+                        next_arrival = (next_arrival + 1) % arrivals.len();
+                        if let Some((echo, held)) = r.echo_us() {
+                            if echo != last_echo {
+                                last_echo = echo;
+                                let rtt = now.saturating_sub(echo).saturating_sub(held);
+                                lock(stats).rtt.record(rtt as f64);
+                            }
+                        }
+                        // States never take the slots reserved for control events.
+                        if net.ports.inbound.slots() > RESERVED_SLOTS {
+                            let _stale_state_dropped = net.ports.inbound.push(Inbound::Remote(r));
+                        }
+                    }
+                }
+            }
+        }
+        let c = conn.counters();
+        {
+            let mut s = lock(stats);
+            s.sent += c.sent - last_counters.sent;
+            s.received += c.received - last_counters.received;
+            s.rejected += c.rejected - last_counters.rejected;
+            s.invalid += c.invalid - last_counters.invalid;
+        }
+        last_counters = c;
+    }
+    let (kind, fault) = ended.unwrap_or((Ended::Lost, Fault::ConnectionLost));
+    net.event(Inbound::LinkDown(fault));
+    net.ports.signals.set_link_lost();
+    w.finish();
+    kind
+}
+
+/// Queue a session message; a refusal (a state out of range) is logged, not sent.
+fn send(conn: &mut Connection, m: &Message) {
+    if let Err(e) = conn.send(m) {
+        warn!(event = "invalid-data", direction = "send", error = %e, "not sent");
+    }
+}

@@ -1,0 +1,138 @@
+//! One TCP connection as the link tasks move bytes over it: the read half,
+//! a writer task behind a bounded queue (so a peer that stops reading blocks
+//! only the writer, never the watchdog), the handshake loop, and the
+//! lingering close.
+
+use super::{now_us, SEND_QUEUE, TIMER};
+use std::future::Future;
+use std::time::{Duration, Instant};
+use teleop_protocol::safety::Fault;
+use teleop_protocol::session::Connection;
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::tcp::{OwnedReadHalf, OwnedWriteHalf};
+use tokio::net::TcpStream;
+use tokio::sync::mpsc;
+use tokio::task::JoinHandle;
+use tracing::warn;
+
+/// A connection split for the link tasks.
+pub(super) struct Wire {
+    /// Read half.
+    pub rd: OwnedReadHalf,
+    /// Frames for the writer task (bounded: [`SEND_QUEUE`]).
+    tx: mpsc::Sender<Vec<u8>>,
+    writer: JoinHandle<OwnedWriteHalf>,
+    /// Read buffer.
+    pub buf: Vec<u8>,
+    /// The peer's address, for logs.
+    pub peer: String,
+}
+
+/// The writer: moves queued frames to the socket.
+async fn writer(mut wr: OwnedWriteHalf, mut rx: mpsc::Receiver<Vec<u8>>) -> OwnedWriteHalf {
+    while let Some(bytes) = rx.recv().await {
+        if wr.write_all(&bytes).await.is_err() {
+            break;
+        }
+    }
+    wr
+}
+
+impl Wire {
+    /// Split `stream` and start its writer task.
+    pub fn new(stream: TcpStream) -> Self {
+        if let Err(e) = stream.set_nodelay(true) {
+            warn!(event = "link", error = %e, "TCP_NODELAY not set");
+        }
+        let peer = stream
+            .peer_addr()
+            .map(|a| a.to_string())
+            .unwrap_or_default();
+        let (rd, wr) = stream.into_split();
+        let (tx, rx) = mpsc::channel(SEND_QUEUE);
+        Self {
+            rd,
+            tx,
+            writer: tokio::spawn(writer(wr, rx)),
+            buf: vec![0u8; 8192],
+            peer,
+        }
+    }
+
+    /// Hand what the connection wants sent to the writer.
+    ///
+    /// # Errors
+    /// [`Fault::SendQueueFull`] when the peer has stopped reading,
+    /// [`Fault::ConnectionLost`] when the writer is gone.
+    pub fn flush(&mut self, conn: &mut Connection) -> Result<(), Fault> {
+        while let Some(bytes) = conn.poll_transmit() {
+            match self.tx.try_send(bytes) {
+                Ok(()) => {}
+                Err(mpsc::error::TrySendError::Full(_)) => {
+                    warn!(event = "link", peer = %self.peer, queue = SEND_QUEUE, "the peer stopped reading: send queue full; closing");
+                    return Err(Fault::SendQueueFull);
+                }
+                Err(mpsc::error::TrySendError::Closed(_)) => return Err(Fault::ConnectionLost),
+            }
+        }
+        Ok(())
+    }
+
+    /// Flush what is queued (our `Close`) within a bound, then a lingering
+    /// close: FIN, then drain until the peer's FIN. Closing a socket with
+    /// unread data makes the kernel send RST, which can destroy our last
+    /// frames before the peer has read them. Runs detached.
+    pub fn finish(self) {
+        let Self {
+            mut rd,
+            tx,
+            writer,
+            mut buf,
+            ..
+        } = self;
+        drop(tx);
+        tokio::spawn(async move {
+            if let Ok(Ok(mut wr)) = tokio::time::timeout(Duration::from_millis(200), writer).await {
+                let _ = wr.shutdown().await;
+                let _ = tokio::time::timeout(Duration::from_millis(500), async {
+                    while matches!(rd.read(&mut buf).await, Ok(n) if n > 0) {}
+                })
+                .await;
+            }
+        });
+    }
+}
+
+/// Drive the handshake until the connection is authorised (`true`) or closed
+/// (`false`; the connection's events say why). The connection's own deadline
+/// bounds it; `cancel` (an eviction, or a stop) closes it early. Needs no
+/// access to the control thread, so any number can run side by side.
+pub(super) async fn handshake(
+    w: &mut Wire,
+    conn: &mut Connection,
+    epoch: Instant,
+    cancel: impl Future<Output = ()>,
+) -> bool {
+    let mut timer = tokio::time::interval(TIMER);
+    timer.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    tokio::pin!(cancel);
+    loop {
+        if w.flush(conn).is_err() {
+            conn.close(teleop_protocol::CloseCode::ProtocolViolation);
+        }
+        if conn.is_authorised() {
+            return true;
+        }
+        if conn.is_closed() {
+            return false;
+        }
+        tokio::select! {
+            r = w.rd.read(&mut w.buf) => match r {
+                Ok(0) | Err(_) => return false,
+                Ok(n) => conn.handle_bytes(&w.buf[..n], now_us(epoch)),
+            },
+            _ = timer.tick() => conn.handle_timeout(now_us(epoch)),
+            () = &mut cancel => conn.close(teleop_protocol::CloseCode::ProtocolViolation),
+        }
+    }
+}
