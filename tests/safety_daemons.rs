@@ -175,3 +175,43 @@ fn idle_connections_cannot_keep_the_follower_out() {
     assert!(opened > 20, "the attacker did not run");
     assert!(took < Duration::from_secs(5), "{took:?}");
 }
+
+#[test]
+fn a_peer_that_stops_reading_is_closed_and_the_leader_powers_down() {
+    let _g = serial();
+    let (dir, net) = (Dir::new("noread"), Net::new());
+    let k = key(&dir);
+    // A watchdog longer than the test, so only the send queue can end it.
+    let cfg =
+        config(&net, &k, net.link, "").replace("watchdog_ms = 200.0", "watchdog_ms = 10000.0");
+    let leader = Proc::spawn(LEADER, &dir, "leader", &cfg);
+    assert!(wait_status(net.leader_op, 10.0, |_| true).is_some());
+    let key = teleop_runtime::keyfile::load(&k).unwrap();
+    let mut pc = peer_config(Some(key), "follower-1");
+    pc.parameters.watchdog_ms = 10_000;
+    let mut p = Peer::connect_small_buffer(net.link, pc);
+    p.pump(0.5);
+    assert!(p.conn.is_authorised(), "{}", leader.log_text());
+    assert_eq!(post(net.leader_op, "/switch-on").0, 200);
+    // From now on the peer only sends: its heartbeats keep the leader's
+    // watchdog fed, while the leader's states pile up unread.
+    let t = Instant::now();
+    let sender = std::thread::spawn(move || p.send_only(20.0));
+    let off = wait_status(net.leader_op, 20.0, |s| s["amplifiers"] == false);
+    let took = t.elapsed();
+    let s = status(net.leader_op).unwrap();
+    println!(
+        "peer stopped reading: leader off after {:.0} ms: {}",
+        took.as_secs_f64() * 1e3,
+        s["fault"]["cause"]
+    );
+    assert!(off.is_some(), "{s}");
+    assert!(
+        s["fault"]["cause"]
+            .as_str()
+            .unwrap_or("")
+            .contains("stopped reading"),
+        "{s}"
+    );
+    drop(sender);
+}

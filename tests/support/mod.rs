@@ -246,7 +246,19 @@ pub struct Peer {
 
 impl Peer {
     pub fn connect(port: u16, cfg: Config) -> Peer {
-        let stream = TcpStream::connect(("127.0.0.1", port)).unwrap();
+        Self::on(TcpStream::connect(("127.0.0.1", port)).unwrap(), cfg)
+    }
+
+    /// Connect with a tiny receive buffer, as a peer that will stop reading.
+    pub fn connect_small_buffer(port: u16, cfg: Config) -> Peer {
+        let s = socket2::Socket::new(socket2::Domain::IPV4, socket2::Type::STREAM, None).unwrap();
+        s.set_recv_buffer_size(2048).unwrap();
+        let addr: std::net::SocketAddr = ([127, 0, 0, 1], port).into();
+        s.connect(&addr.into()).unwrap();
+        Self::on(s.into(), cfg)
+    }
+
+    fn on(stream: TcpStream, cfg: Config) -> Peer {
         stream
             .set_read_timeout(Some(Duration::from_millis(2)))
             .unwrap();
@@ -272,6 +284,23 @@ impl Peer {
 
     fn now(&self) -> u64 {
         self.epoch.elapsed().as_micros() as u64
+    }
+
+    /// Keep sending heartbeats every millisecond for `secs` without reading a
+    /// byte; returns when a write fails (the leader closed) or the time is up.
+    pub fn send_only(&mut self, secs: f64) {
+        let start = Instant::now();
+        while start.elapsed().as_secs_f64() < secs {
+            if let Some(h) = self.heartbeat {
+                let _ = self.conn.send(&teleop_protocol::Message::FollowerState(h));
+            }
+            while let Some(b) = self.conn.poll_transmit() {
+                if self.stream.write_all(&b).is_err() {
+                    return;
+                }
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
     }
 
     /// Exchange bytes for `secs` or until the connection closes; returns the events.

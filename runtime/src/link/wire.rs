@@ -4,6 +4,10 @@
 //! lingering close.
 
 use super::{now_us, SEND_QUEUE, TIMER};
+
+/// Kernel send buffer of a link socket (bytes; Linux doubles it): about 0.1 s
+/// of state frames at 1 kHz.
+const SEND_BUFFER: usize = 16 * 1024;
 use std::future::Future;
 use std::time::{Duration, Instant};
 use teleop_protocol::safety::Fault;
@@ -43,6 +47,13 @@ impl Wire {
     pub fn new(stream: TcpStream) -> Self {
         if let Err(e) = stream.set_nodelay(true) {
             warn!(event = "link", error = %e, "TCP_NODELAY not set");
+        }
+        // A state frame is stale after one period: a kernel buffer of
+        // megabytes only stores stale states and hides a peer that stopped
+        // reading. Keep it small, so the bounded queue overflows in well under
+        // a second.
+        if let Err(e) = socket2::SockRef::from(&stream).set_send_buffer_size(SEND_BUFFER) {
+            warn!(event = "link", error = %e, "send buffer size not set");
         }
         let peer = stream
             .peer_addr()
