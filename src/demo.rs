@@ -74,12 +74,17 @@ pub async fn run(opts: DemoOptions) -> Result<DemoReport> {
     let key = dir.join("demo.key");
     let _ = std::fs::remove_file(&key);
     teleop_runtime::keyfile::generate(&key)?;
+    let token = dir.join("operator.token");
+    let _ = std::fs::remove_file(&token);
+    teleop_runtime::token::generate(&token)?;
     let mut cfg = opts.config;
     cfg.link.auth = teleop_runtime::config::AuthConfig::Keyed;
     cfg.link.key_file = Some(key.clone());
     cfg.leader_daemon.listen = "127.0.0.1:0".into();
     cfg.leader_daemon.operator = "127.0.0.1:0".into();
     cfg.follower_daemon.operator = "127.0.0.1:0".into();
+    cfg.leader_daemon.operator_token_file = Some(token.clone());
+    cfg.follower_daemon.operator_token_file = Some(token.clone());
     cfg.leader_daemon.scenario = sc.name.into();
     cfg.follower_daemon.scenario = sc.name.into();
     cfg.leader_daemon.script_rate = opts.script_rate;
@@ -87,8 +92,9 @@ pub async fn run(opts: DemoOptions) -> Result<DemoReport> {
     cfg.validate("<demo>")?;
 
     eprintln!(
-        "starting leader and follower on 127.0.0.1 with a fresh key ({})",
-        key.display()
+        "starting leader and follower on 127.0.0.1 with a fresh key ({}) and operator token ({})",
+        key.display(),
+        token.display()
     );
     let mut leader = daemon::start_leader(&cfg, "<demo>").await?;
     cfg.follower_daemon.connect = leader.link_addr.context("leader address")?.to_string();

@@ -23,9 +23,12 @@ enum Command {
     Demo(DemoArgs),
     /// Run a scenario of 000 section 6 in lockstep simulated time and report tracking and force estimation.
     Sim(SimArgs),
-    /// Write a fresh pre-shared key for the link (mode 0600).
+    /// Write a fresh pre-shared key for the link, or with --operator a bearer token for the operator endpoint (mode 0600).
     Keygen {
-        /// Key file to create (never overwritten).
+        /// Write an operator endpoint token (for `leader_daemon.operator_token_file` / `follower_daemon.operator_token_file`) instead of a link key.
+        #[arg(long)]
+        operator: bool,
+        /// File to create (never overwritten).
         file: PathBuf,
     },
 }
@@ -82,9 +85,21 @@ fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Sim(args) => run_sim(args),
         Command::Demo(args) => run_demo(args),
-        Command::Keygen { file } => {
+        Command::Keygen {
+            operator: false,
+            file,
+        } => {
             teleop_runtime::keyfile::generate(&file)?;
             eprintln!("wrote a new key to {} (mode 0600); give the same file to both daemons as link.key_file", file.display());
+            Ok(())
+        }
+        Command::Keygen {
+            operator: true,
+            file,
+        } => {
+            teleop_runtime::token::generate(&file)?;
+            let f = file.display();
+            eprintln!("wrote a new operator token to {f} (mode 0600); name it in leader_daemon.operator_token_file or follower_daemon.operator_token_file, and send it as `curl -H \"Authorization: Bearer $(cat {f})\" ...`");
             Ok(())
         }
     }

@@ -142,6 +142,11 @@ pub struct LeaderDaemonConfig {
     pub listen: String,
     /// Local operator endpoint (HTTP).
     pub operator: String,
+    /// Bearer token file of the operator endpoint (written by `teleop keygen
+    /// --operator FILE`, mode 0600). With it every `POST` needs
+    /// `Authorization: Bearer <token>`, and so does `GET /status` unless
+    /// `operator` is a loopback address. Required when it is not.
+    pub operator_token_file: Option<std::path::PathBuf>,
     /// Follower identities allowed to connect.
     pub allowed_identities: Vec<String>,
     /// Scenario whose start pose and operator script the sim backend plays.
@@ -162,6 +167,7 @@ impl Default for LeaderDaemonConfig {
             backend: "sim".into(),
             listen: "127.0.0.1:7700".into(),
             operator: "127.0.0.1:7701".into(),
+            operator_token_file: None,
             allowed_identities: vec!["follower-1".into()],
             scenario: "ee-contact".into(),
             script_rate: 1.0,
@@ -181,6 +187,11 @@ pub struct FollowerDaemonConfig {
     pub connect: String,
     /// Local operator endpoint (HTTP).
     pub operator: String,
+    /// Bearer token file of the operator endpoint (written by `teleop keygen
+    /// --operator FILE`, mode 0600). With it every `POST` needs
+    /// `Authorization: Bearer <token>`, and so does `GET /status` unless
+    /// `operator` is a loopback address. Required when it is not.
+    pub operator_token_file: Option<std::path::PathBuf>,
     /// Identity presented to the leader.
     pub identity: String,
     /// Scenario whose start pose and wall the sim backend uses.
@@ -203,6 +214,7 @@ impl Default for FollowerDaemonConfig {
             backend: "sim".into(),
             connect: "127.0.0.1:7700".into(),
             operator: "127.0.0.1:7702".into(),
+            operator_token_file: None,
             identity: "follower-1".into(),
             scenario: "ee-contact".into(),
             reconnect_min_ms: 100.0,

@@ -9,7 +9,7 @@ use crate::config::{AuthConfig, ConfigError, SimConfig};
 use crate::keyfile::{self, KeyFileError};
 use crate::link::{self, NetPorts, SharedLinkStats};
 use crate::node::{Node, Ports, Side, Timing};
-use crate::operator::{self, Operator};
+use crate::operator::{self, Access, Operator};
 use crate::scenario;
 use crate::sides::{FollowerSim, LeaderSim};
 use std::net::SocketAddr;
@@ -37,6 +37,9 @@ pub enum DaemonError {
         /// Configuration file.
         file: String,
     },
+    /// The operator endpoint cannot be served as configured.
+    #[error(transparent)]
+    Endpoint(#[from] operator::EndpointError),
     /// Socket or thread error.
     #[error("{what}: {source}")]
     Io {
@@ -224,11 +227,17 @@ struct Common {
 async fn common(
     side_name: &'static str,
     operator_addr: &str,
+    access: Access,
     commands: rtrb::Producer<crate::bridge::CommandRequest>,
     status: triple_buffer::Output<Status>,
     log: rtrb::Consumer<crate::bridge::LogEvent>,
     stats: SharedLinkStats,
 ) -> Result<Common, DaemonError> {
+    let protection = if access.protected() {
+        "bearer token"
+    } else {
+        "none (loopback)"
+    };
     let (stop_tx, mut stop_rx) = watch::channel(false);
     let stop_flag = Arc::new(AtomicBool::new(false));
     let operator = Arc::new(Operator::new(
@@ -242,7 +251,8 @@ async fn common(
         .await
         .map_err(io(format!("operator endpoint {operator_addr}")))?;
     let addr = listener.local_addr().map_err(io("operator endpoint"))?;
-    let app = operator::router(operator.clone());
+    let app = operator::router(operator.clone(), access)
+        .into_make_service_with_connect_info::<SocketAddr>();
     let mut shut = stop_tx.subscribe();
     let mut tasks = vec![tokio::spawn(async move {
         let _ = axum::serve(listener, app)
@@ -257,7 +267,7 @@ async fn common(
         flag.store(true, Ordering::Relaxed);
     }));
     tasks.push(tokio::spawn(crate::logging::run(side_name, log)));
-    info!(side = side_name, event = "start", operator = %addr, "operator endpoint listening; amplifiers off");
+    info!(side = side_name, event = "start", operator = %addr, operator_auth = protection, "operator endpoint listening (authentication: {protection}); amplifiers off");
     Ok(Common {
         operator,
         operator_addr: addr,
@@ -282,9 +292,17 @@ pub async fn start_leader(cfg: &SimConfig, file: &str) -> Result<Running, Daemon
     let pcfg = protocol_config(cfg, file, Role::Leader)?;
     let r = rings::<LeaderSim>()?;
     let stats = SharedLinkStats::default();
+    let ld = &cfg.leader_daemon;
+    let access = Access::configure(
+        "leader",
+        file,
+        &ld.operator,
+        ld.operator_token_file.as_deref(),
+    )?;
     let mut c = common(
         "leader",
-        &cfg.leader_daemon.operator,
+        &ld.operator,
+        access,
         r.commands,
         r.status,
         r.log,
@@ -336,9 +354,16 @@ pub async fn start_follower(cfg: &SimConfig, file: &str) -> Result<Running, Daem
     let pcfg = protocol_config(cfg, file, Role::Follower)?;
     let r = rings::<FollowerSim>()?;
     let stats = SharedLinkStats::default();
+    let access = Access::configure(
+        "follower",
+        file,
+        &fd.operator,
+        fd.operator_token_file.as_deref(),
+    )?;
     let mut c = common(
         "follower",
         &fd.operator,
+        access,
         r.commands,
         r.status,
         r.log,

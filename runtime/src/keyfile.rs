@@ -1,5 +1,6 @@
 //! Pre-shared key files: 32 random bytes as 64 hex digits and a newline,
-//! readable by the owner only.
+//! readable by the owner only. The helpers that create and read such owner-only
+//! files are shared with the operator tokens of [`crate::token`].
 
 use std::io::Write;
 use std::path::Path;
@@ -16,7 +17,7 @@ pub enum KeyFileError {
         source: std::io::Error,
     },
     /// The file is readable by group or others.
-    #[error("{path}: key file is accessible by group or others (mode {mode:03o}); run `chmod 600 {path}`")]
+    #[error("{path}: secret file is accessible by group or others (mode {mode:03o}); run `chmod 600 {path}`")]
     Permissions {
         /// File.
         path: String,
@@ -29,8 +30,14 @@ pub enum KeyFileError {
         /// File.
         path: String,
     },
+    /// Not an operator token.
+    #[error("{path}: not a teleop operator token (expected `teleop-op-` and 64 hex digits on one line, as written by `teleop keygen --operator`)")]
+    TokenFormat {
+        /// File.
+        path: String,
+    },
     /// Refusing to overwrite.
-    #[error("{path}: exists; remove it first if you mean to replace the key")]
+    #[error("{path}: exists; remove it first if you mean to replace it")]
     Exists {
         /// File.
         path: String,
@@ -44,17 +51,16 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> KeyFileError + '_ {
     }
 }
 
-/// Write a fresh random key to `path` with mode 0600; never overwrites.
+/// Create `path` for writing with mode 0600; never overwrites.
 ///
 /// # Errors
-/// [`KeyFileError`] if the file exists or cannot be written.
-pub fn generate(path: &Path) -> Result<(), KeyFileError> {
-    let key: [u8; 32] = rand::random();
+/// [`KeyFileError::Exists`] if the file exists, [`KeyFileError::Io`] otherwise.
+pub(crate) fn create_private(path: &Path) -> Result<std::fs::File, KeyFileError> {
     let mut opts = std::fs::OpenOptions::new();
     opts.write(true).create_new(true);
     #[cfg(unix)]
     std::os::unix::fs::OpenOptionsExt::mode(&mut opts, 0o600);
-    let mut f = opts.open(path).map_err(|e| {
+    opts.open(path).map_err(|e| {
         if e.kind() == std::io::ErrorKind::AlreadyExists {
             KeyFileError::Exists {
                 path: path.display().to_string(),
@@ -62,16 +68,23 @@ pub fn generate(path: &Path) -> Result<(), KeyFileError> {
         } else {
             io(path)(e)
         }
-    })?;
-    let hex: String = key.iter().map(|b| format!("{b:02x}")).collect();
-    writeln!(f, "{hex}").map_err(io(path))
+    })
 }
 
-/// Read a key, refusing files that group or others can access.
+/// Write `line` and a newline to a new owner-only file (see [`create_private`]).
 ///
 /// # Errors
-/// [`KeyFileError`] naming the file and how to fix it.
-pub fn load(path: &Path) -> Result<[u8; 32], KeyFileError> {
+/// [`KeyFileError`] if the file exists or cannot be written.
+pub(crate) fn write_private(path: &Path, line: &str) -> Result<(), KeyFileError> {
+    let mut f = create_private(path)?;
+    writeln!(f, "{line}").map_err(io(path))
+}
+
+/// Read a whole file, refusing one that group or others can access.
+///
+/// # Errors
+/// [`KeyFileError::Permissions`] with the `chmod` to fix it, or [`KeyFileError::Io`].
+pub(crate) fn read_private(path: &Path) -> Result<String, KeyFileError> {
     let meta = std::fs::metadata(path).map_err(io(path))?;
     #[cfg(unix)]
     {
@@ -85,7 +98,25 @@ pub fn load(path: &Path) -> Result<[u8; 32], KeyFileError> {
         }
     }
     let _ = meta;
-    let text = std::fs::read_to_string(path).map_err(io(path))?;
+    std::fs::read_to_string(path).map_err(io(path))
+}
+
+/// Write a fresh random key to `path` with mode 0600; never overwrites.
+///
+/// # Errors
+/// [`KeyFileError`] if the file exists or cannot be written.
+pub fn generate(path: &Path) -> Result<(), KeyFileError> {
+    let key: [u8; 32] = rand::random();
+    let hex: String = key.iter().map(|b| format!("{b:02x}")).collect();
+    write_private(path, &hex)
+}
+
+/// Read a key, refusing files that group or others can access.
+///
+/// # Errors
+/// [`KeyFileError`] naming the file and how to fix it.
+pub fn load(path: &Path) -> Result<[u8; 32], KeyFileError> {
+    let text = read_private(path)?;
     let hex = text.trim();
     let format = || KeyFileError::Format {
         path: path.display().to_string(),

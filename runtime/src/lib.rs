@@ -13,3 +13,4 @@ pub mod operator;
 pub mod scenario;
 pub mod sides;
 pub mod stats;
+pub mod token;

@@ -6,11 +6,12 @@ use std::net::{Shutdown, TcpListener, TcpStream};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU8, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
 use teleop_protocol::message::{AuthMode, Role};
 use teleop_protocol::session::{Config, Connection, Event};
 use teleop_protocol::validity::Limits;
+use teleop_runtime::token::OperatorToken;
 
 /// Daemon tests run one at a time: each starts 1 kHz control loops, and a
 /// 2-core host shared by several would make their timing meaningless.
@@ -67,8 +68,38 @@ impl Net {
     }
 }
 
+/// The operator token of every daemon these tests start (one per test process).
+pub fn token() -> &'static OperatorToken {
+    static TOKEN: OnceLock<OperatorToken> = OnceLock::new();
+    TOKEN.get_or_init(OperatorToken::random)
+}
+
+/// The token file beside `key` (written on first use), holding [`token`].
+pub fn token_file(key: &std::path::Path) -> PathBuf {
+    let p = key.with_file_name("operator.token");
+    if !p.exists() {
+        teleop_runtime::token::write(&p, token()).unwrap();
+    }
+    p
+}
+
 /// A configuration for both daemons; `connect` is where the follower connects.
+/// Both operator endpoints require [`token`], which [`post`] sends.
 pub fn config(net: &Net, key: &std::path::Path, connect: u16, extra: &str) -> String {
+    config_with_token(net, key, connect, extra, Some(&token_file(key)))
+}
+
+/// [`config`] with the given operator token file, or none.
+pub fn config_with_token(
+    net: &Net,
+    key: &std::path::Path,
+    connect: u16,
+    extra: &str,
+    token_file: Option<&std::path::Path>,
+) -> String {
+    let token = token_file.map_or(String::new(), |p| {
+        format!("operator_token_file = \"{}\"", p.display())
+    });
     format!(
         r#"
 [link]
@@ -81,11 +112,13 @@ max_stall_ms = 500.0
 [leader_daemon]
 listen = "127.0.0.1:{link}"
 operator = "127.0.0.1:{lop}"
+{token}
 scenario = "ee-free"
 {extra}
 [follower_daemon]
 connect = "127.0.0.1:{connect}"
 operator = "127.0.0.1:{fop}"
+{token}
 scenario = "ee-free"
 reconnect_min_ms = 50.0
 reconnect_max_ms = 200.0
@@ -139,11 +172,24 @@ impl Drop for Proc {
     }
 }
 
-/// One HTTP/1.1 request on loopback; returns (status code, body).
+/// One HTTP/1.1 request on loopback with the test [`token`]; returns (status code, body).
 pub fn http(port: u16, method: &str, path: &str) -> Option<(u16, String)> {
+    let auth = format!("Bearer {}", token().as_str());
+    http_auth(port, method, path, Some(&auth))
+}
+
+/// One HTTP/1.1 request on loopback with `authorization` as the
+/// `Authorization` header's value, or no such header; returns (status code, body).
+pub fn http_auth(
+    port: u16,
+    method: &str,
+    path: &str,
+    authorization: Option<&str>,
+) -> Option<(u16, String)> {
     let mut s = TcpStream::connect(("127.0.0.1", port)).ok()?;
     s.set_read_timeout(Some(Duration::from_secs(5))).ok()?;
-    write!(s, "{method} {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 0\r\nConnection: close\r\n\r\n").ok()?;
+    let auth = authorization.map_or(String::new(), |a| format!("Authorization: {a}\r\n"));
+    write!(s, "{method} {path} HTTP/1.1\r\nHost: 127.0.0.1\r\n{auth}Content-Length: 0\r\nConnection: close\r\n\r\n").ok()?;
     let mut text = String::new();
     s.read_to_string(&mut text).ok()?;
     let code = text.split_whitespace().nth(1)?.parse().ok()?;
