@@ -134,14 +134,28 @@ fn bad_input_is_a_clear_error_not_a_panic() {
 /// stop, report) on a short slice of ee-contact played fast.
 #[test]
 fn demo_walks_the_procedure_and_reports_the_contact() {
+    // This test shows the demo's path, not the stall and speed limits (the
+    // node and fault tests do): the other tests of this file run beside it on
+    // two shared cores, and at normal priority a tick can start 100+ ms late,
+    // after which the follower catches up faster than its default limit.
+    let cfg = std::env::temp_dir().join(format!("teleop-demo-{}.toml", std::process::id()));
+    std::fs::write(
+        &cfg,
+        "[realtime]\nmax_stall_ms = 2000.0\n[link]\nwatchdog_ms = 5000.0\n\
+         [follower.safety]\nmax_velocity_deg_s = [720.0, 720.0, 720.0]\n",
+    )
+    .unwrap();
     let out = teleop(&[
         "demo",
+        "--config",
+        cfg.to_str().unwrap(),
         "--script-start",
         "92",
         "--script-rate",
         "4",
         "--json",
     ]);
+    std::fs::remove_file(&cfg).ok();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
     for step in [

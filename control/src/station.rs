@@ -87,7 +87,6 @@ pub struct FollowerStation {
     limits: JointLimits<FOLLOWER_JOINTS>,
     supervisor: RunawaySupervisor<FOLLOWER_JOINTS, 4>,
     last_spool: [f64; 2],
-    last_velocity: [f64; 2],
     fault: Option<Fault>,
 }
 
@@ -107,7 +106,6 @@ impl FollowerStation {
             limits,
             supervisor: RunawaySupervisor::new(runaway),
             last_spool: [0.0; 2],
-            last_velocity: [0.0; 2],
             fault: None,
         }
     }
@@ -124,7 +122,6 @@ impl FollowerStation {
         self.controller.reset();
         self.supervisor.reset();
         self.last_spool = [0.0; 2];
-        self.last_velocity = [0.0; 2];
     }
 
     /// The follower controller.
@@ -132,20 +129,34 @@ impl FollowerStation {
         &self.controller
     }
 
-    /// One control period `dt` (s): read → check sensors and the leader's
-    /// state → TSMCSPO → check the command and the motion → force loops →
-    /// check → write. Any failure writes [`FollowerActuation::SAFE`] in this
-    /// same tick and latches the fault.
+    /// One control period `dt` (s), as [`tick_timed`](Self::tick_timed) with
+    /// the true time since the previous tick equal to `dt` (lockstep simulation).
     pub fn tick(
         &mut self,
         hw: &mut impl FollowerHardware,
         leader: &LeaderState<FOLLOWER_JOINTS>,
         dt: f64,
     ) -> FollowerTick {
+        self.tick_timed(hw, leader, dt, dt)
+    }
+
+    /// One control period: read → check sensors, the leader's state and the
+    /// motion → TSMCSPO → check the command → force loops → check → write.
+    /// The controller integrates `dt` (s); the supervision's rates and times
+    /// use `elapsed` (s), the true time since the previous tick, which differs
+    /// after a late tick. Any failure writes [`FollowerActuation::SAFE`] in
+    /// this same tick and latches the fault.
+    pub fn tick_timed(
+        &mut self,
+        hw: &mut impl FollowerHardware,
+        leader: &LeaderState<FOLLOWER_JOINTS>,
+        dt: f64,
+        elapsed: f64,
+    ) -> FollowerTick {
         let sensors = hw.read();
         let result = match self.fault {
             Some(f) => Err(f),
-            None => self.compute(&sensors, leader, dt),
+            None => self.compute(&sensors, leader, dt, elapsed),
         };
         if let Err(f) = result {
             self.fault = Some(f);
@@ -155,9 +166,6 @@ impl FollowerStation {
             Err(_) => (None, FollowerActuation::SAFE),
         };
         self.last_spool = actuation.spool;
-        if let Some(o) = &output {
-            self.last_velocity = [o.estimate.velocity[1], o.estimate.velocity[2]];
-        }
         hw.write(&actuation);
         FollowerTick {
             output,
@@ -172,28 +180,30 @@ impl FollowerStation {
         s: &FollowerSensors,
         leader: &LeaderState<FOLLOWER_JOINTS>,
         dt: f64,
+        elapsed: f64,
     ) -> Result<(FollowerOutput<FOLLOWER_JOINTS>, FollowerActuation), Fault> {
         self.limits.check_positions(&s.positions)?;
         let [[p0, p1], [p2, p3]] = s.pressures;
+        let v = *self.supervisor.velocity();
         self.supervisor.check_pressures(
             &[p0, p1, p2, p3],
             &self.last_spool,
-            &self.last_velocity,
-            dt,
+            &[v[1], v[2]],
+            elapsed,
         )?;
         self.limits
             .check_leader(&leader.position, &leader.velocity, &leader.operator_torque)?;
         let q = s.positions;
+        self.supervisor
+            .check_motion(&q, &leader.position, elapsed)?;
         let gravity = self.nominal_arm.gravity(&q);
         let out = self.controller.step(&q, &gravity, leader, dt);
         if let Some(j) = (0..FOLLOWER_JOINTS).find(|&j| !out.torque[j].is_finite()) {
             return Err(Fault::NonFiniteCommand { joint: j });
         }
-        self.supervisor
-            .check_motion(&q, &leader.position, &out.estimate.velocity)?;
         let torque_limit = self.controller.model().torque_limit;
         self.supervisor
-            .check_saturation(&out.torque, &torque_limit, dt)?;
+            .check_saturation(&out.torque, &torque_limit, elapsed)?;
         let mut spool = [0.0; 2];
         for (i, fl) in self.force_loops.iter().enumerate() {
             let j = i + 1;

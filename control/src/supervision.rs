@@ -237,7 +237,7 @@ impl core::fmt::Display for Fault {
                 seconds,
             } => write!(
                 f,
-                "{} pressure frozen at {:.3} MPa for {:.3} s with the valve open (stuck transducer)",
+                "{} pressure frozen at {:.3} MPa for {:.3} s while its valve was open or its joint moved (stuck transducer)",
                 chamber_name(chamber),
                 value * 1e-6,
                 seconds
@@ -366,7 +366,7 @@ fn invalid(joint: usize, variable: RemoteVariable, value: f64, limit: f64) -> Fa
 pub struct RunawayLimits<const N: usize> {
     /// Largest `|x − x_m|` (rad).
     pub following_error: JointVector<N>,
-    /// Largest `|ẋ|` of the follower's own velocity estimate (rad/s).
+    /// Largest follower joint speed `|Δx/Δt|` between two encoder readings (rad/s).
     pub velocity: JointVector<N>,
     /// Lowest plausible chamber pressure (Pa): below tank, a dead transducer.
     pub pressure_min: f64,
@@ -378,7 +378,7 @@ pub struct RunawayLimits<const N: usize> {
     pub stuck_time: f64,
     /// "Working" for the stuck check: `|spool|` at least this (normalised, 0..1) ...
     pub stuck_spool: f64,
-    /// ... or the joint moving at least this fast (rad/s).
+    /// ... or its joint moving at least this fast on average over the freeze (rad/s).
     pub stuck_velocity: f64,
     /// The torque command may stay at its limit this long (s).
     pub saturation_time: f64,
@@ -391,8 +391,15 @@ pub struct RunawaySupervisor<const N: usize, const C: usize> {
     limits: RunawayLimits<N>,
     last_pressure: [f64; C],
     frozen_for: [f64; C],
+    /// How long the reading has been frozen with its valve open (s), and
+    /// the joint angle (rad) when the freeze began, per chamber.
+    frozen_open_for: [f64; C],
+    frozen_at: [f64; C],
     saturated_for: [f64; N],
     primed: bool,
+    last_position: JointVector<N>,
+    velocity: JointVector<N>,
+    moved: bool,
 }
 
 impl<const N: usize, const C: usize> RunawaySupervisor<N, C> {
@@ -402,8 +409,13 @@ impl<const N: usize, const C: usize> RunawaySupervisor<N, C> {
             limits,
             last_pressure: [0.0; C],
             frozen_for: [0.0; C],
+            frozen_open_for: [0.0; C],
+            frozen_at: [0.0; C],
             saturated_for: [0.0; N],
             primed: false,
+            last_position: JointVector::zeros(),
+            velocity: JointVector::zeros(),
+            moved: false,
         }
     }
 
@@ -415,14 +427,24 @@ impl<const N: usize, const C: usize> RunawaySupervisor<N, C> {
     /// Forget history (the next pressure sample has no predecessor).
     pub fn reset(&mut self) {
         self.primed = false;
+        self.moved = false;
+        self.velocity = JointVector::zeros();
         self.frozen_for = [0.0; C];
+        self.frozen_open_for = [0.0; C];
         self.saturated_for = [0.0; N];
     }
 
-    /// Check the chamber pressures (Pa) read this tick, `dt` (s) since the
-    /// previous reading, with the previous tick's spool command and velocity
-    /// estimate (rad/s) of each cylinder's joint (`[c / 2]` for chamber `c`):
-    /// a reading must change while its valve is open or its piston moves.
+    /// The joint speeds measured at the last [`check_motion`](Self::check_motion) (rad/s).
+    pub fn velocity(&self) -> &JointVector<N> {
+        &self.velocity
+    }
+
+    /// Check the chamber pressures (Pa) read this tick, `dt` (s) of true time
+    /// since the previous reading, with the previous tick's spool command and
+    /// this tick's angle (rad) of each cylinder's joint (`[c / 2]` for chamber
+    /// `c`). A reading frozen bit for bit for the stuck time is stuck if its
+    /// valve was open all along, or if its joint moved at the stuck speed on
+    /// average meanwhile: a working transducer cannot hold still then.
     ///
     /// # Errors
     /// The first of [`Fault::NonFiniteSensor`], [`Fault::PressureOutOfRange`],
@@ -431,7 +453,7 @@ impl<const N: usize, const C: usize> RunawaySupervisor<N, C> {
         &mut self,
         p: &[f64; C],
         spool: &[f64],
-        velocity: &[f64],
+        joint_angle: &[f64],
         dt: f64,
     ) -> Result<(), Fault> {
         let l = &self.limits;
@@ -458,16 +480,27 @@ impl<const N: usize, const C: usize> RunawaySupervisor<N, C> {
                         limit: l.pressure_rate,
                     });
                 }
-                let open = spool.get(c / 2).is_some_and(|s| s.abs() >= l.stuck_spool)
-                    || velocity
-                        .get(c / 2)
-                        .is_some_and(|v| v.abs() >= l.stuck_velocity);
-                self.frozen_for[c] = if open && v == self.last_pressure[c] {
-                    self.frozen_for[c] + dt
+                let open = spool.get(c / 2).is_some_and(|s| s.abs() >= l.stuck_spool);
+                let angle = joint_angle.get(c / 2).copied().unwrap_or(0.0);
+                if v == self.last_pressure[c] {
+                    if self.frozen_for[c] == 0.0 {
+                        self.frozen_at[c] = angle;
+                    }
+                    self.frozen_for[c] += dt;
+                    self.frozen_open_for[c] = if open {
+                        self.frozen_open_for[c] + dt
+                    } else {
+                        0.0
+                    };
                 } else {
-                    0.0
-                };
-                if self.frozen_for[c] > l.stuck_time {
+                    self.frozen_for[c] = 0.0;
+                    self.frozen_open_for[c] = 0.0;
+                }
+                let moved = (angle - self.frozen_at[c]).abs();
+                let stuck = self.frozen_open_for[c] > l.stuck_time
+                    || (self.frozen_for[c] > l.stuck_time
+                        && moved >= l.stuck_velocity * self.frozen_for[c]);
+                if stuck {
                     return Err(Fault::PressureStuck {
                         chamber: c,
                         value: v,
@@ -481,17 +514,25 @@ impl<const N: usize, const C: usize> RunawaySupervisor<N, C> {
         Ok(())
     }
 
-    /// Check the motion: following error `x − x_m` (rad) and the follower's own
-    /// velocity estimate (rad/s).
+    /// Check the motion: following error `x − x_m` (rad), and the speed
+    /// measured from this and the previous encoder reading, `elapsed` (s) of
+    /// true time apart. The encoders, not the observer: after a late tick the
+    /// observer's estimate overshoots while it catches up, the encoders do not.
     ///
     /// # Errors
     /// [`Fault::FollowingError`] or [`Fault::Overspeed`] for the first joint over its limit.
     pub fn check_motion(
-        &self,
+        &mut self,
         position: &JointVector<N>,
         leader_position: &JointVector<N>,
-        velocity: &JointVector<N>,
+        elapsed: f64,
     ) -> Result<(), Fault> {
+        if self.moved && elapsed > 0.0 {
+            self.velocity = (position - self.last_position) / elapsed;
+        }
+        self.last_position = *position;
+        self.moved = true;
+        let velocity = &self.velocity;
         let l = &self.limits;
         for j in 0..N {
             let e = position[j] - leader_position[j];
@@ -597,19 +638,37 @@ mod tests {
         let (i, e) = stuck.expect("stuck transducer not detected");
         assert!((49..=52).contains(&i), "after {i} ticks");
         assert!(matches!(e, Fault::PressureStuck { chamber: 0, .. }), "{e}");
+        // valve shut, but the joint moves at 1 rad/s: the reading must change
+        let mut s = sup();
+        let mut stuck = None;
+        for i in 0..200 {
+            let q = f64::from(i) * 1e-3;
+            if let Err(e) = s.check_pressures(&[5e6, 3e6], &[0.0], &[q], dt) {
+                stuck = Some((i, e));
+                break;
+            }
+        }
+        let (i, e) = stuck.expect("stuck transducer on a moving joint not detected");
+        assert!((49..=53).contains(&i), "after {i} ticks: {e}");
     }
 
     #[test]
     fn following_error_overspeed_and_saturation() {
         let mut s = sup();
         let z = Vector1::new(0.0);
-        s.check_motion(&Vector1::new(0.05), &z, &Vector1::new(0.5))
-            .unwrap();
-        let e = s.check_motion(&Vector1::new(0.15), &z, &z).unwrap_err();
+        s.check_motion(&Vector1::new(0.05), &z, 1e-3).unwrap();
+        // 0.5 rad/s measured over 10 ms: fine
+        s.check_motion(&Vector1::new(0.055), &z, 1e-2).unwrap();
+        assert!((s.velocity()[0] - 0.5).abs() < 1e-9);
+        let e = s.check_motion(&Vector1::new(0.15), &z, 1.0).unwrap_err();
         assert!(e.to_string().contains("following error 8.59 deg"), "{e}");
-        let e = s.check_motion(&z, &z, &Vector1::new(-1.5)).unwrap_err();
+        // -1.5 rad/s: 1.5 mrad back in 1 ms
+        s.check_motion(&Vector1::new(0.0015), &z, 1.0).unwrap();
+        let e = s.check_motion(&z, &z, 1e-3).unwrap_err();
         assert!(matches!(e, Fault::Overspeed { .. }), "{e}");
-        let e = s.check_motion(&Vector1::new(f64::NAN), &z, &z).unwrap_err();
+        let e = s
+            .check_motion(&Vector1::new(f64::NAN), &z, 1.0)
+            .unwrap_err();
         assert!(matches!(e, Fault::FollowingError { .. }), "{e}");
         let lim = Vector1::new(100.0);
         for _ in 0..95 {

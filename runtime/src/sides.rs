@@ -260,7 +260,7 @@ impl Side for FollowerSim {
         t: TickInput,
     ) -> Result<FollowerState, teleop_control::station::Fault> {
         let (amplifiers, read) = t.flags;
-        let (now_us, dt) = (t.now_us, t.dt);
+        let (now_us, dt, elapsed) = (t.now_us, t.dt, t.elapsed);
         let arm = &mut self.arm;
         advance(t.elapsed, self.period, |h| arm.step(h));
         let target = match (t.mode, remote) {
@@ -298,7 +298,7 @@ impl Side for FollowerSim {
         let teleoperating = t.mode == Mode::Teleoperate;
         let result = match target {
             Some(leader) => {
-                let t = self.station.tick(&mut self.arm, &leader, dt);
+                let t = self.station.tick_timed(&mut self.arm, &leader, dt, elapsed);
                 state.positions = t.sensors.positions.into();
                 self.joints.command = [0.0; 3];
                 match (t.output, t.fault) {
