@@ -208,7 +208,7 @@ fn a_panic_in_the_tick_powers_down_latches_and_is_never_trusted_again() {
     h.teleoperate();
     let n = h.until("the panic fault", 20, |s| s.fault.is_some());
     let s = *h.status.read();
-    println!("panic → amplifiers off after {n} ticks");
+    println!("panic in teleoperation tick {n} → amplifiers off in that same tick");
     assert_eq!(s.fault.map(|f| f.0), Some(Fault::ControlPanic));
     assert!(!s.amplifiers && !s.teleoperating && h.off());
     assert_eq!(h.signals.take_close(), Some(CloseCode::ControlFailure));
