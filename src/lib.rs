@@ -2,6 +2,7 @@
 //! simulator that drives the leader and follower stations of `teleop-control`
 //! against the plants of `teleop-sim`, and its reports.
 
+pub mod bench;
 pub mod demo;
 pub mod plot;
 pub mod report;

@@ -3,7 +3,7 @@
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
-use teleop::config::SimConfig;
+use teleop::config::{Scheduling, SimConfig};
 use teleop::{plot, scenario, sim};
 
 #[derive(Parser)]
@@ -23,6 +23,8 @@ enum Command {
     Demo(DemoArgs),
     /// Run a scenario of 000 section 6 in lockstep simulated time and report tracking and force estimation.
     Sim(SimArgs),
+    /// Time the daemons' control loops and link against a bare-thread reference, back to back.
+    Bench(BenchArgs),
     /// Write a fresh pre-shared key for the link, or with --operator a bearer token for the operator endpoint (mode 0600).
     Keygen {
         /// Write an operator endpoint token (for `leader_daemon.operator_token_file` / `follower_daemon.operator_token_file`) instead of a link key.
@@ -56,6 +58,28 @@ struct DemoArgs {
     verbose: bool,
 }
 
+/// Scheduling of `teleop bench` (`realtime.scheduling`).
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum RealtimeArg {
+    /// SCHED_FIFO (needs CAP_SYS_NICE or RLIMIT_RTPRIO; warned and measured without otherwise).
+    Fifo,
+    /// SCHED_OTHER, normal priority.
+    Other,
+}
+
+#[derive(clap::Args)]
+struct BenchArgs {
+    /// Length of each phase, reference then daemons (s), 0.5 ..= 3600.
+    #[arg(long, default_value_t = 30.0)]
+    seconds: f64,
+    /// Scheduling of the daemons' and the reference's threads.
+    #[arg(long, value_enum, default_value = "fifo")]
+    realtime: RealtimeArg,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
 #[derive(clap::Args)]
 struct SimArgs {
     /// Scenario name (see --list).
@@ -85,6 +109,7 @@ fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Sim(args) => run_sim(args),
         Command::Demo(args) => run_demo(args),
+        Command::Bench(args) => run_bench(args),
         Command::Keygen {
             operator: false,
             file,
@@ -127,6 +152,29 @@ fn run_demo(args: DemoArgs) -> Result<()> {
         config,
     };
     let report = rt.block_on(teleop::demo::run(opts))?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", report.table());
+    }
+    Ok(())
+}
+
+fn run_bench(args: BenchArgs) -> Result<()> {
+    if !(0.5..=3600.0).contains(&args.seconds) {
+        bail!("--seconds {} is outside 0.5 ..= 3600", args.seconds);
+    }
+    let mut config = SimConfig::default();
+    config.realtime.scheduling = match args.realtime {
+        RealtimeArg::Fifo => Scheduling::Fifo,
+        RealtimeArg::Other => Scheduling::Other,
+    };
+    let rt = teleop_runtime::realtime::runtime(&config.realtime, 2)?;
+    let opts = teleop::bench::BenchOptions {
+        seconds: args.seconds,
+        config,
+    };
+    let report = teleop::bench::run(&rt, &opts)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {

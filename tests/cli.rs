@@ -182,3 +182,42 @@ fn demo_walks_the_procedure_and_reports_the_contact() {
             > 5000
     );
 }
+
+/// `teleop bench` runs both phases and prints the documented JSON shape
+/// (keys only: the numbers depend on the host).
+#[test]
+fn bench_prints_the_documented_json_shape() {
+    let out = teleop(&["bench", "--seconds", "2", "--json"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    eprintln!("{err}");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let keys = |v: &serde_json::Value| -> Vec<String> {
+        let mut k: Vec<String> = v.as_object().unwrap().keys().cloned().collect();
+        k.sort();
+        k
+    };
+    assert_eq!(
+        keys(&v),
+        ["follower", "leader", "realtime", "reference", "seconds"]
+    );
+    assert_eq!(v["seconds"], 2.0);
+    assert!(["fifo", "other"].contains(&v["realtime"].as_str().unwrap()));
+    for (side, stats) in [
+        ("leader", &["lateness_us", "period_us", "rtt_us"][..]),
+        ("follower", &["lateness_us", "period_us", "rtt_us"][..]),
+        ("reference", &["lateness_us", "rtt_us"][..]),
+    ] {
+        let mut want: Vec<&str> = stats.to_vec();
+        want.sort();
+        assert_eq!(keys(&v[side]), want, "{side}");
+        for s in stats {
+            assert_eq!(
+                keys(&v[side][s]),
+                ["max", "p50", "p99", "p999"],
+                "{side}.{s}"
+            );
+        }
+    }
+    println!("{}", String::from_utf8_lossy(&out.stdout));
+}

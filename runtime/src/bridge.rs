@@ -251,6 +251,8 @@ pub struct StatusReport {
     pub link_stats: LinkSummary,
     /// Joint values, angles in degrees.
     pub joints: JointsReport,
+    /// Real-time set-up in effect (what was applied, what was refused).
+    pub realtime: Option<crate::realtime::RealtimeReport>,
 }
 
 /// A fault as shown to the operator.
@@ -296,6 +298,7 @@ impl StatusReport {
                 command_nm: s.joints.command,
                 estimated_torque_nm: s.joints.estimated_torque,
             },
+            realtime: None,
         }
     }
 }

@@ -110,7 +110,9 @@ pub struct LinkConfig {
     /// Pre-shared key file (written by `teleop keygen`); required for `"keyed"`.
     pub key_file: Option<std::path::PathBuf>,
     /// No valid frame for this long faults the session (ms), 5 ..= 10000.
-    pub watchdog_ms: f64,
+    /// Absent: 50 ms with `realtime.scheduling = "fifo"`, 250 ms otherwise
+    /// (see [`SimConfig::watchdog_ms`]).
+    pub watchdog_ms: Option<f64>,
     /// The handshake must finish within this (ms), 100 ..= 60000.
     pub handshake_timeout_ms: f64,
     /// Consecutive rejected frames that close the session, 1 ..= 1000.
@@ -124,7 +126,7 @@ impl Default for LinkConfig {
         Self {
             auth: AuthConfig::Keyed,
             key_file: None,
-            watchdog_ms: 250.0,
+            watchdog_ms: None,
             handshake_timeout_ms: 2000.0,
             max_rejected_streak: 3,
             max_invalid_streak: 3,
@@ -225,7 +227,32 @@ impl Default for FollowerDaemonConfig {
     }
 }
 
-/// The daemons' control loops.
+/// How strictly a daemon applies its real-time set-up.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum RealtimeMode {
+    /// Refuse to start unless every step is permitted; the error names the
+    /// capability or the rlimit to grant.
+    Require,
+    /// Apply what is permitted, log one warning naming the rest, and go on.
+    #[default]
+    Try,
+    /// Touch nothing: the threads keep the scheduling they were started with.
+    Off,
+}
+
+/// Scheduling policy of the control thread (the network threads get the same).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Scheduling {
+    /// `SCHED_FIFO` at `priority`: runs before every normal thread on its core.
+    #[default]
+    Fifo,
+    /// `SCHED_OTHER`, the normal time-sharing policy.
+    Other,
+}
+
+/// The daemons' control loops and their real-time set-up.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RealtimeConfig {
@@ -237,6 +264,22 @@ pub struct RealtimeConfig {
     /// of the link watchdog, so the local loop gives up before the partner's
     /// watchdog does (20 ms with the 50 ms watchdog, 100 ms with 250 ms).
     pub max_stall_ms: Option<f64>,
+    /// `"require"`, `"try"` (default) or `"off"`.
+    pub mode: RealtimeMode,
+    /// `"fifo"` (default) or `"other"`.
+    pub scheduling: Scheduling,
+    /// `SCHED_FIFO` priority of the control thread, 1 ..= 99; the network
+    /// threads run one below it (at least 1).
+    pub priority: u8,
+    /// Core the control thread is pinned to (index as in `/proc/cpuinfo`),
+    /// 0 ..= 1023; absent: not pinned. The network threads are never pinned.
+    pub cpu: Option<usize>,
+    /// Lock all current and future memory (`mlockall(MCL_CURRENT | MCL_FUTURE)`),
+    /// so that no page fault stalls the loop.
+    pub lock_memory: bool,
+    /// Timer slack of the daemon's threads (ns), 1 ..= 1e9 (`PR_SET_TIMERSLACK`;
+    /// the kernel default is 50 µs; it only matters under `SCHED_OTHER`).
+    pub timer_slack_ns: u64,
 }
 
 impl Default for RealtimeConfig {
@@ -245,6 +288,31 @@ impl Default for RealtimeConfig {
             miss_threshold_ms: 5.0,
             max_miss_streak: 5,
             max_stall_ms: None,
+            mode: RealtimeMode::Try,
+            scheduling: Scheduling::Fifo,
+            priority: 80,
+            cpu: None,
+            lock_memory: true,
+            timer_slack_ns: 1,
+        }
+    }
+}
+
+impl RealtimeConfig {
+    /// Whether the threads are meant to run under `SCHED_FIFO` (mode not "off").
+    pub fn wants_fifo(&self) -> bool {
+        self.mode != RealtimeMode::Off && self.scheduling == Scheduling::Fifo
+    }
+
+    /// The set-up of the network (tokio) threads: the same policy one priority
+    /// below the control thread (at least 1), not pinned, memory locking left
+    /// to the control thread (it is process-wide).
+    pub fn for_network(&self) -> Self {
+        Self {
+            priority: self.priority.saturating_sub(1).max(1),
+            cpu: None,
+            lock_memory: false,
+            ..self.clone()
         }
     }
 }
@@ -635,7 +703,9 @@ impl SimConfig {
 
     fn validate_daemons(&self, c: &Checker<'_>) -> Result<(), ConfigError> {
         let l = &self.link;
-        c.range("link.watchdog_ms", l.watchdog_ms, 5.0, 10_000.0)?;
+        if let Some(w) = l.watchdog_ms {
+            c.range("link.watchdog_ms", w, 5.0, 10_000.0)?;
+        }
         c.range(
             "link.handshake_timeout_ms",
             l.handshake_timeout_ms,
@@ -749,6 +819,12 @@ impl SimConfig {
             0.0,
             5000.0,
         )?;
+        let r = &self.realtime;
+        c.range("realtime.priority", r.priority as f64, 1.0, 99.0)?;
+        if let Some(cpu) = r.cpu {
+            c.range("realtime.cpu", cpu as f64, 0.0, 1023.0)?;
+        }
+        c.range("realtime.timer_slack_ns", r.timer_slack_ns as f64, 1.0, 1e9)?;
         Ok(())
     }
 
@@ -797,11 +873,26 @@ impl SimConfig {
     pub fn max_stall_ms(&self) -> f64 {
         self.realtime
             .max_stall_ms
-            .unwrap_or(0.4 * self.link.watchdog_ms)
+            .unwrap_or(0.4 * self.watchdog_ms())
     }
 
     /// Control period (s).
     pub fn period(&self) -> f64 {
         self.run.period_ms * 1e-3
+    }
+
+    /// The link watchdog in effect (ms): `link.watchdog_ms` if given, else
+    /// 50 ms when the threads are meant to run under `SCHED_FIFO`
+    /// (`realtime.scheduling = "fifo"`, mode not "off") and 250 ms otherwise.
+    /// At normal priority on a loaded 2-core VM the loop's lateness reached
+    /// tens of ms, which a 50 ms watchdog would take for a dead link.
+    pub fn watchdog_ms(&self) -> f64 {
+        self.link
+            .watchdog_ms
+            .unwrap_or(if self.realtime.wants_fifo() {
+                50.0
+            } else {
+                250.0
+            })
     }
 }

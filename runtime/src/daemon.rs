@@ -10,6 +10,7 @@ use crate::keyfile::{self, KeyFileError};
 use crate::link::{self, NetPorts, SharedLinkStats};
 use crate::node::{Node, Ports, Side, Timing};
 use crate::operator::{self, Access, Operator};
+use crate::realtime::{self, RealtimeError, RealtimeReport};
 use crate::scenario;
 use crate::sides::{FollowerSim, LeaderSim};
 use std::net::SocketAddr;
@@ -40,6 +41,12 @@ pub enum DaemonError {
     /// The operator endpoint cannot be served as configured.
     #[error(transparent)]
     Endpoint(#[from] operator::EndpointError),
+    /// A real-time step refused under `realtime.mode = "require"`.
+    #[error(transparent)]
+    Realtime(#[from] RealtimeError),
+    /// The tokio runtime could not be built or set up.
+    #[error(transparent)]
+    Runtime(#[from] realtime::RuntimeError),
     /// Socket or thread error.
     #[error("{what}: {source}")]
     Io {
@@ -122,7 +129,7 @@ fn protocol_config(cfg: &SimConfig, file: &str, role: Role) -> Result<Config, Da
         key,
         identity: cfg.follower_daemon.identity.clone(),
         allowed_identities: cfg.leader_daemon.allowed_identities.clone(),
-        watchdog_us: (cfg.link.watchdog_ms * 1e3) as u64,
+        watchdog_us: (cfg.watchdog_ms() * 1e3) as u64,
         handshake_timeout_us: (cfg.link.handshake_timeout_ms * 1e3) as u64,
         max_rejected_streak: cfg.link.max_rejected_streak,
         max_invalid_streak: cfg.link.max_invalid_streak,
@@ -144,7 +151,7 @@ pub fn session_parameters(cfg: &SimConfig) -> teleop_protocol::params::SessionPa
     teleop_protocol::params::SessionParameters {
         period_us: (cfg.period() * 1e6).round() as u32,
         joints: 3,
-        watchdog_ms: cfg.link.watchdog_ms.round() as u32,
+        watchdog_ms: cfg.watchdog_ms().round() as u32,
         force_gain: l.force_gain,
         target_inertia: l.target_inertia,
         target_damping: l.target_damping,
@@ -194,6 +201,9 @@ fn rings<S: Side>() -> Result<Rings<S>, DaemonError> {
     })
 }
 
+/// Start the control thread: it applies `[realtime]` to itself (reported
+/// back before the loop starts) and then runs the node. Refused under
+/// `"require"`, the thread ends without running and the error is returned.
 fn spawn_control<S: Side>(
     name: &str,
     side: S,
@@ -201,19 +211,55 @@ fn spawn_control<S: Side>(
     cfg: &SimConfig,
     epoch: Instant,
     stop: Arc<AtomicBool>,
-) -> Result<std::thread::JoinHandle<()>, DaemonError> {
+) -> Result<(std::thread::JoinHandle<()>, RealtimeReport), DaemonError> {
     let timing = Timing {
         period: Duration::from_secs_f64(cfg.period()),
         miss_threshold: Duration::from_secs_f64(cfg.realtime.miss_threshold_ms * 1e-3),
         max_miss_streak: cfg.realtime.max_miss_streak,
         max_stall: Duration::from_secs_f64(cfg.max_stall_ms() * 1e-3),
-        remote_timeout: Duration::from_secs_f64(cfg.link.watchdog_ms * 1e-3),
+        remote_timeout: Duration::from_secs_f64(cfg.watchdog_ms() * 1e-3),
     };
     let node = Node::new(side, ports, timing, epoch);
-    std::thread::Builder::new()
-        .name(format!("{name}-control"))
-        .spawn(move || node.run(stop))
-        .map_err(io("starting the control thread"))
+    let rt = cfg.realtime.clone();
+    let thread = format!("{name}-control");
+    let (tx, rx) = std::sync::mpsc::sync_channel(1);
+    let handle = std::thread::Builder::new()
+        .name(thread.clone())
+        .spawn(move || {
+            let applied = realtime::apply(&rt, &thread);
+            let go = applied.is_ok();
+            let _ = tx.send(applied);
+            if go {
+                node.run(stop);
+            }
+        })
+        .map_err(io("starting the control thread"))?;
+    let applied = match rx.recv() {
+        Ok(Ok(a)) => a,
+        Ok(Err(e)) => {
+            let _ = handle.join();
+            return Err(e.into());
+        }
+        Err(_) => {
+            let _ = handle.join();
+            return Err(DaemonError::Io {
+                what: "starting the control thread".into(),
+                source: std::io::Error::other("it ended before its real-time set-up"),
+            });
+        }
+    };
+    realtime::log(
+        &applied,
+        cfg.realtime.wants_fifo() && cfg.link.watchdog_ms.is_none(),
+    );
+    let network = realtime::network().and_then(|r| r.as_ref().ok()).cloned();
+    Ok((
+        handle,
+        RealtimeReport {
+            control: applied,
+            network,
+        },
+    ))
 }
 
 struct Common {
@@ -314,7 +360,8 @@ pub async fn start_leader(cfg: &SimConfig, file: &str) -> Result<Running, Daemon
         .map_err(io(format!("listening on {}", cfg.leader_daemon.listen)))?;
     let link_addr = listener.local_addr().map_err(io("listener"))?;
     info!(side = "leader", event = "start", listen = %link_addr, "waiting for the follower");
-    let control = spawn_control("leader", side, r.control, cfg, epoch, c.stop_flag.clone())?;
+    let (control, rt) = spawn_control("leader", side, r.control, cfg, epoch, c.stop_flag.clone())?;
+    c.operator.set_realtime(rt);
     c.tasks.push(tokio::spawn(link::serve(
         listener,
         pcfg,
@@ -370,7 +417,9 @@ pub async fn start_follower(cfg: &SimConfig, file: &str) -> Result<Running, Daem
         stats.clone(),
     )
     .await?;
-    let control = spawn_control("follower", side, r.control, cfg, epoch, c.stop_flag.clone())?;
+    let (control, rt) =
+        spawn_control("follower", side, r.control, cfg, epoch, c.stop_flag.clone())?;
+    c.operator.set_realtime(rt);
     let backoff = (
         Duration::from_secs_f64(fd.reconnect_min_ms * 1e-3),
         Duration::from_secs_f64(fd.reconnect_max_ms * 1e-3),
@@ -450,10 +499,7 @@ pub fn main(which: Which, opts: Options) -> Result<(), Box<dyn std::error::Error
     }
     cfg.validate(&file)?;
     crate::logging::init(opts.log_format);
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()?;
+    let rt = realtime::runtime(&cfg.realtime, 2)?;
     rt.block_on(async {
         let running = match which {
             Which::Leader => start_leader(&cfg, &file).await?,

@@ -10,6 +10,7 @@ pub mod link;
 pub mod logging;
 pub mod node;
 pub mod operator;
+pub mod realtime;
 pub mod scenario;
 pub mod sides;
 pub mod stats;

@@ -14,6 +14,7 @@ use crate::bridge::{CommandRequest, OperatorCommand, Status, StatusReport};
 use crate::config::ConfigError;
 use crate::keyfile::KeyFileError;
 use crate::link::SharedLinkStats;
+use crate::realtime::RealtimeReport;
 use crate::token::OperatorToken;
 use axum::extract::{ConnectInfo, Request, State};
 use axum::http::{header, Method, StatusCode};
@@ -25,7 +26,7 @@ use serde::Serialize;
 use std::net::SocketAddr;
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, OnceLock};
 use std::time::Duration;
 use teleop_protocol::safety::Refused;
 use tokio::sync::watch;
@@ -39,6 +40,7 @@ pub struct Operator {
     status: Mutex<triple_buffer::Output<Status>>,
     link: SharedLinkStats,
     stop: watch::Sender<bool>,
+    realtime: OnceLock<RealtimeReport>,
 }
 
 /// Outcome of an operator command.
@@ -67,7 +69,13 @@ impl Operator {
             status: Mutex::new(status),
             link,
             stop,
+            realtime: OnceLock::new(),
         }
+    }
+
+    /// Record the real-time set-up in effect, shown in `/status` (set once, at start).
+    pub fn set_realtime(&self, r: RealtimeReport) {
+        let _ = self.realtime.set(r);
     }
 
     /// The latest status snapshot.
@@ -82,7 +90,9 @@ impl Operator {
             .lock()
             .unwrap_or_else(|p| p.into_inner())
             .summary();
-        StatusReport::new(self.side, &self.snapshot(), link)
+        let mut r = StatusReport::new(self.side, &self.snapshot(), link);
+        r.realtime = self.realtime.get().cloned();
+        r
     }
 
     /// Hand a command to the control thread and wait for its verdict.

@@ -1,94 +1,99 @@
-//! Allocation-free duration statistics: a log-bucketed histogram (four
-//! buckets per octave, so a percentile is exact to within 19 %), plus the
-//! exact maximum.
+//! Allocation-free duration statistics: an HdrHistogram (`hdrhistogram`
+//! crate) preallocated at construction for 1 ns ..= 60 s with 3 significant
+//! digits, so a percentile is exact to 0.1 % and recording never allocates,
+//! plus the exact maximum.
 
 use serde::Serialize;
 
-const BUCKETS: usize = 128;
+/// Smallest value told apart (ns).
+const LOWEST_NS: u64 = 1;
+/// Largest value recorded (ns); longer durations are recorded as this.
+const HIGHEST_NS: u64 = 60_000_000_000;
+/// Significant decimal digits kept.
+const SIGNIFICANT_DIGITS: u8 = 3;
 
-/// Histogram of durations in microseconds.
-#[derive(Debug, Clone, Copy)]
+/// Histogram of durations, recorded in microseconds and kept in whole nanoseconds.
+///
+/// Construction allocates its counts (about 220 KiB) once; [`Histogram::record`]
+/// and [`Histogram::summary`] never allocate. Samples outside 0 ..= 60 s are
+/// clamped into it.
+#[derive(Clone)]
 pub struct Histogram {
-    counts: [u64; BUCKETS],
-    total: u64,
+    h: hdrhistogram::Histogram<u64>,
     max_us: f64,
 }
 
 impl Default for Histogram {
     fn default() -> Self {
         Self {
-            counts: [0; BUCKETS],
-            total: 0,
+            // The bounds are constants that satisfy `new_with_bounds`'
+            // preconditions (low ≥ 1, high ≥ 2 low, sigfig ≤ 5); a unit test checks them.
+            h: hdrhistogram::Histogram::new_with_bounds(LOWEST_NS, HIGHEST_NS, SIGNIFICANT_DIGITS)
+                .expect("constant histogram bounds are valid"),
             max_us: 0.0,
         }
     }
 }
 
-fn bucket(us: f64) -> usize {
-    if us <= 1.0 {
-        return 0;
-    }
-    ((us.log2() * 4.0) as usize + 1).min(BUCKETS - 1)
-}
-
-fn upper(b: usize) -> f64 {
-    if b == 0 {
-        1.0
-    } else {
-        2f64.powf(b as f64 / 4.0)
+impl std::fmt::Debug for Histogram {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        // The counts array is tens of thousands of entries: show the summary.
+        f.debug_tuple("Histogram").field(&self.summary()).finish()
     }
 }
 
-/// p50, p99 and max of a histogram (µs).
+/// Percentiles and maximum of a histogram (µs).
 #[derive(Debug, Clone, Copy, Default, Serialize, PartialEq)]
 pub struct Summary {
     /// Samples.
     pub count: u64,
-    /// Median (µs, bucket upper bound).
+    /// Median (µs, within 0.1 %).
     pub p50_us: f64,
-    /// 99th percentile (µs, bucket upper bound).
+    /// 99th percentile (µs, within 0.1 %).
     pub p99_us: f64,
-    /// Maximum (µs, exact).
+    /// 99.9th percentile (µs, within 0.1 %).
+    pub p999_us: f64,
+    /// Maximum (µs, exact to 1 ns).
     pub max_us: f64,
 }
 
 impl Histogram {
-    /// Add a sample (µs); negative values count as 0.
+    /// Add a sample (µs). Negative and NaN values count as 0, values above
+    /// 60 s as 60 s. Never allocates.
     pub fn record(&mut self, us: f64) {
-        let us = us.max(0.0);
-        self.counts[bucket(us)] += 1;
-        self.total += 1;
-        self.max_us = self.max_us.max(us);
+        let ns = (us.max(0.0) * 1e3).round().min(HIGHEST_NS as f64) as u64;
+        self.h.saturating_record(ns);
+        self.max_us = self.max_us.max(ns as f64 / 1e3);
     }
 
-    fn percentile(&self, p: f64) -> f64 {
-        if self.total == 0 {
-            return 0.0;
-        }
-        let target = (p * self.total as f64).ceil().max(1.0) as u64;
-        let mut seen = 0;
-        for (b, &c) in self.counts.iter().enumerate() {
-            seen += c;
-            if seen >= target {
-                return upper(b).min(self.max_us);
-            }
-        }
-        self.max_us
+    /// Samples recorded.
+    pub fn count(&self) -> u64 {
+        self.h.len()
     }
 
-    /// p50, p99, max.
+    /// p50, p99, p99.9 (each the upper end of its 0.1 % bucket, at most the
+    /// maximum) and the exact maximum, in one scan. Never allocates.
     pub fn summary(&self) -> Summary {
+        if self.h.is_empty() {
+            return Summary::default();
+        }
+        let mut q = self
+            .h
+            .value_at_quantiles([0.5, 0.99, 0.999])
+            .map(|ns| (ns as f64 / 1e3).min(self.max_us));
+        let mut next = || q.next().unwrap_or(self.max_us);
         Summary {
-            count: self.total,
-            p50_us: self.percentile(0.5),
-            p99_us: self.percentile(0.99),
+            count: self.h.len(),
+            p50_us: next(),
+            p99_us: next(),
+            p999_us: next(),
             max_us: self.max_us,
         }
     }
 }
 
 /// Statistics of a control loop.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Default)]
 pub struct LoopStats {
     /// Time between successive tick starts.
     pub period: Histogram,
@@ -126,7 +131,7 @@ impl LoopStats {
 }
 
 /// Statistics of a link.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Default)]
 pub struct LinkStats {
     /// Round-trip time (leader side: from the follower's echo of our timestamp).
     pub rtt: Histogram,
@@ -183,16 +188,51 @@ mod tests {
     use super::*;
 
     #[test]
-    fn percentiles_within_a_bucket() {
+    fn percentiles_are_exact_to_a_tenth_of_a_percent() {
         let mut h = Histogram::default();
-        for i in 1..=1000 {
-            h.record(i as f64);
+        for i in 1..=10_000 {
+            h.record(i as f64 / 10.0);
         }
         let s = h.summary();
-        assert_eq!(s.count, 1000);
-        assert!(s.p50_us >= 500.0 && s.p50_us <= 500.0 * 1.19, "{s:?}");
-        assert!(s.p99_us >= 990.0 && s.p99_us <= 1000.0, "{s:?}");
+        assert_eq!(s.count, 10_000);
+        for (got, want) in [(s.p50_us, 500.0), (s.p99_us, 990.0), (s.p999_us, 999.0)] {
+            assert!(got >= want && got <= want * 1.001, "{got} vs {want}: {s:?}");
+        }
         assert_eq!(s.max_us, 1000.0);
-        assert_eq!(Histogram::default().summary().p99_us, 0.0);
+        assert_eq!(Histogram::default().summary(), Summary::default());
+    }
+
+    #[test]
+    fn sub_microsecond_and_long_samples() {
+        let mut h = Histogram::default();
+        h.record(0.25);
+        let s = h.summary();
+        assert!((s.p50_us - 0.25).abs() < 1e-3, "{s:?}");
+        h.record(12.5e6);
+        assert_eq!(h.summary().max_us, 12.5e6);
+    }
+
+    #[test]
+    fn out_of_range_samples_are_clamped_not_lost() {
+        let mut h = Histogram::default();
+        for us in [-5.0, f64::NAN, 0.0, 1e12, f64::INFINITY] {
+            h.record(us);
+        }
+        let s = h.summary();
+        assert_eq!(s.count, 5);
+        assert_eq!(s.max_us, 60e6);
+        assert_eq!(s.p50_us, 0.0);
+        assert!(s.p999_us <= s.max_us);
+    }
+
+    #[test]
+    fn percentiles_never_exceed_the_exact_maximum() {
+        let mut h = Histogram::default();
+        h.record(1234.567);
+        let s = h.summary();
+        assert_eq!(
+            (s.p50_us, s.p99_us, s.p999_us, s.max_us),
+            (1234.567, 1234.567, 1234.567, 1234.567)
+        );
     }
 }

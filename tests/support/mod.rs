@@ -275,7 +275,7 @@ pub fn peer_config(key: Option<[u8; 32]>, identity: &str) -> Config {
         parameters: {
             // what the daemons of `config()` share
             let mut c = teleop_runtime::config::SimConfig::default();
-            c.link.watchdog_ms = 200.0;
+            c.link.watchdog_ms = Some(200.0);
             teleop_runtime::daemon::session_parameters(&c)
         },
     }
