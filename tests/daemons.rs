@@ -55,10 +55,12 @@ fn two_processes_handshake_teleoperate_and_track() {
             (l["teleoperating"].as_bool(), f["teleoperating"].as_bool()),
             (Some(true), Some(true))
         );
-        worst = worst.max((deg(&l, 2) - deg(&f, 2)).abs());
+        // The follower's own view: its encoders against the leader's latest state.
+        let e = f["joints"]["following_error_deg"][2].as_f64().unwrap();
+        worst = worst.max(e.abs());
         moved = moved.max(deg(&f, 2));
     }
-    println!("end effector moved to {moved:.1} deg; worst |leader - follower| seen over /status: {worst:.4} deg");
+    println!("end effector moved to {moved:.1} deg; worst |follower - leader| the follower reported: {worst:.4} deg");
     assert!(moved > 20.0, "the operator script did not run");
     assert!(
         worst < 0.6865,

@@ -172,6 +172,8 @@ pub struct Joints {
     pub command: [f64; 3],
     /// Leader: estimated operator torque τ̂_h; follower: estimated reaction torque τ̂_e (N·m).
     pub estimated_torque: [f64; 3],
+    /// This side's encoder positions minus the partner's latest (rad); 0 without a partner.
+    pub following_error: [f64; 3],
 }
 
 /// Simulator ground truth, for the demo's report (not available on hardware).
@@ -273,6 +275,8 @@ pub struct JointsReport {
     pub command_nm: [f64; 3],
     /// τ̂_h (leader) or τ̂_e (follower) (N·m).
     pub estimated_torque_nm: [f64; 3],
+    /// This side's positions minus the partner's latest received (deg).
+    pub following_error_deg: [f64; 3],
 }
 
 impl StatusReport {
@@ -297,6 +301,7 @@ impl StatusReport {
                 positions_deg: s.joints.positions.map(f64::to_degrees),
                 command_nm: s.joints.command,
                 estimated_torque_nm: s.joints.estimated_torque,
+                following_error_deg: s.joints.following_error.map(f64::to_degrees),
             },
             realtime: None,
         }

@@ -145,6 +145,10 @@ impl Side for LeaderSim {
             Ok(())
         };
         self.joints.positions = state.positions;
+        self.joints.following_error = match remote {
+            Some(r) => [0, 1, 2].map(|j| state.positions[j] - r.positions[j]),
+            None => [0.0; 3],
+        };
         self.truth.time_us = now_us;
         self.truth.teleoperating = teleoperating;
         self.truth.positions = self.device.position().into();
@@ -324,6 +328,10 @@ impl Side for FollowerSim {
             }
         };
         self.joints.positions = state.positions;
+        self.joints.following_error = match remote {
+            Some(r) => [0, 1, 2].map(|j| state.positions[j] - r.positions[j]),
+            None => [0.0; 3],
+        };
         self.truth.time_us = now_us;
         self.truth.teleoperating = teleoperating;
         self.truth.positions = self.arm.position().into();
