@@ -24,9 +24,6 @@
 //! (hdrhistogram, 3 significant digits).
 
 use anyhow::{bail, Context, Result};
-use nix::errno::Errno;
-use nix::sys::time::TimeSpec;
-use nix::time::{clock_gettime, clock_nanosleep, ClockId, ClockNanosleepFlags};
 use serde::Serialize;
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
@@ -40,7 +37,6 @@ use teleop_runtime::stats::{Histogram, Summary};
 
 /// Bytes per echo message.
 const ECHO_BYTES: usize = 32;
-const NS: i64 = 1_000_000_000;
 
 /// Bench settings.
 #[derive(Debug, Clone)]
@@ -118,22 +114,11 @@ pub struct BenchReport {
 }
 
 fn monotonic_ns() -> Result<i64> {
-    let t = clock_gettime(ClockId::CLOCK_MONOTONIC).context("clock_gettime(CLOCK_MONOTONIC)")?;
-    Ok(t.tv_sec() * NS + t.tv_nsec())
+    teleop_runtime::clock::monotonic_ns().context("clock_gettime(CLOCK_MONOTONIC)")
 }
 
 fn sleep_until(ns: i64) -> Result<()> {
-    let t = TimeSpec::new(ns / NS, ns % NS);
-    loop {
-        match clock_nanosleep(
-            ClockId::CLOCK_MONOTONIC,
-            ClockNanosleepFlags::TIMER_ABSTIME,
-            &t,
-        ) {
-            Err(Errno::EINTR) => continue,
-            r => return r.map(drop).context("clock_nanosleep"),
-        }
-    }
+    teleop_runtime::clock::sleep_until_ns(ns).context("clock_nanosleep")
 }
 
 /// Run `work` every `period_ns` on absolute deadlines until `end_ns`,

@@ -141,10 +141,8 @@ fn run_demo(args: DemoArgs) -> Result<()> {
     if args.verbose {
         teleop_runtime::logging::init(teleop_runtime::logging::LogFormat::Text);
     }
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()?;
+    // The demo's network threads get the same real-time set-up as the daemons'.
+    let rt = teleop_runtime::realtime::runtime(&config.realtime, 2)?;
     let opts = teleop::demo::DemoOptions {
         scenario: args.scenario,
         script_rate: args.script_rate,

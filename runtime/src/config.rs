@@ -260,9 +260,11 @@ pub struct RealtimeConfig {
     pub miss_threshold_ms: f64,
     /// Consecutive deadline misses that fault the control loop, 1 ..= 10000.
     pub max_miss_streak: u32,
-    /// A single tick later than this powers down (ms), 1 ..= 10000. Absent: 40 %
+    /// A single tick later than this powers down (ms), 1 ..= 10000. Absent: 60 %
     /// of the link watchdog, so the local loop gives up before the partner's
-    /// watchdog does (20 ms with the 50 ms watchdog, 100 ms with 250 ms).
+    /// watchdog does (30 ms with the 50 ms watchdog, 150 ms with 250 ms). 40 %
+    /// (20 ms) tripped on this VM's 21-22 ms hypervisor stalls, which no guest
+    /// priority prevents (README, "Real time").
     pub max_stall_ms: Option<f64>,
     /// `"require"`, `"try"` (default) or `"off"`.
     pub mode: RealtimeMode,
@@ -869,11 +871,11 @@ impl SimConfig {
     }
 
     /// The single-tick lateness that powers down (ms): `realtime.max_stall_ms`,
-    /// or 40 % of the link watchdog.
+    /// or 60 % of the link watchdog.
     pub fn max_stall_ms(&self) -> f64 {
         self.realtime
             .max_stall_ms
-            .unwrap_or(0.4 * self.watchdog_ms())
+            .unwrap_or(0.6 * self.watchdog_ms())
     }
 
     /// Control period (s).

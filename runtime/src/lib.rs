@@ -3,6 +3,7 @@
 
 pub mod assemble;
 pub mod bridge;
+pub mod clock;
 pub mod config;
 pub mod daemon;
 pub mod keyfile;

@@ -125,46 +125,57 @@ pub struct TickTime {
     pub skipped: u64,
 }
 
-/// Absolute-deadline pacing: sleeps to each deadline; after a stall it
-/// resynchronises instead of bursting through the missed ticks.
+/// Absolute-deadline pacing on `CLOCK_MONOTONIC` ([`crate::clock`]): sleeps
+/// to each deadline; after a stall it resynchronises instead of bursting
+/// through the missed ticks.
 #[derive(Debug)]
 pub struct Pacer {
-    period: Duration,
-    deadline: Instant,
-    last_start: Option<Instant>,
+    period_ns: i64,
+    deadline_ns: i64,
+    last_start_ns: Option<i64>,
+}
+
+/// `CLOCK_MONOTONIC` (ns); it cannot fail on Linux, and a failure would read
+/// as a stall, never as a tick on time.
+fn now_ns() -> i64 {
+    crate::clock::monotonic_ns().unwrap_or(i64::MAX / 2)
+}
+
+fn duration_ns(ns: i64) -> Duration {
+    Duration::from_nanos(u64::try_from(ns).unwrap_or(0))
 }
 
 impl Pacer {
     /// The first deadline is one period from now.
     pub fn new(period: Duration) -> Self {
+        let period_ns = i64::try_from(period.as_nanos()).unwrap_or(i64::MAX).max(1);
         Self {
-            period,
-            deadline: Instant::now() + period,
-            last_start: None,
+            period_ns,
+            deadline_ns: now_ns() + period_ns,
+            last_start_ns: None,
         }
     }
 
     /// Sleep until the next deadline and time the tick that starts.
     pub fn wait(&mut self) -> TickTime {
-        let now = Instant::now();
-        if self.deadline > now {
-            std::thread::sleep(self.deadline - now);
-        }
-        let start = Instant::now();
-        let late = start.saturating_duration_since(self.deadline);
+        // An error other than EINTR cannot happen with a valid absolute time;
+        // if it did, the tick starts at once and its lateness shows it.
+        let _starts_now = crate::clock::sleep_until_ns(self.deadline_ns);
+        let start = now_ns();
+        let late = (start - self.deadline_ns).max(0);
         let elapsed = self
-            .last_start
-            .map_or(self.period, |p| start.saturating_duration_since(p));
-        self.last_start = Some(start);
+            .last_start_ns
+            .map_or(self.period_ns, |p| (start - p).max(0));
+        self.last_start_ns = Some(start);
         let mut skipped = 0;
-        if late > self.period {
-            skipped = (late.as_nanos() / self.period.as_nanos()) as u64;
-            self.deadline = start;
+        if late > self.period_ns {
+            skipped = (late / self.period_ns) as u64;
+            self.deadline_ns = start;
         }
-        self.deadline += self.period;
+        self.deadline_ns += self.period_ns;
         TickTime {
-            late,
-            elapsed,
+            late: duration_ns(late),
+            elapsed: duration_ns(elapsed),
             skipped,
         }
     }
