@@ -1,0 +1,209 @@
+//! The controllers' and the simulated plant's sections: `[run]`,
+//! `[follower]`, `[leader]`, `[mismatch]`, `[operator]`, `[environment]`.
+
+use super::FollowerSafetyConfig;
+use serde::{Deserialize, Serialize};
+use teleop_control::impedance::ImpedanceFeedforward;
+
+/// Timing and seed.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RunConfig {
+    /// Control period (ms), 0.1 ..= 10. Default 1 (1 kHz).
+    pub period_ms: f64,
+    /// Seed of all random sources (encoder and pressure noise).
+    pub seed: u64,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        Self {
+            period_ms: 1.0,
+            seed: 1,
+        }
+    }
+}
+
+/// Sliding perturbation observer gains: designed from a pole (eq 34) unless
+/// explicit gains or a preset are given.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct ObserverConfig {
+    /// Desired triple pole `λd` per joint (rad/s), 0.1 ..= 1000.
+    pub lambda_d: [f64; 3],
+    /// Boundary layer `ε0` per joint (deg), 1e-4 ..= 90.
+    pub eps0_deg: [f64; 3],
+    /// Explicit `k1` (rad/s); with `k2` and `alpha3`, replaces the pole design
+    /// after a stability check.
+    pub k1: Option<[f64; 3]>,
+    /// Explicit `k2` (rad/s²).
+    pub k2: Option<[f64; 3]>,
+    /// Explicit `α3` (s^-½).
+    pub alpha3: Option<[f64; 3]>,
+    /// `"table1"` (000 Table 1 with α3 from eq 34) or `"table1-literal"`
+    /// (refused: its link-2 α3 = 10 is unstable). Overrides the rest.
+    pub preset: Option<String>,
+}
+
+impl Default for ObserverConfig {
+    /// `λd = 60 rad/s`, `ε0 = 1°` on every joint, designed by eq 34.
+    fn default() -> Self {
+        Self {
+            lambda_d: [60.0; 3],
+            eps0_deg: [1.0; 3],
+            k1: None,
+            k2: None,
+            alpha3: None,
+            preset: None,
+        }
+    }
+}
+
+/// Follower TSMCSPO settings.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FollowerConfig {
+    /// Observer.
+    pub observer: ObserverConfig,
+    /// `β` of eq 39 (rad^(1−r)/s), 1e-3 ..= 1e4.
+    pub beta: [f64; 3],
+    /// Terminal exponent `r`, 0.05 ..= 0.99.
+    pub r: [f64; 3],
+    /// `Δ` of eq 9 (deg), 1e-6 ..= 1.
+    pub delta_deg: [f64; 3],
+    /// Reaching gain `η3` of eq 26, 0 ..= 1e4.
+    pub eta3: [f64; 3],
+    /// Perturbation bound `Γ` of eq 26 (rad/s²), 0 ..= 1e5.
+    pub gamma: [f64; 3],
+    /// Boundary layer on `ŝ` (deg/s); 0 = pure sign. 0 ..= 1000.
+    pub boundary_layer_deg_s: [f64; 3],
+    /// Sign of the target-impedance feed-forward (ERRATA 8).
+    pub feedforward: ImpedanceFeedforward,
+    /// Valve force-loop bandwidth (rad/s), 1 ..= 2000.
+    pub force_loop_bandwidth: f64,
+    /// Largest joint torque the controller commands (N·m), 1 ..= 1e5.
+    pub torque_limit: [f64; 3],
+    /// Runaway supervision.
+    pub safety: FollowerSafetyConfig,
+}
+
+impl Default for FollowerConfig {
+    fn default() -> Self {
+        Self {
+            observer: ObserverConfig::default(),
+            beta: [10.0; 3],
+            r: [0.7; 3],
+            delta_deg: [1e-3; 3],
+            eta3: [5.0; 3],
+            gamma: [10.0; 3],
+            boundary_layer_deg_s: [60.0; 3],
+            feedforward: ImpedanceFeedforward::Corrected,
+            force_loop_bandwidth: 150.0,
+            torque_limit: [800.0, 4000.0, 1500.0],
+            safety: FollowerSafetyConfig::default(),
+        }
+    }
+}
+
+/// Leader impedance settings (eq 38).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LeaderConfig {
+    /// Observer estimating `θ̂, θ̂̇, τ̂_h`.
+    pub observer: ObserverConfig,
+    /// Target inertia `J_d` (kg·m²), 1e-4 ..= 100.
+    pub target_inertia: [f64; 3],
+    /// Target damping `B_d` (N·m·s/rad), 0 ..= 1000.
+    pub target_damping: [f64; 3],
+    /// Target stiffness `K` (N·m/rad), 0 ..= 1000.
+    pub target_stiffness: [f64; 3],
+    /// Force-reflection gain `k_f` (leader N·m per follower N·m), 0 ..= 1.
+    pub force_gain: [f64; 3],
+}
+
+impl Default for LeaderConfig {
+    fn default() -> Self {
+        Self {
+            observer: ObserverConfig::default(),
+            target_inertia: [0.06, 0.06, 0.04],
+            target_damping: [0.8, 0.8, 0.5],
+            target_stiffness: [0.5, 0.5, 0.5],
+            force_gain: [0.02; 3],
+        }
+    }
+}
+
+/// Model mismatch: the true value is the nominal one times `1 + x`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MismatchConfig {
+    /// Masses and inertias, −0.9 ..= 10. Default 0.15.
+    pub inertia: f64,
+    /// Viscous damping, −0.9 ..= 10. Default 0.3.
+    pub damping: f64,
+    /// Oil bulk modulus seen by the valve force loop, −0.9 ..= 10. Default −0.2
+    /// (the real oil holds more air than the nominal model assumes).
+    pub bulk_modulus: f64,
+}
+
+impl Default for MismatchConfig {
+    fn default() -> Self {
+        Self {
+            inertia: 0.15,
+            damping: 0.3,
+            bulk_modulus: -0.2,
+        }
+    }
+}
+
+/// The operator's hand.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OperatorConfig {
+    /// Hand stiffness (N·m/rad), 0 ..= 1000.
+    pub stiffness: [f64; 3],
+    /// Hand damping (N·m·s/rad), 0 ..= 100.
+    pub damping: [f64; 3],
+}
+
+impl Default for OperatorConfig {
+    fn default() -> Self {
+        Self {
+            stiffness: [60.0, 60.0, 40.0],
+            damping: [2.0, 2.0, 1.5],
+        }
+    }
+}
+
+/// The wall of the contact scenarios.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EnvironmentConfig {
+    /// `"stiff"` or `"compliant"`; `stiffness`/`damping` override it.
+    pub preset: String,
+    /// Contact stiffness (N·m/rad), 1 ..= 1e7.
+    pub stiffness: Option<f64>,
+    /// Contact damping (N·m·s/rad), 0 ..= 1e5.
+    pub damping: Option<f64>,
+    /// Contact position of the end effector (deg), −10 ..= 100.
+    pub position_deg: f64,
+}
+
+impl Default for EnvironmentConfig {
+    fn default() -> Self {
+        Self {
+            preset: "stiff".into(),
+            stiffness: None,
+            damping: None,
+            position_deg: 45.0,
+        }
+    }
+}
+
+impl EnvironmentConfig {
+    /// Resolved `(stiffness, damping)`.
+    pub fn contact(&self) -> (f64, f64) {
+        let (k, b) = teleop_sim::environment::preset(&self.preset).unwrap_or((6.0e4, 600.0));
+        (self.stiffness.unwrap_or(k), self.damping.unwrap_or(b))
+    }
+}

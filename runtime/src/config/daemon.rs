@@ -1,0 +1,251 @@
+//! `[link]`, `[leader_daemon]` and `[follower_daemon]`: the daemons' network,
+//! operator endpoint and simulated backends.
+
+use super::{Checker, ConfigError};
+use serde::{Deserialize, Serialize};
+
+/// Authentication mode of the link (see `protocol/PROTOCOL.md`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum AuthConfig {
+    /// Puzzle, then mutual pre-shared-key proof; every session frame MACed.
+    #[default]
+    Keyed,
+    /// 000's identity and puzzle only; logged as a warning at every start.
+    PuzzleOnly,
+}
+
+/// The link between the daemons.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LinkConfig {
+    /// `"keyed"` or `"puzzle-only"`.
+    pub auth: AuthConfig,
+    /// Pre-shared key file (written by `teleop keygen`); required for `"keyed"`.
+    pub key_file: Option<std::path::PathBuf>,
+    /// No valid frame for this long faults the session (ms), 5 ..= 10000.
+    /// Absent: 50 ms with `realtime.scheduling = "fifo"`, 250 ms otherwise
+    /// (see [`SimConfig::watchdog_ms`]).
+    pub watchdog_ms: Option<f64>,
+    /// The handshake must finish within this (ms), 100 ..= 60000.
+    pub handshake_timeout_ms: f64,
+    /// Consecutive rejected frames that close the session, 1 ..= 1000.
+    pub max_rejected_streak: u32,
+    /// Consecutive out-of-range states that close the session, 1 ..= 1000.
+    pub max_invalid_streak: u32,
+}
+
+impl Default for LinkConfig {
+    fn default() -> Self {
+        Self {
+            auth: AuthConfig::Keyed,
+            key_file: None,
+            watchdog_ms: None,
+            handshake_timeout_ms: 2000.0,
+            max_rejected_streak: 3,
+            max_invalid_streak: 3,
+        }
+    }
+}
+
+/// The leader daemon.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LeaderDaemonConfig {
+    /// Hardware backend: only `"sim"` (leader device and operator model) today.
+    pub backend: String,
+    /// Address the leader listens on for the follower.
+    pub listen: String,
+    /// Local operator endpoint (HTTP).
+    pub operator: String,
+    /// Bearer token file of the operator endpoint (written by `teleop keygen
+    /// --operator FILE`, mode 0600). With it every `POST` needs
+    /// `Authorization: Bearer <token>`, and so does `GET /status` unless
+    /// `operator` is a loopback address. Required when it is not.
+    pub operator_token_file: Option<std::path::PathBuf>,
+    /// Follower identities allowed to connect.
+    pub allowed_identities: Vec<String>,
+    /// Scenario whose start pose and operator script the sim backend plays.
+    pub scenario: String,
+    /// The sim operator plays the script this many times faster than real time, 0.1 ..= 20.
+    pub script_rate: f64,
+    /// Script time (s) the sim operator starts from, 0 ..= the scenario's duration.
+    pub script_start_s: f64,
+    /// Handshakes that may run side by side, 1 ..= 1024; a connection beyond
+    /// this evicts the oldest pending one, so idle connections cannot keep the
+    /// follower out.
+    pub max_pending_handshakes: u32,
+}
+
+impl Default for LeaderDaemonConfig {
+    fn default() -> Self {
+        Self {
+            backend: "sim".into(),
+            listen: "127.0.0.1:7700".into(),
+            operator: "127.0.0.1:7701".into(),
+            operator_token_file: None,
+            allowed_identities: vec!["follower-1".into()],
+            scenario: "ee-contact".into(),
+            script_rate: 1.0,
+            script_start_s: 0.0,
+            max_pending_handshakes: 16,
+        }
+    }
+}
+
+/// The follower daemon.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FollowerDaemonConfig {
+    /// Hardware backend: only `"sim"` (hydraulic arm and environment) today.
+    pub backend: String,
+    /// Leader address to connect to.
+    pub connect: String,
+    /// Local operator endpoint (HTTP).
+    pub operator: String,
+    /// Bearer token file of the operator endpoint (written by `teleop keygen
+    /// --operator FILE`, mode 0600). With it every `POST` needs
+    /// `Authorization: Bearer <token>`, and so does `GET /status` unless
+    /// `operator` is a loopback address. Required when it is not.
+    pub operator_token_file: Option<std::path::PathBuf>,
+    /// Identity presented to the leader.
+    pub identity: String,
+    /// Scenario whose start pose and wall the sim backend uses.
+    pub scenario: String,
+    /// First reconnection delay after a loss (ms), doubled up to `reconnect_max_ms`.
+    pub reconnect_min_ms: f64,
+    /// Longest reconnection delay (ms).
+    pub reconnect_max_ms: f64,
+    /// Read is refused while any joint differs from the leader by more (deg), 0.1 ..= 180.
+    pub max_misalignment_deg: f64,
+    /// Category-1 stop: on a link fault during teleoperation the follower holds
+    /// its pose under control this long before the amplifiers go off (ms),
+    /// 0 ..= 5000; 0 = category 0 (off at once). See `SAFETY.md`.
+    pub controlled_stop_ms: f64,
+}
+
+impl Default for FollowerDaemonConfig {
+    fn default() -> Self {
+        Self {
+            backend: "sim".into(),
+            connect: "127.0.0.1:7700".into(),
+            operator: "127.0.0.1:7702".into(),
+            operator_token_file: None,
+            identity: "follower-1".into(),
+            scenario: "ee-contact".into(),
+            reconnect_min_ms: 100.0,
+            reconnect_max_ms: 2000.0,
+            max_misalignment_deg: 5.0,
+            controlled_stop_ms: 300.0,
+        }
+    }
+}
+
+impl super::SimConfig {
+    /// Range-check `[link]`, `[leader_daemon]` and `[follower_daemon]`.
+    pub(super) fn validate_daemons(&self, c: &Checker<'_>) -> Result<(), ConfigError> {
+        let l = &self.link;
+        if let Some(w) = l.watchdog_ms {
+            c.range("link.watchdog_ms", w, 5.0, 10_000.0)?;
+        }
+        c.range(
+            "link.handshake_timeout_ms",
+            l.handshake_timeout_ms,
+            100.0,
+            60_000.0,
+        )?;
+        c.range(
+            "link.max_rejected_streak",
+            l.max_rejected_streak as f64,
+            1.0,
+            1000.0,
+        )?;
+        c.range(
+            "link.max_invalid_streak",
+            l.max_invalid_streak as f64,
+            1.0,
+            1000.0,
+        )?;
+        let (ld, fd) = (&self.leader_daemon, &self.follower_daemon);
+        for (key, backend) in [
+            ("leader_daemon.backend", &ld.backend),
+            ("follower_daemon.backend", &fd.backend),
+        ] {
+            if backend != "sim" {
+                return Err(c.invalid(
+                    key,
+                    format!("unknown backend {backend:?}; only \"sim\" is built in"),
+                ));
+            }
+        }
+        for (key, name) in [
+            ("leader_daemon.scenario", &ld.scenario),
+            ("follower_daemon.scenario", &fd.scenario),
+        ] {
+            if crate::scenario::find(name).is_none() {
+                return Err(c.invalid(key, format!("unknown scenario {name:?}")));
+            }
+        }
+        for (key, addr) in [
+            ("leader_daemon.listen", &ld.listen),
+            ("leader_daemon.operator", &ld.operator),
+            ("follower_daemon.connect", &fd.connect),
+            ("follower_daemon.operator", &fd.operator),
+        ] {
+            if addr.parse::<std::net::SocketAddr>().is_err() {
+                return Err(c.invalid(
+                    key,
+                    format!("{addr:?} is not an address like 127.0.0.1:7700"),
+                ));
+            }
+        }
+        if ld.allowed_identities.is_empty() {
+            return Err(c.invalid(
+                "leader_daemon.allowed_identities",
+                "no follower could ever connect",
+            ));
+        }
+        if fd.identity.is_empty() || fd.identity.len() > 64 {
+            return Err(c.invalid("follower_daemon.identity", "must be 1 to 64 bytes"));
+        }
+        c.range("leader_daemon.script_rate", ld.script_rate, 0.1, 20.0)?;
+        let duration = crate::scenario::find(&ld.scenario).map_or(0.0, |s| s.duration);
+        c.range(
+            "leader_daemon.script_start_s",
+            ld.script_start_s,
+            0.0,
+            duration,
+        )?;
+        c.range(
+            "follower_daemon.reconnect_min_ms",
+            fd.reconnect_min_ms,
+            1.0,
+            60_000.0,
+        )?;
+        c.range(
+            "follower_daemon.reconnect_max_ms",
+            fd.reconnect_max_ms,
+            fd.reconnect_min_ms,
+            600_000.0,
+        )?;
+        c.range(
+            "follower_daemon.max_misalignment_deg",
+            fd.max_misalignment_deg,
+            0.1,
+            180.0,
+        )?;
+        c.range(
+            "leader_daemon.max_pending_handshakes",
+            f64::from(self.leader_daemon.max_pending_handshakes),
+            1.0,
+            1024.0,
+        )?;
+        c.range(
+            "follower_daemon.controlled_stop_ms",
+            fd.controlled_stop_ms,
+            0.0,
+            5000.0,
+        )?;
+        Ok(())
+    }
+}
