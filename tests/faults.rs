@@ -10,10 +10,11 @@ use nalgebra::Vector3;
 use teleop::config::SimConfig;
 use teleop::scenario;
 use teleop_control::follower::LeaderState;
+use teleop_control::hydraulic::ForceLoop;
 use teleop_control::station::{
     Fault, FollowerActuation, FollowerHardware, FollowerSensors, FollowerStation,
 };
-use teleop_runtime::assemble::follower_station;
+use teleop_runtime::assemble::{follower_station, joint_limits};
 use teleop_sim::HydraulicArm;
 
 /// What to do to the arm's sensors from tick `at` on.
@@ -178,4 +179,41 @@ fn non_finite_leader_input_faults_and_writes_the_safe_command() {
     println!("non-finite input: {}", t.fault.unwrap());
     assert_eq!(t.actuation, FollowerActuation::SAFE);
     assert!(t.fault.unwrap().to_string().contains("velocity"));
+}
+
+#[test]
+fn nan_torque_faults_and_writes_the_safe_command() {
+    // The controller of the default configuration, but a nominal gravity model
+    // with a NaN in it: the torque command comes out NaN. It used to be
+    // replaced by 0 (the arm dropped under gravity, no fault); it must fault.
+    let cfg = SimConfig::default();
+    let sc = scenario::find("link2-free").unwrap();
+    let start = sc.trajectory.sample(0.0).0;
+    let good = follower_station(&cfg, start, "<test>").unwrap();
+    let mut nan_arm = cfg.plant.arm;
+    nan_arm.link2_com = f64::NAN;
+    let force_loops = cfg.plant.cylinders.map(|nominal| ForceLoop {
+        nominal,
+        bandwidth: cfg.follower.force_loop_bandwidth,
+    });
+    let mut station = FollowerStation::new(
+        good.controller().clone(),
+        nan_arm,
+        force_loops,
+        joint_limits(&cfg, 500.0),
+        cfg.follower.safety.limits(),
+    );
+    let mut arm = HydraulicArm::new(cfg.plant, None, start, 1);
+    arm.set_amplifiers(true);
+    let leader = LeaderState {
+        position: start,
+        velocity: Vector3::zeros(),
+        operator_torque: Vector3::zeros(),
+    };
+    let t = station.tick(&mut arm, &leader, cfg.period());
+    let f = t.fault.expect("a NaN torque must fault");
+    println!("NaN torque: safe state in the same tick: {f}");
+    assert!(matches!(f, Fault::NonFiniteCommand { joint: 1 }), "{f}");
+    assert_eq!(t.actuation, FollowerActuation::SAFE);
+    assert!(t.output.is_none());
 }

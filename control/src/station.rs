@@ -184,18 +184,20 @@ impl FollowerStation {
     ) -> Result<(FollowerOutput<FOLLOWER_JOINTS>, FollowerActuation), Fault> {
         self.limits.check_positions(&s.positions)?;
         let [[p0, p1], [p2, p3]] = s.pressures;
-        let v = *self.supervisor.velocity();
+        let q = s.positions;
+        // Rates over at least the controller's step: a tick that follows a
+        // late one closely would turn one encoder count, or one pressure
+        // quantum, into a huge rate.
+        let window = elapsed.max(dt);
         self.supervisor.check_pressures(
             &[p0, p1, p2, p3],
             &self.last_spool,
-            &[v[1], v[2]],
-            elapsed,
+            &[q[1], q[2]],
+            window,
         )?;
         self.limits
             .check_leader(&leader.position, &leader.velocity, &leader.operator_torque)?;
-        let q = s.positions;
-        self.supervisor
-            .check_motion(&q, &leader.position, elapsed)?;
+        self.supervisor.check_motion(&q, &leader.position, window)?;
         let gravity = self.nominal_arm.gravity(&q);
         let out = self.controller.step(&q, &gravity, leader, dt);
         if let Some(j) = (0..FOLLOWER_JOINTS).find(|&j| !out.torque[j].is_finite()) {
