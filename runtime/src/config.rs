@@ -326,11 +326,11 @@ impl SimConfig {
     }
 
     /// The single-tick lateness that powers down (ms): `realtime.max_stall_ms`,
-    /// or 60 % of the link watchdog.
+    /// or the link watchdog in effect.
     pub fn max_stall_ms(&self) -> f64 {
         self.realtime
             .max_stall_ms
-            .unwrap_or(0.6 * self.watchdog_ms())
+            .unwrap_or(self.watchdog_ms())
     }
 
     /// Control period (s).

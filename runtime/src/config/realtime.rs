@@ -37,10 +37,11 @@ pub struct RealtimeConfig {
     pub miss_threshold_ms: f64,
     /// Consecutive deadline misses that fault the control loop, 1 ..= 10000.
     pub max_miss_streak: u32,
-    /// A single tick later than this powers down (ms), 1 ..= 10000. Absent: 60 %
-    /// of the link watchdog, so the local loop gives up before the partner's
-    /// watchdog does (30 ms with the 50 ms watchdog, 150 ms with 250 ms). 40 %
-    /// (20 ms) tripped on this VM's 21-22 ms hypervisor stalls, which no guest
+    /// A single tick later than this powers down (ms), 1 ..= 10000. Absent: the
+    /// link watchdog in effect (50 ms under FIFO, 250 ms otherwise): a freeze
+    /// the partner's watchdog would call a dead link is one this side calls a
+    /// stall. Tighter bounds tripped on this VM: its hypervisor deschedules a
+    /// vCPU for 21-22 ms idle and 30 ms and more under load, which no guest
     /// priority prevents (README, "Real time").
     pub max_stall_ms: Option<f64>,
     /// `"require"`, `"try"` (default) or `"off"`.

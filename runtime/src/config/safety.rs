@@ -17,9 +17,11 @@ pub struct FollowerSafetyConfig {
     /// played at 4×), so this is the backstop for a runaway; the pressure,
     /// speed and saturation checks catch one sooner.
     pub max_following_error_deg: [f64; 3],
-    /// Largest follower joint speed (deg/s), 1 ..= 2000. Default 180: three
-    /// times the fastest motion planned for the arm (60°/s); the velocity
-    /// estimate of `ee-contact`'s pull-back played at 4× reaches about 120°/s.
+    /// Largest follower joint speed (deg/s), 1 ..= 2000, measured from the
+    /// encoders. Default 360: after a host stall of 30-50 ms the end effector
+    /// catches up with the leader at up to 193°/s (`scripts/soak`); a runaway at
+    /// full spool is faster, and the pressure checks catch a failed transducer
+    /// first.
     pub max_velocity_deg_s: [f64; 3],
     /// Lowest plausible chamber pressure (Pa, absolute), −1e6 ..= 1e6. Default
     /// −0.2 MPa: a 4-20 mA transducer with a broken loop reads below zero.
@@ -48,7 +50,7 @@ impl Default for FollowerSafetyConfig {
     fn default() -> Self {
         Self {
             max_following_error_deg: [45.0; 3],
-            max_velocity_deg_s: [180.0; 3],
+            max_velocity_deg_s: [360.0; 3],
             pressure_min_pa: -0.2e6,
             pressure_max_pa: 20e6,
             max_pressure_rate_pa_s: 2e9,
