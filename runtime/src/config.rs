@@ -328,9 +328,7 @@ impl SimConfig {
     /// The single-tick lateness that powers down (ms): `realtime.max_stall_ms`,
     /// or the link watchdog in effect.
     pub fn max_stall_ms(&self) -> f64 {
-        self.realtime
-            .max_stall_ms
-            .unwrap_or(self.watchdog_ms())
+        self.realtime.max_stall_ms.unwrap_or(self.watchdog_ms())
     }
 
     /// Control period (s).
