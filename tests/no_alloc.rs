@@ -205,7 +205,8 @@ fn daemon_control_loop_does_not_allocate() {
     }
     // keep the partner's state flowing for ~0.5 s of 1 kHz ticks
     for _ in 0..500 {
-        let _ = in_tx.push(Inbound::Remote(partner));
+        // a full ring only drops a state; the loop under test goes on
+        let _state_dropped_if_full = in_tx.push(Inbound::Remote(partner));
         while out_rx.pop().is_ok() {}
         let mut b = [0u8; 64];
         while wake_rx.recv(&mut b).is_ok() {}

@@ -26,6 +26,18 @@ fn example(name: &str) -> Vec<u8> {
         .collect()
 }
 
+fn hex(b: &[u8]) -> String {
+    b.chunks(16)
+        .map(|l| {
+            l.iter()
+                .map(|x| format!("{x:02x}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
 fn clear(m: &Message) -> Vec<u8> {
     let mut b = [0u8; 512];
     frame::encode(m.encode(&mut b).unwrap())
@@ -95,10 +107,21 @@ fn sealed_state() -> Vec<u8> {
 
 #[test]
 fn document_examples_match_the_implementation() {
-    assert_eq!(example("hello"), hello());
-    assert_eq!(example("puzzle"), puzzle());
-    assert_eq!(example("sealed-leader-state"), sealed_state());
-    assert_eq!(example("sealed-parameters"), sealed_parameters());
+    // On a wire change the message prints the implementation's bytes, laid
+    // out as the document's blocks, to paste in.
+    for (name, bytes) in [
+        ("hello", hello()),
+        ("puzzle", puzzle()),
+        ("sealed-parameters", sealed_parameters()),
+        ("sealed-leader-state", sealed_state()),
+    ] {
+        assert_eq!(
+            example(name),
+            bytes,
+            "example {name} is now:\n{}",
+            hex(&bytes)
+        );
+    }
     // and they decode back
     assert_eq!(
         Message::decode(&hello()[4..]).unwrap(),
@@ -112,21 +135,4 @@ fn document_examples_match_the_implementation() {
         auth::puzzle_answer(0x0123_4567_89AB_CDEF),
         0xF7B3_D591_E6A2_C480
     );
-}
-
-/// Prints the examples' bytes (run with `--ignored --nocapture` after a wire change).
-#[test]
-#[ignore]
-fn print_examples() {
-    for (name, b) in [
-        ("hello", hello()),
-        ("sealed-parameters", sealed_parameters()),
-        ("sealed-leader-state", sealed_state()),
-    ] {
-        let hex: Vec<String> = b.iter().map(|x| format!("{x:02x}")).collect();
-        println!("{name}:");
-        for line in hex.chunks(16) {
-            println!("{}", line.join(" "));
-        }
-    }
 }

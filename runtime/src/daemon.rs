@@ -228,8 +228,9 @@ fn spawn_control<S: Side>(
         .spawn(move || {
             let applied = realtime::apply(&rt, &thread);
             let go = applied.is_ok();
-            let _ = tx.send(applied);
-            if go {
+            // Nobody waiting for the verdict means the start was abandoned:
+            // never run a loop nobody supervises.
+            if tx.send(applied).is_ok() && go {
                 node.run(stop);
             }
         })

@@ -338,7 +338,9 @@ impl Peer {
         let start = Instant::now();
         while start.elapsed().as_secs_f64() < secs {
             if let Some(h) = self.heartbeat {
-                let _ = self.conn.send(&teleop_protocol::Message::FollowerState(h));
+                // refused only outside a session, which the test then sees
+                let _refused_outside_a_session =
+                    self.conn.send(&teleop_protocol::Message::FollowerState(h));
             }
             while let Some(b) = self.conn.poll_transmit() {
                 if self.stream.write_all(&b).is_err() {
@@ -356,7 +358,9 @@ impl Peer {
         let mut buf = [0u8; 4096];
         while start.elapsed().as_secs_f64() < secs {
             if let (true, Some(h)) = (self.conn.is_authorised(), self.heartbeat) {
-                let _ = self.conn.send(&teleop_protocol::Message::FollowerState(h));
+                // refused only outside a session, which the test then sees
+                let _refused_outside_a_session =
+                    self.conn.send(&teleop_protocol::Message::FollowerState(h));
             }
             while let Some(b) = self.conn.poll_transmit() {
                 let _ = self.stream.write_all(&b);
