@@ -165,7 +165,8 @@ pub async fn run(opts: DemoOptions) -> Result<DemoReport> {
                 }
             };
             bail!(
-                "teleoperation stopped: leader: {}; follower: {}",
+                "teleoperation stopped at script time {:.1} s: leader: {}; follower: {}",
+                opts.script_start + start.elapsed().as_secs_f64() * opts.script_rate,
                 cause(leader.status()),
                 cause(follower.status())
             );

@@ -83,6 +83,17 @@ pub trait Side: Send + 'static {
     fn truth(&self) -> Option<Truth>;
 }
 
+/// The step (s) the controllers integrate after a tick `elapsed` (s) after
+/// the previous one, at control period `period` (s): the measured step, but
+/// never more than two periods, because beyond that the observers'
+/// forward-Euler poles leave the unit circle. Longer gaps are stalls (the
+/// loop powers down on them past `max_stall`); the plant moves on by the
+/// whole `elapsed` meanwhile.
+#[must_use]
+pub fn controller_step(elapsed: f64, period: f64) -> f64 {
+    elapsed.clamp(0.25 * period, 2.0 * period)
+}
+
 /// What [`Side::tick`] is told.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TickInput {
@@ -316,10 +327,7 @@ impl<S: Side> Node<S> {
         }
         let period = self.timing.period.as_secs_f64();
         let elapsed = t.elapsed.as_secs_f64();
-        // The observers integrate the measured step, but never more than two
-        // periods: beyond that their forward-Euler poles leave the unit
-        // circle. Longer gaps are stalls and have powered down above.
-        let dt = elapsed.clamp(0.25 * period, 2.0 * period);
+        let dt = controller_step(elapsed, period);
         if self.panicked {
             self.side.emergency_stop();
             self.drain_inputs(now_us);

@@ -1,0 +1,158 @@
+//! Host stalls below the watchdog, in simulated time: the daemons' two sides
+//! (the same `LeaderSim` / `FollowerSim` the daemons run) play the demo's
+//! script over a zero-delay link, and now and then both control loops freeze
+//! at once, as a hypervisor descheduling the VM does. The plants move on in
+//! real time during the freeze; the controllers integrate the clamped step
+//! ([`controller_step`]). Issue 7 asks that the leader's torque stay bounded
+//! across a 50 ms stall: with the measured step unclamped, these runs drive
+//! link 2's leader motor into its 20 N·m limit and fault on the follower's
+//! velocity check within 5-14 s.
+
+use std::sync::OnceLock;
+use teleop_runtime::config::SimConfig;
+use teleop_runtime::node::{controller_step, Mode, Side, TickInput};
+use teleop_runtime::scenario;
+use teleop_runtime::sides::{FollowerSim, LeaderSim};
+
+const PERIOD: f64 = 1e-3;
+
+/// Outcome of one run.
+#[derive(Debug, Default)]
+struct Outcome {
+    /// Largest |follower − leader| per joint (deg).
+    max_error_deg: [f64; 3],
+    /// Largest |leader motor command| per joint (N·m).
+    max_leader_torque: [f64; 3],
+    /// Fault, with the simulated time (s).
+    fault: Option<(f64, String)>,
+}
+
+/// Which control loops a freeze stops.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Frozen {
+    Both,
+    Leader,
+    Follower,
+}
+
+fn input(now: f64, elapsed: f64) -> TickInput {
+    TickInput {
+        mode: Mode::Teleoperate,
+        flags: (true, true),
+        now_us: (now * 1e6) as u64,
+        dt: controller_step(elapsed, PERIOD),
+        elapsed,
+    }
+}
+
+/// Run `seconds` of ee-contact; `stall(k)` gives the freeze (s) before tick k.
+fn run(seconds: f64, frozen: Frozen, stall: impl Fn(u64) -> f64) -> Outcome {
+    let cfg = SimConfig::default();
+    let sc = scenario::find("ee-contact").unwrap();
+    let mut leader = LeaderSim::new(&cfg, &sc, "<test>").unwrap();
+    let mut follower = FollowerSim::new(&cfg, &sc, "<test>").unwrap();
+    leader.set_amplifiers(true);
+    follower.set_amplifiers(true);
+    leader.set_teleoperation(true);
+    follower.set_teleoperation(true);
+    let mut out = Outcome::default();
+    let mut f_state = None;
+    let mut now = 0.0;
+    let mut l_state = None;
+    'run: for k in 0..(seconds / PERIOD) as u64 {
+        let freeze = stall(k);
+        // The side that runs on during the other's freeze ticks on stale data.
+        let n = (freeze / PERIOD).round() as u64;
+        for _ in 0..n {
+            now += PERIOD;
+            let r = match frozen {
+                Frozen::Leader => follower
+                    .tick(l_state.as_ref(), input(now, PERIOD))
+                    .map(|f| f_state = Some(f)),
+                Frozen::Follower => leader
+                    .tick(f_state.as_ref(), input(now, PERIOD))
+                    .map(|l| l_state = Some(l)),
+                Frozen::Both => Ok(()),
+            };
+            if let Err(f) = r {
+                out.fault = Some((now, format!("{frozen:?} frozen, other side: {f}")));
+                break 'run;
+            }
+        }
+        if frozen == Frozen::Both {
+            now += freeze;
+        }
+        now += PERIOD;
+        let own = |f: Frozen| {
+            if frozen == f || frozen == Frozen::Both {
+                PERIOD + freeze
+            } else {
+                PERIOD
+            }
+        };
+        match leader.tick(f_state.as_ref(), input(now, own(Frozen::Leader))) {
+            Ok(l) => l_state = Some(l),
+            Err(f) => {
+                out.fault = Some((now, format!("leader: {f}")));
+                break;
+            }
+        };
+        match follower.tick(l_state.as_ref(), input(now, own(Frozen::Follower))) {
+            Ok(f) => f_state = Some(f),
+            Err(f) => {
+                out.fault = Some((now, format!("follower: {f}")));
+                break;
+            }
+        }
+        let (lj, fj) = (leader.joints(), follower.joints());
+        for j in 0..3 {
+            let e = (fj.positions[j] - lj.positions[j]).to_degrees().abs();
+            out.max_error_deg[j] = out.max_error_deg[j].max(e);
+            out.max_leader_torque[j] = out.max_leader_torque[j].max(lj.command[j].abs());
+        }
+    }
+    out
+}
+
+/// A 50 ms freeze every 1.37 s (at every phase of the script, free motion,
+/// contact and release), of `frozen`, against the same script without one.
+fn check(frozen: Frozen) {
+    static CALM: OnceLock<Outcome> = OnceLock::new();
+    let calm = CALM.get_or_init(|| run(140.0, Frozen::Both, |_| 0.0));
+    let s = run(140.0, frozen, |k| if k % 1370 == 1369 { 0.05 } else { 0.0 });
+    println!("no stalls: {calm:?}\n{frozen:?} frozen 50 ms every 1.37 s: {s:?}");
+    assert_eq!(s.fault, None, "a stall below the watchdog must not fault");
+    // The release from the wall lags 2.7 deg with or without stalls (issue 6).
+    for (j, limit) in [(1, 5.0), (2, 4.0)] {
+        assert!(
+            s.max_error_deg[j] <= limit,
+            "joint {j}: the follower strays {:.2} deg from the leader (limit {limit})",
+            s.max_error_deg[j]
+        );
+    }
+    // The operator feels no spike: no leader motor torque beyond the largest
+    // the script asks for without stalls (the end effector in contact).
+    let calm_peak = calm.max_leader_torque.iter().copied().fold(0.0, f64::max);
+    for j in 0..3 {
+        assert!(
+            s.max_leader_torque[j] <= 1.05 * calm_peak,
+            "joint {j}: leader torque {:.2} N·m across stalls, {calm_peak:.2} N·m without",
+            s.max_leader_torque[j]
+        );
+    }
+}
+
+#[test]
+fn a_50_ms_freeze_of_both_loops_moves_neither_arm_away() {
+    check(Frozen::Both);
+}
+
+#[test]
+fn a_50_ms_freeze_of_the_leader_moves_neither_arm_away() {
+    check(Frozen::Leader);
+}
+
+#[test]
+fn a_50_ms_freeze_of_the_follower_moves_neither_arm_away() {
+    check(Frozen::Follower);
+}
