@@ -4,7 +4,7 @@
 //! stop; and the report of `teleop sim` plus loop and link statistics.
 
 use crate::config::SimConfig;
-use crate::report::{ContactMetrics, JointMetrics, MismatchReport, Report};
+use crate::report::{ContactMetrics, JointMetrics, Report};
 use crate::scenario;
 use anyhow::{bail, Context, Result};
 use serde::Serialize;
@@ -199,13 +199,7 @@ pub async fn run(opts: DemoOptions) -> Result<DemoReport> {
     follower.stop();
     follower.wait().await;
     let _ = std::fs::remove_dir_all(&dir);
-    let mismatch = MismatchReport {
-        inertia: cfg.mismatch.inertia,
-        damping: cfg.mismatch.damping,
-        bulk_modulus: cfg.mismatch.bulk_modulus,
-        coulomb_unmodelled: true,
-        encoder_counts_follower: cfg.plant.encoder.counts_per_rev,
-    };
+    let mismatch = crate::sim::mismatch_report(&cfg, sc.start);
     let report = Report::new(
         sc.name,
         sc.duration - opts.script_start,

@@ -1,13 +1,18 @@
-//! Lockstep simulation: operator + leader device + leader station + ideal link
-//! + follower station + hydraulic arm + environment, stepped in simulated time.
+//! Lockstep simulation: operator + leader device + leader station + delayed
+//! link + follower station + hydraulic arm + environment, stepped in
+//! simulated time.
 //!
-//! Per control tick `k` (period `dt`):
+//! Per control tick `k` at time `t_k` (period `dt`):
 //! 1. the leader station reads the leader encoders and computes eq 38 with the
-//!    follower's `τ̂_e` of tick `k − 1`;
-//! 2. the ideal link hands the leader state of tick `k` to the follower
-//!    station, which reads its encoders and pressures and commands motor and
-//!    valves;
+//!    newest follower `τ̂_e` that has arrived by `t_k`, and sends its state;
+//! 2. the follower station takes the newest leader state arrived by `t_k`,
+//!    reads its encoders and pressures, commands motor and valves, and sends
+//!    its `τ̂_e`;
 //! 3. metrics are taken on the true states, then both plants integrate over `dt`.
+//!
+//! Each direction of the link delays its messages by `[sim_link]` (about
+//! 1 ms plus jitter by default; all zero: the follower gets the leader state
+//! of the same tick, the leader the follower's of the tick before).
 //!
 //! The stations are the same per-tick code the daemons run.
 
@@ -19,11 +24,13 @@ use nalgebra::Vector3;
 use std::time::Instant;
 use teleop_control::follower::LeaderState;
 use teleop_control::station::{Fault, FollowerStation, LeaderStation};
-use teleop_runtime::assemble::{follower_station, leader_station, target_impedance, v3};
-use teleop_sim::operator::Operator;
-use teleop_sim::{HydraulicArm, LeaderDevice, Wall};
+use teleop_runtime::assemble::{
+    follower_plant, follower_station, leader_plant, leader_station, target_impedance, true_arm, v3,
+};
+use teleop_sim::network::DelayStage;
+use teleop_sim::{HydraulicArm, LeaderDevice};
 
-/// Joint the contact scenarios' wall acts on (end effector).
+/// Joint whose contact torque the report evaluates (end effector).
 pub const WALL_JOINT: usize = 2;
 
 /// Everything a run needs, built from a validated configuration and a scenario.
@@ -38,7 +45,36 @@ pub struct Setup {
     target_stiffness: Vector3<f64>,
     force_gain: Vector3<f64>,
     mismatch: MismatchReport,
-    tau_e_hat: Vector3<f64>,
+    downlink: DelayStage<LeaderState<3>>,
+    uplink: DelayStage<Vector3<f64>>,
+}
+
+/// How far the true arm is from the nominal model in the report's terms,
+/// `true/nominal − 1`: the trace of the inertia matrix and the joint damping
+/// (bearing plus cylinder viscous friction) summed over the joints at the
+/// start pose `q0`, and the mean bulk modulus.
+pub fn mismatch_report(cfg: &SimConfig, q0: Vector3<f64>) -> MismatchReport {
+    let (plant, nominal) = (true_arm(cfg), &cfg.nominal);
+    let damping = |bearing: &[f64; 3], cyl: &[teleop_control::hydraulic::CylinderParams; 2]| {
+        bearing.iter().sum::<f64>()
+            + cyl
+                .iter()
+                .enumerate()
+                .map(|(i, c)| c.viscous_friction * c.mount.moment_arm(q0[i + 1]).powi(2))
+                .sum::<f64>()
+    };
+    let beta = |cyl: &[teleop_control::hydraulic::CylinderParams; 2]| {
+        cyl.iter().map(|c| c.bulk_modulus).sum::<f64>()
+    };
+    MismatchReport {
+        inertia: plant.arm.mass_matrix(&q0).trace() / nominal.arm.mass_matrix(&q0).trace() - 1.0,
+        damping: damping(&plant.joint_damping, &plant.cylinders)
+            / damping(&nominal.joint_damping, &nominal.cylinders)
+            - 1.0,
+        bulk_modulus: beta(&plant.cylinders) / beta(&nominal.cylinders) - 1.0,
+        coulomb_unmodelled: true,
+        encoder_counts_follower: plant.encoder.counts_per_rev,
+    }
 }
 
 /// A run that ended early.
@@ -63,29 +99,31 @@ impl Setup {
         let follower = follower_station(cfg, q0, file)?;
         let leader = leader_station(cfg, file)?;
         let follower_inertia = follower.controller().model().inertia;
-        let leader_inertia = v3(cfg.leader_device.inertia) / (1.0 + cfg.mismatch.inertia);
+        let leader_inertia = v3(cfg.nominal.leader_inertia);
         let impedance = target_impedance(cfg);
-        let d = &cfg.leader_device;
-        let plant = &cfg.plant;
-        let mm = &cfg.mismatch;
-        let operator = Operator {
-            stiffness: v3(cfg.operator.stiffness),
-            damping: v3(cfg.operator.damping),
-            trajectory: scenario.trajectory.clone(),
+        let mut device = leader_plant(cfg, scenario, q0);
+        let mut arm = follower_plant(cfg, scenario, q0);
+        let (dt, l, seed) = (cfg.period(), &cfg.sim_link, cfg.run.seed);
+        let at_rest = LeaderState {
+            position: q0,
+            velocity: Vector3::zeros(),
+            operator_torque: Vector3::zeros(),
         };
-        let seed = cfg.run.seed;
-        let mut device = LeaderDevice::new(*d, operator, q0, seed);
-        let wall = scenario.contact.then(|| {
-            let (stiffness, damping) = cfg.environment.contact();
-            Wall {
-                joint: WALL_JOINT,
-                position: cfg.environment.position_deg.to_radians(),
-                direction: 1.0,
-                stiffness,
-                damping,
-            }
-        });
-        let mut arm = HydraulicArm::new(*plant, wall, q0, seed.wrapping_add(1));
+        let ms = 1e-3;
+        let downlink = DelayStage::new(
+            at_rest,
+            l.leader_to_follower_ms * ms,
+            l.jitter_ms * ms,
+            dt,
+            seed.wrapping_add(2),
+        );
+        let uplink = DelayStage::new(
+            Vector3::zeros(),
+            l.follower_to_leader_ms * ms,
+            l.jitter_ms * ms,
+            dt,
+            seed.wrapping_add(3),
+        );
         // `teleop sim` starts with the operator procedure done: link up,
         // amplifiers switched on, Read pressed on both sides.
         device.set_amplifiers(true);
@@ -95,19 +133,14 @@ impl Setup {
             follower,
             device,
             arm,
-            dt: cfg.period(),
+            dt,
             leader_inertia,
             follower_inertia,
             target_stiffness: impedance.stiffness,
             force_gain: impedance.force_gain,
-            tau_e_hat: Vector3::zeros(),
-            mismatch: MismatchReport {
-                inertia: mm.inertia,
-                damping: mm.damping,
-                bulk_modulus: mm.bulk_modulus,
-                coulomb_unmodelled: true,
-                encoder_counts_follower: plant.encoder.counts_per_rev,
-            },
+            mismatch: mismatch_report(cfg, q0),
+            downlink,
+            uplink,
         })
     }
 
@@ -116,8 +149,8 @@ impl Setup {
         self.dt
     }
 
-    /// One lockstep tick at simulated time `t` (s): leader station, ideal
-    /// link, follower station, then both plants integrate over the period.
+    /// One lockstep tick at simulated time `t` (s): leader station, link,
+    /// follower station, link, then both plants integrate over the period.
     /// Allocation-free.
     ///
     /// # Errors
@@ -128,16 +161,19 @@ impl Setup {
             time: t,
             fault: f.unwrap_or(Fault::NonFiniteCommand { joint: 0 }),
         };
-        let lt = self.leader.tick(&mut self.device, &self.tau_e_hat, self.dt);
+        let tau_e_hat = self.uplink.receive(t);
+        let lt = self.leader.tick(&mut self.device, &tau_e_hat, self.dt);
         let lo = lt.output.ok_or_else(|| fault("leader", lt.fault))?;
         let state = LeaderState {
             position: lt.positions,
             velocity: lo.estimate.velocity,
             operator_torque: lo.operator_torque,
         };
+        self.downlink.send(t, state);
+        let state = self.downlink.receive(t);
         let ft = self.follower.tick(&mut self.arm, &state, self.dt);
         let fo = ft.output.ok_or_else(|| fault("follower", ft.fault))?;
-        self.tau_e_hat = fo.reaction_torque;
+        self.uplink.send(t, fo.reaction_torque);
         let sample = TickSample {
             leader: self.device.position(),
             follower: self.arm.position(),

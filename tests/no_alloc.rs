@@ -52,7 +52,7 @@ fn lockstep_ticks_do_not_allocate() {
     // Contact scenario with sensor noise: exercises the wall, the noise
     // sources and every branch of the laws.
     let cfg = SimConfig::parse(
-        "[plant]\npressure_noise_std = 20000.0\n[plant.encoder]\ncounts_per_rev = 131072\nnoise_std_deg = 0.002\n",
+        "[plant.pressure_sensor]\nrange = 25e6\nbits = 12\nnoise_std = 20000.0\ntime_constant = 0.001\n[plant.encoder]\ncounts_per_rev = 131072\nnoise_std_deg = 0.002\n",
         "<test>",
     )
     .unwrap();

@@ -9,8 +9,9 @@
 //!
 //! Each group of sections is declared, with its defaults and its range
 //! checks, in a module of its own: `control` (controllers and plant
-//! settings), `safety` (`[follower.safety]`), `daemon` (`[link]` and the two
-//! daemon sections), `realtime` (`[realtime]`).
+//! settings), `model` (`[nominal]`), `sim_link` (`[sim_link]`), `safety`
+//! (`[follower.safety]`), `daemon` (`[link]` and the two daemon sections),
+//! `realtime` (`[realtime]`).
 
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -18,15 +19,19 @@ use teleop_sim::{HydraulicArmParams, LeaderDeviceParams};
 
 mod control;
 mod daemon;
+mod model;
 mod realtime;
 mod safety;
+mod sim_link;
 pub use control::{
     EnvironmentConfig, FollowerConfig, LeaderConfig, MismatchConfig, ObserverConfig,
     OperatorConfig, RunConfig,
 };
 pub use daemon::{AuthConfig, FollowerDaemonConfig, LeaderDaemonConfig, LinkConfig};
+pub use model::NominalConfig;
 pub use realtime::{RealtimeConfig, RealtimeMode, Scheduling};
 pub use safety::FollowerSafetyConfig;
+pub use sim_link::SimLinkConfig;
 
 /// A configuration error, naming the file and the key.
 #[derive(Debug, thiserror::Error)]
@@ -83,7 +88,9 @@ pub struct SimConfig {
     pub follower: FollowerConfig,
     /// Leader (impedance) controller.
     pub leader: LeaderConfig,
-    /// How far the true plants are from the controllers' nominal models.
+    /// The model the controllers use.
+    pub nominal: NominalConfig,
+    /// Shortcut that scales the true plants of `[plant]` and `[leader_device]`.
     pub mismatch: MismatchConfig,
     /// True hydraulic arm.
     pub plant: HydraulicArmParams,
@@ -91,8 +98,10 @@ pub struct SimConfig {
     pub leader_device: LeaderDeviceParams,
     /// Operator's hand.
     pub operator: OperatorConfig,
-    /// Wall used by the contact scenarios.
+    /// Wall used by the contact scenarios, payload of `payload`.
     pub environment: EnvironmentConfig,
+    /// Delay of the link between the stations in `teleop sim`.
+    pub sim_link: SimLinkConfig,
     /// Link between the daemons (both sides must agree).
     pub link: LinkConfig,
     /// The leader daemon.
@@ -249,7 +258,11 @@ impl SimConfig {
         c.range("mismatch.inertia", m.inertia, -0.9, 10.0)?;
         c.range("mismatch.damping", m.damping, -0.9, 10.0)?;
         c.range("mismatch.bulk_modulus", m.bulk_modulus, -0.9, 10.0)?;
+        c.range("mismatch.flow_gain", m.flow_gain, -0.9, 10.0)?;
+        c.range("mismatch.payload_kg", m.payload_kg, 0.0, 200.0)?;
+        self.nominal.validate(&c)?;
         self.validate_plant(&c)?;
+        self.sim_link.validate(&c)?;
         let d = &self.leader_device;
         c.all("leader_device.inertia", &d.inertia, 1e-5, 10.0)?;
         c.all("leader_device.damping", &d.damping, 0.0, 100.0)?;
@@ -263,7 +276,12 @@ impl SimConfig {
         )?;
         c.range("leader_device.substeps", d.substeps as f64, 1.0, 100.0)?;
         c.all("operator.stiffness", &self.operator.stiffness, 0.0, 1000.0)?;
-        c.all("operator.damping", &self.operator.damping, 0.0, 100.0)?;
+        let o = &self.operator;
+        c.all("operator.damping", &o.damping, 0.0, 100.0)?;
+        c.range("operator.reflex_delay_ms", o.reflex_delay_ms, 0.0, 300.0)?;
+        c.range("operator.reflex_share", o.reflex_share, 0.0, 1.0)?;
+        c.range("operator.tremor_deg", o.tremor_deg, 0.0, 2.0)?;
+        c.range("operator.tremor_hz", o.tremor_hz, 1.0, 30.0)?;
         let e = &self.environment;
         if teleop_sim::environment::preset(&e.preset).is_none() {
             return Err(c.invalid(
@@ -275,51 +293,100 @@ impl SimConfig {
             ));
         }
         if let Some(k) = e.stiffness {
-            c.range("environment.stiffness", k, 1.0, 1e7)?;
+            c.range("environment.stiffness", k, 1.0, 1e8)?;
         }
         if let Some(b) = e.damping {
-            c.range("environment.damping", b, 0.0, 1e5)?;
+            c.range("environment.damping", b, 0.0, 1e6)?;
         }
+        c.range("environment.friction", e.friction, 0.0, 2.0)?;
         c.range("environment.position_deg", e.position_deg, -10.0, 100.0)?;
+        c.range("environment.tilt_deg", e.tilt_deg, -45.0, 45.0)?;
+        c.range("environment.payload_kg", e.payload_kg, 0.0, 200.0)?;
         self.validate_daemons(&c)?;
         self.realtime.validate(&c)
     }
 
     fn validate_plant(&self, c: &Checker<'_>) -> Result<(), ConfigError> {
         let p = &self.plant;
-        let a = &p.arm;
+        model::validate_arm(c, "plant.arm", &p.arm)?;
         for (k, v, lo, hi) in [
-            ("plant.arm.base_inertia", a.base_inertia, 1e-3, 1e4),
-            ("plant.arm.link2_length", a.link2_length, 0.05, 10.0),
-            ("plant.arm.link2_com", a.link2_com, 0.0, 10.0),
-            ("plant.arm.link2_mass", a.link2_mass, 0.1, 1e4),
-            ("plant.arm.ee_com", a.ee_com, 0.0, 10.0),
-            ("plant.arm.ee_mass", a.ee_mass, 0.1, 1e4),
-            ("plant.arm.ee_length", a.ee_length, 0.01, 10.0),
+            ("plant.tool_length", p.tool_length, 0.01, 10.0),
             ("plant.base.torque_limit", p.base.torque_limit, 1.0, 1e5),
             ("plant.base.time_constant", p.base.time_constant, 1e-5, 1.0),
             ("plant.base.coulomb", p.base.coulomb, 0.0, 1e4),
+            (
+                "plant.base.stiction.static_friction",
+                p.base.stiction.static_friction,
+                p.base.coulomb,
+                1e4,
+            ),
+            (
+                "plant.base.stiction.stribeck_velocity",
+                p.base.stiction.stribeck_velocity,
+                1e-5,
+                10.0,
+            ),
             (
                 "plant.encoder.noise_std_deg",
                 p.encoder.noise_std.to_degrees(),
                 0.0,
                 5.0,
             ),
-            ("plant.pressure_noise_std", p.pressure_noise_std, 0.0, 1e7),
+            (
+                "plant.pressure_sensor.range",
+                p.pressure_sensor.range,
+                1e5,
+                1e9,
+            ),
+            (
+                "plant.pressure_sensor.bits",
+                f64::from(p.pressure_sensor.bits),
+                0.0,
+                24.0,
+            ),
+            (
+                "plant.pressure_sensor.noise_std",
+                p.pressure_sensor.noise_std,
+                0.0,
+                1e7,
+            ),
+            (
+                "plant.pressure_sensor.time_constant",
+                p.pressure_sensor.time_constant,
+                0.0,
+                0.1,
+            ),
             ("plant.substeps", p.substeps as f64, 1.0, 100.0),
         ] {
             c.range(k, v, lo, hi)?;
         }
         c.all("plant.joint_damping", &p.joint_damping, 0.0, 1e5)?;
-        for (i, cyl) in p.cylinders.iter().enumerate() {
-            cyl.validate().map_err(|field| {
-                c.invalid(&format!("plant.cylinders[{i}].{field}"), "physically meaningless value (must be positive; annulus < piston; tank < supply; joint_min < joint_max; mount angle within (0, 180) deg)")
-            })?;
+        model::validate_cylinders(c, "plant.cylinders", &p.cylinders)?;
+        for (i, (v, s)) in p.valves.iter().zip(&p.seals).enumerate() {
+            let key = |k: &str| format!("plant.valves[{i}].{k}");
             c.range(
-                &format!("plant.cylinders[{i}].valve_time_constant"),
-                cyl.valve_time_constant,
-                1e-4,
-                0.1,
+                &key("natural_frequency_hz"),
+                v.natural_frequency_hz,
+                0.0,
+                1000.0,
+            )?;
+            c.range(&key("damping_ratio"), v.damping_ratio, 0.1, 2.0)?;
+            c.range(&key("deadband"), v.deadband, 0.0, 0.3)?;
+            c.range(&key("null_bias"), v.null_bias, -0.1, 0.1)?;
+            c.range(&key("hysteresis"), v.hysteresis, 0.0, 0.2)?;
+            c.range(&key("flow_limit"), v.flow_limit, 0.5, 5.0)?;
+            let fc = p.cylinders[i].coulomb_friction;
+            c.range(
+                &format!("plant.seals[{i}].static_friction"),
+                s.static_friction,
+                fc,
+                1e6,
+            )?;
+            c.range(
+                &format!("plant.seals[{i}].stribeck_velocity"),
+                s.stribeck_velocity,
+                1e-6,
+                10.0,
             )?;
         }
         Ok(())

@@ -1,8 +1,11 @@
 //! The experiments of section 6 of 000 as scripted operator scenarios.
 //!
 //! The figures of 000 are not in the text; the profiles follow what the text
-//! says of them (peak angles and their times). Each scenario moves one joint
+//! says of them (peak angles and their times). Each of those moves one joint
 //! while the operator holds the others, as in the paper's experiments.
+//! Three more ask what the paper's do not: `all-free` moves every joint at
+//! once and fast, `ee-impact` hits the wall, `payload` picks up and puts
+//! down a mass.
 
 use nalgebra::Vector3;
 use teleop_sim::Trajectory;
@@ -52,13 +55,15 @@ pub struct Scenario {
     pub trajectory: Trajectory,
     /// Whether the end effector meets a wall.
     pub contact: bool,
+    /// When the tool picks a payload up and puts it down `(s, s)`.
+    pub payload: Option<(f64, f64)>,
 }
 
 fn waypoints(deg: &[(f64, f64)]) -> Vec<(f64, f64)> {
     deg.iter().map(|&(t, a)| (t, a.to_radians())).collect()
 }
 
-/// All scenarios, in the order of section 6.
+/// All scenarios: those of section 6 in its order, then the three new ones.
 pub fn all() -> Vec<Scenario> {
     let held = |a: f64| waypoints(&[(0.0, a)]);
     vec![
@@ -72,6 +77,7 @@ pub fn all() -> Vec<Scenario> {
                 joints: [held(0.0), held(30.0), waypoints(&[(5.0, 0.0), (45.4, 90.0), (50.0, 90.0), (90.0, 0.0)])],
             },
             contact: false,
+            payload: None,
         },
         Scenario {
             name: "link2-free",
@@ -83,6 +89,7 @@ pub fn all() -> Vec<Scenario> {
                 joints: [held(0.0), waypoints(&[(3.0, 0.0), (37.4, 85.0), (42.0, 85.0), (75.0, 0.0)]), held(20.0)],
             },
             contact: false,
+            payload: None,
         },
         Scenario {
             name: "base-free",
@@ -98,6 +105,7 @@ pub fn all() -> Vec<Scenario> {
                 ],
             },
             contact: false,
+            payload: None,
         },
         Scenario {
             name: "ee-contact",
@@ -113,6 +121,51 @@ pub fn all() -> Vec<Scenario> {
                 ],
             },
             contact: true,
+            payload: None,
+        },
+        Scenario {
+            name: "all-free",
+            description: "all three joints at once at 30-60 deg/s peak (base +-90, link 2 10..80, end effector 0..80 deg): the base inertia changes several-fold with link 2's pose",
+            experiments: "-",
+            duration: 20.0,
+            start: Vector3::new(0.0, 20f64.to_radians(), 10f64.to_radians()),
+            trajectory: Trajectory {
+                joints: [
+                    waypoints(&[(1.0, 0.0), (4.0, 90.0), (5.0, 90.0), (8.0, 0.0), (9.0, 0.0), (12.0, -80.0), (13.0, -80.0), (16.0, 0.0)]),
+                    waypoints(&[(1.0, 20.0), (4.0, 80.0), (5.0, 80.0), (8.0, 10.0), (9.0, 10.0), (12.0, 70.0), (13.0, 70.0), (16.0, 20.0)]),
+                    waypoints(&[(1.0, 10.0), (4.0, 70.0), (5.0, 70.0), (8.0, 0.0), (9.0, 0.0), (12.0, 80.0), (13.0, 80.0), (16.0, 10.0)]),
+                ],
+            },
+            contact: false,
+            payload: None,
+        },
+        Scenario {
+            name: "ee-impact",
+            description: "end effector 0 -> 65 deg in 3 s: reaches the wall at 45 deg at about 37 deg/s, pushes, held, pulled back",
+            experiments: "-",
+            duration: 20.0,
+            start: Vector3::new(0.0, 30f64.to_radians(), 0.0),
+            trajectory: Trajectory {
+                joints: [held(0.0), held(30.0), waypoints(&[(2.0, 0.0), (5.0, 65.0), (11.0, 65.0), (16.0, 0.0)])],
+            },
+            contact: true,
+            payload: None,
+        },
+        Scenario {
+            name: "payload",
+            description: "reach, pick up a payload at the tool at 10 s (environment.payload_kg, 10 kg), carry it (base 0 -> 60, link 2 50 -> 40, end effector 40 -> 60 deg), put it down at 25 s, return",
+            experiments: "-",
+            duration: 40.0,
+            start: Vector3::new(0.0, 30f64.to_radians(), 20f64.to_radians()),
+            trajectory: Trajectory {
+                joints: [
+                    waypoints(&[(12.0, 0.0), (20.0, 60.0), (27.0, 60.0), (35.0, 0.0)]),
+                    waypoints(&[(2.0, 30.0), (8.0, 50.0), (12.0, 50.0), (20.0, 40.0), (27.0, 40.0), (35.0, 30.0)]),
+                    waypoints(&[(2.0, 20.0), (8.0, 40.0), (12.0, 40.0), (20.0, 60.0), (27.0, 60.0), (35.0, 20.0)]),
+                ],
+            },
+            contact: false,
+            payload: Some((10.0, 25.0)),
         },
     ]
 }

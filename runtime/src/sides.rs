@@ -4,7 +4,7 @@
 //! A real driver implements the station's hardware trait
 //! (`LeaderHardware` / `FollowerHardware`) instead of the simulated plant.
 
-use crate::assemble::{follower_station, leader_station, v3};
+use crate::assemble::{follower_plant, follower_station, leader_plant, leader_station, v3};
 use crate::bridge::{Joints, Truth};
 use crate::config::{ConfigError, SimConfig};
 use crate::node::{Mode, Side, TickInput};
@@ -16,8 +16,7 @@ use teleop_control::station::{
 };
 use teleop_protocol::message::{FollowerState, LeaderState};
 use teleop_protocol::safety::{Refused, Side as SafetySide};
-use teleop_sim::operator::Operator;
-use teleop_sim::{HydraulicArm, LeaderDevice, Wall};
+use teleop_sim::{HydraulicArm, LeaderDevice};
 
 /// The longest real-time gap a simulated plant is advanced over at once (s);
 /// longer freezes are cut to it (the loop has powered down by then).
@@ -55,12 +54,7 @@ impl LeaderSim {
             .trajectory
             .sample(cfg.leader_daemon.script_start_s)
             .0;
-        let operator = Operator {
-            stiffness: v3(cfg.operator.stiffness),
-            damping: v3(cfg.operator.damping),
-            trajectory: scenario.trajectory.clone(),
-        };
-        let mut device = LeaderDevice::new(cfg.leader_device, operator, start, cfg.run.seed);
+        let mut device = leader_plant(cfg, scenario, start);
         device.run_script(false);
         device.set_script_rate(cfg.leader_daemon.script_rate);
         device.seek_script(cfg.leader_daemon.script_start_s);
@@ -68,7 +62,7 @@ impl LeaderSim {
             station: leader_station(cfg, file)?,
             period: cfg.period(),
             device,
-            inertia: v3(cfg.leader_device.inertia) / (1.0 + cfg.mismatch.inertia),
+            inertia: v3(cfg.nominal.leader_inertia),
             joints: Joints::default(),
             truth: Truth::default(),
         })
@@ -196,16 +190,6 @@ impl FollowerSim {
             .sample(cfg.leader_daemon.script_start_s)
             .0;
         let station = follower_station(cfg, start, file)?;
-        let wall = scenario.contact.then(|| {
-            let (stiffness, damping) = cfg.environment.contact();
-            Wall {
-                joint: 2,
-                position: cfg.environment.position_deg.to_radians(),
-                direction: 1.0,
-                stiffness,
-                damping,
-            }
-        });
         Ok(Self {
             period: cfg.period(),
             controlled_stop: std::time::Duration::from_secs_f64(
@@ -214,7 +198,7 @@ impl FollowerSim {
             hold: None,
             inertia: station.controller().model().inertia,
             station,
-            arm: HydraulicArm::new(cfg.plant, wall, start, cfg.run.seed.wrapping_add(1)),
+            arm: follower_plant(cfg, scenario, start),
             max_misalignment: cfg.follower_daemon.max_misalignment_deg.to_radians(),
             joints: Joints::default(),
             truth: Truth::default(),

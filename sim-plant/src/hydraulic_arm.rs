@@ -1,123 +1,73 @@
 //! The 3-DOF hydraulic follower arm of 000 (section 2, Figure 1).
 //!
 //! * Base: electric servo motor in torque mode (first-order current loop,
-//!   saturated), bearing viscous and Coulomb friction.
+//!   saturated), bearing viscous friction and stiction.
 //! * Link 2 and end effector: each driven by a single-rod cylinder through a
-//!   four-way servo valve: first-order saturated spool, orifice flow from
-//!   supply and to tank, chamber pressures with the oil's bulk modulus and
-//!   cross-piston leakage, seal friction, and the cylinder-to-joint moment arm
-//!   of [`CylinderMount`](teleop_control::arm::CylinderMount).
+//!   four-way servo valve with the non-idealities of [`crate::valve`]:
+//!   orifice flow from supply and to tank, chamber pressures with the oil's
+//!   bulk modulus and cross-piston leakage, seal friction with stiction
+//!   ([`crate::friction`]), and the cylinder-to-joint moment arm of
+//!   [`CylinderMount`](teleop_control::arm::CylinderMount).
 //! * Coupled rigid-body dynamics of eq 1 (inertia, centrifugal/Coriolis,
-//!   gravity) from [`ArmParams`], plus the environment's contact torque.
+//!   gravity) from [`ArmParams`], with a payload at the tool when it holds
+//!   one, plus the wall's contact force mapped through the tool Jacobian.
+//! * Sensors: quantised noisy encoders and lagged, quantised, noisy
+//!   pressure transducers, sampled when the control loop reads them.
 //!
-//! State (13): `θ (3), θ̇ (3), base motor torque, spool (2), p_a, p_b (2 × 2)`.
+//! Integrated state (15): `θ (3), θ̇ (3), base motor torque, spool position
+//! (2), spool velocity (2), p_a, p_b (2 × 2)`. Held between sub-steps: the
+//! friction modes, the valves' hysteresis outputs and the transducers' lags.
 
-use crate::encoder::EncoderParams;
-use crate::environment::Wall;
-use crate::integrate::rk4;
-use nalgebra::{SVector, Vector3};
+use crate::arm_params::HydraulicArmParams;
+use crate::dynamics::{rigid_body, tool, Geometry, Trig};
+use crate::environment::{with_point_mass, Payload, ToolKinematics, Wall};
+use crate::friction::{constrained_acceleration, FrictionMode};
+use nalgebra::{Matrix3, SVector, Vector3};
 use rand::rngs::SmallRng;
 use rand::SeedableRng;
-use rand_distr::{Distribution, Normal};
-use teleop_control::arm::{ArmParams, CylinderMount};
-use teleop_control::hydraulic::CylinderParams;
+use teleop_control::arm::ArmParams;
 use teleop_control::station::{FollowerActuation, FollowerHardware, FollowerSensors};
 
-/// Base servo motor (after its gearbox).
-#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct BaseMotorParams {
-    /// Joint torque limit (N·m).
-    pub torque_limit: f64,
-    /// Torque (current) loop time constant (s).
-    pub time_constant: f64,
-    /// Coulomb friction of gearbox and bearing (N·m).
-    pub coulomb: f64,
-}
+const N: usize = 15;
+const QD: usize = 3;
+const TB: usize = 6;
+const XV: usize = 7;
+const VV: usize = 9;
+const P: usize = 11;
 
-/// True parameters of the hydraulic arm.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct HydraulicArmParams {
-    /// Rigid-body mass properties.
-    pub arm: ArmParams,
-    /// Viscous joint (bearing) damping per joint (N·m·s/rad).
-    pub joint_damping: [f64; 3],
-    /// Base motor.
-    pub base: BaseMotorParams,
-    /// Link-2 and end-effector cylinders with their valves.
-    pub cylinders: [CylinderParams; 2],
-    /// Joint encoders.
-    pub encoder: EncoderParams,
-    /// Standard deviation of chamber-pressure sensor noise (Pa).
-    pub pressure_noise_std: f64,
-    /// RK4 sub-steps per control period.
-    pub substeps: u32,
-}
-
-impl Default for HydraulicArmParams {
-    /// A 1.6 m dismantling arm hanging from a gantry above the work (pitch
-    /// angles from the downward vertical): 14 MPa supply, Ø63/36 mm and
-    /// Ø50/28 mm cylinders, 40 and 25 L/min valves with 4 ms spools, 800 MPa
-    /// effective bulk modulus, 17-bit encoders.
-    fn default() -> Self {
-        let deg = f64::to_radians;
-        let cylinder = |bore: f64, rod: f64, flow_lpm: f64, a: f64, b: f64, fc: f64, fv: f64| {
-            let piston = std::f64::consts::PI * bore * bore / 4.0;
-            CylinderParams {
-                piston_area: piston,
-                annulus_area: piston - std::f64::consts::PI * rod * rod / 4.0,
-                dead_volume: 1.5e-4,
-                supply_pressure: 14.0e6,
-                tank_pressure: 0.2e6,
-                bulk_modulus: 8.0e8,
-                rated_flow: flow_lpm / 60_000.0,
-                rated_pressure_drop: 3.5e6,
-                valve_time_constant: 0.004,
-                leakage: 2.0e-13,
-                coulomb_friction: fc,
-                viscous_friction: fv,
-                mount: CylinderMount {
-                    a,
-                    b,
-                    offset: deg(45.0),
-                },
-                joint_min: deg(-10.0),
-                joint_max: deg(100.0),
-            }
-        };
-        Self {
-            arm: ArmParams::default(),
-            joint_damping: [8.0, 6.0, 3.0],
-            base: BaseMotorParams {
-                torque_limit: 800.0,
-                time_constant: 0.002,
-                coulomb: 8.0,
-            },
-            cylinders: [
-                cylinder(0.063, 0.036, 40.0, 0.45, 0.12, 300.0, 2000.0),
-                cylinder(0.050, 0.028, 25.0, 0.30, 0.09, 200.0, 1500.0),
-            ],
-            encoder: EncoderParams {
-                counts_per_rev: 1 << 17,
-                noise_std: 0.0,
-            },
-            pressure_noise_std: 0.0,
-            substeps: 2,
-        }
-    }
-}
-
-/// Simulated hydraulic arm, with an optional wall in its workspace.
+/// Simulated hydraulic arm, with an optional wall in its workspace and an
+/// optional payload event.
 #[derive(Debug, Clone)]
 pub struct HydraulicArm {
     params: HydraulicArmParams,
+    kin: ToolKinematics,
+    geometry: [Geometry; 2],
+    loaded: ArmParams,
+    payload: Option<Payload>,
     wall: Option<Wall>,
-    state: SVector<f64, 13>,
+    state: SVector<f64, N>,
+    modes: [FrictionMode; 3],
+    played: [f64; 2],
+    sensed: [[f64; 2]; 2],
     command: FollowerActuation,
     powered: bool,
     time: f64,
     rng: SmallRng,
+}
+
+/// Mass matrix, torques and per cylinder `(moment arm, V_a, V_b)` at a state.
+type Rhs = (Matrix3<f64>, Vector3<f64>, [(f64, f64, f64); 2]);
+
+/// Everything the derivative needs besides the state.
+struct Forces<'a> {
+    p: &'a HydraulicArmParams,
+    arm: &'a ArmParams,
+    kin: &'a ToolKinematics,
+    geometry: &'a [Geometry; 2],
+    wall: Option<&'a Wall>,
+    base_command: f64,
+    spool_target: [f64; 2],
+    modes: [FrictionMode; 3],
 }
 
 impl HydraulicArm {
@@ -129,25 +79,43 @@ impl HydraulicArm {
         start: Vector3<f64>,
         seed: u64,
     ) -> Self {
-        let mut state = SVector::<f64, 13>::zeros();
+        let mut state = SVector::<f64, N>::zeros();
         state.fixed_rows_mut::<3>(0).copy_from(&start);
         let g = params.arm.gravity(&start);
         for (i, c) in params.cylinders.iter().enumerate() {
             let force = g[i + 1] / c.mount.moment_arm(start[i + 1]);
             let pb = 0.35 * c.supply_pressure;
             let pa = (force + pb * c.annulus_area) / c.piston_area;
-            state[9 + 2 * i] = pa.clamp(c.tank_pressure, c.supply_pressure);
-            state[10 + 2 * i] = pb;
+            state[P + 2 * i] = pa.clamp(c.tank_pressure, c.supply_pressure);
+            state[P + 1 + 2 * i] = pb;
         }
+        let sensed = [0, 1].map(|i| [state[P + 2 * i], state[P + 1 + 2 * i]]);
         Self {
+            kin: ToolKinematics {
+                link2_length: params.arm.link2_length,
+                tool_length: params.tool_length,
+            },
+            geometry: params.cylinders.map(|c| Geometry::new(&c)),
+            loaded: params.arm,
+            payload: None,
             params,
             wall,
             state,
+            modes: [FrictionMode::Stuck; 3],
+            played: [0.0; 2],
+            sensed,
             command: FollowerActuation::SAFE,
             powered: false,
             time: 0.0,
             rng: SmallRng::seed_from_u64(seed),
         }
+    }
+
+    /// The same arm that picks `payload` up and puts it down at its times.
+    pub fn with_payload(mut self, payload: Payload) -> Self {
+        self.loaded = with_point_mass(&self.params.arm, payload.mass, self.params.tool_length);
+        self.payload = Some(payload);
+        self
     }
 
     /// Switch the amplifiers: off means base torque zero and spools commanded to centre.
@@ -162,19 +130,29 @@ impl HydraulicArm {
 
     /// True joint velocities (rad/s).
     pub fn velocity(&self) -> Vector3<f64> {
-        self.state.fixed_rows::<3>(3).into()
+        self.state.fixed_rows::<3>(QD).into()
+    }
+
+    /// True spool positions (fraction of full stroke).
+    pub fn spools(&self) -> [f64; 2] {
+        [self.state[XV], self.state[XV + 1]]
+    }
+
+    /// Friction state of each joint.
+    pub fn friction_modes(&self) -> [FrictionMode; 3] {
+        self.modes
     }
 
     /// True contact torque of the environment on each joint (N·m), for evaluation only.
     pub fn contact_torque(&self) -> Vector3<f64> {
         self.wall.map_or_else(Vector3::zeros, |w| {
-            w.torque(&self.position(), &self.velocity())
+            w.torque(&self.kin, &self.position(), &self.velocity())
         })
     }
 
-    /// True joint torque produced by the actuators now (N·m), for evaluation only.
-    pub fn actuator_torque(&self) -> Vector3<f64> {
-        actuator_torque(&self.params, &self.state)
+    /// Whether the tool holds its payload now.
+    pub fn holds_payload(&self) -> bool {
+        self.payload.is_some_and(|p| p.held(self.time))
     }
 
     /// Simulated time (s).
@@ -191,75 +169,209 @@ impl HydraulicArm {
         } else {
             FollowerActuation::SAFE
         };
+        let mut spool_target = [0.0; 2];
+        for (i, v) in self.params.valves.iter().enumerate() {
+            let u = if cmd.spool[i].is_finite() {
+                cmd.spool[i].clamp(-1.0, 1.0)
+            } else {
+                0.0
+            };
+            self.played[i] = v.play(self.played[i], u);
+            spool_target[i] = (self.played[i] + v.null_bias).clamp(-1.0, 1.0);
+        }
+        let arm = if self.holds_payload() {
+            self.loaded
+        } else {
+            self.params.arm
+        };
         for _ in 0..n {
-            let (p, wall) = (&self.params, &self.wall);
-            self.state = rk4(&self.state, self.time, h, |x, _| {
-                derivative(p, wall, &cmd, x)
-            });
-            for i in 0..2 {
-                let c = &p.cylinders[i];
-                for k in [9 + 2 * i, 10 + 2 * i] {
-                    self.state[k] = self.state[k].clamp(0.0, 1.5 * c.supply_pressure);
+            let mut f = Forces {
+                p: &self.params,
+                arm: &arm,
+                kin: &self.kin,
+                geometry: &self.geometry,
+                wall: self.wall.as_ref(),
+                base_command: cmd.base_torque,
+                spool_target,
+                modes: self.modes,
+            };
+            // RK4's first stage is at the state the break-away check needs:
+            // evaluate it once for both unless a joint broke away
+            let x = self.state;
+            let start = f.rhs(&x);
+            let k1 = if f.break_away(&x, &start) {
+                f.derivative(&x)
+            } else {
+                f.finish(&x, start)
+            };
+            self.modes = f.modes;
+            let k2 = f.derivative(&(x + k1 * (h / 2.0)));
+            let k3 = f.derivative(&(x + k2 * (h / 2.0)));
+            let k4 = f.derivative(&(x + k3 * h));
+            self.state = x + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
+            self.after_substep(h);
+            self.time += h;
+        }
+    }
+
+    /// Clamp what has hard limits, stick joints whose velocity reached zero,
+    /// and advance the transducers' lags.
+    fn after_substep(&mut self, h: f64) {
+        let x = &mut self.state;
+        for (i, c) in self.params.cylinders.iter().enumerate() {
+            for k in [P + 2 * i, P + 1 + 2 * i] {
+                x[k] = x[k].clamp(0.0, 1.5 * c.supply_pressure);
+            }
+            if x[XV + i].abs() > 1.0 {
+                x[XV + i] = x[XV + i].clamp(-1.0, 1.0);
+                x[VV + i] = 0.0;
+            }
+        }
+        for (j, m) in self.modes.iter_mut().enumerate() {
+            match *m {
+                FrictionMode::Stuck => x[QD + j] = 0.0,
+                FrictionMode::Slip(s) => {
+                    if f64::from(s) * x[QD + j] <= 0.0 {
+                        x[QD + j] = 0.0;
+                        *m = FrictionMode::Stuck;
+                    }
                 }
             }
-            self.time += h;
+        }
+        let s = &self.params.pressure_sensor;
+        let alpha = s.lag(0.0, 1.0, h);
+        for i in 0..2 {
+            for k in 0..2 {
+                self.sensed[i][k] += (x[P + 2 * i + k] - self.sensed[i][k]) * alpha;
+            }
         }
     }
 }
 
-fn actuator_torque(p: &HydraulicArmParams, x: &SVector<f64, 13>) -> Vector3<f64> {
-    let mut t = Vector3::new(x[6] - crate::coulomb(p.base.coulomb, x[3]), 0.0, 0.0);
-    for (i, c) in p.cylinders.iter().enumerate() {
-        let j = i + 1;
-        let r = c.mount.moment_arm(x[j]);
-        let v = r * x[3 + j];
-        let force = c.pressure_force(x[9 + 2 * i], x[10 + 2 * i])
-            - crate::coulomb(c.coulomb_friction, v)
-            - c.viscous_friction * v;
-        t[j] = force * r;
+impl Forces<'_> {
+    /// Mass matrix, every torque but stuck joints' friction
+    /// `rhs = τ_act − B θ̇ − c(θ, θ̇) − g(θ) − τ_e − τ_slip` (N·m), and each
+    /// cylinder's `(moment arm, V_a, V_b)`.
+    #[inline]
+    fn rhs(&self, x: &SVector<f64, N>) -> Rhs {
+        let p = self.p;
+        let q = Vector3::new(x[0], x[1], x[2]);
+        let qd = Vector3::new(x[QD], x[QD + 1], x[QD + 2]);
+        let t = Trig::new(&q);
+        let tau_e = self.wall.map_or_else(Vector3::zeros, |w| {
+            let (pt, j) = tool(self.kin.link2_length, self.kin.tool_length, &t);
+            w.torque_at(&pt, &j, &qd)
+        });
+        let cyl = [
+            self.geometry[0].at(t.s1, t.c1),
+            self.geometry[1].at(t.s2, t.c2),
+        ];
+        let mut act = Vector3::new(x[TB], 0.0, 0.0);
+        let mut slip = Vector3::zeros();
+        if let FrictionMode::Slip(s) = self.modes[0] {
+            slip[0] = f64::from(s) * p.base.stiction.sliding(p.base.coulomb, qd[0]);
+        }
+        for (i, c) in p.cylinders.iter().enumerate() {
+            let j = i + 1;
+            let r = cyl[i].0;
+            let v = r * qd[j];
+            act[j] =
+                r * (c.pressure_force(x[P + 2 * i], x[P + 1 + 2 * i]) - c.viscous_friction * v);
+            if let FrictionMode::Slip(s) = self.modes[j] {
+                slip[j] = r * f64::from(s) * p.seals[i].sliding(c.coulomb_friction, v);
+            }
+        }
+        let (m, cor, grav) = rigid_body(self.arm, &t, &qd);
+        let damping = Vector3::from(p.joint_damping).component_mul(&qd);
+        (m, act - damping - cor - grav - tau_e - slip, cyl)
     }
-    t
-}
 
-fn derivative(
-    p: &HydraulicArmParams,
-    wall: &Option<Wall>,
-    cmd: &FollowerActuation,
-    x: &SVector<f64, 13>,
-) -> SVector<f64, 13> {
-    let q = Vector3::new(x[0], x[1], x[2]);
-    let qd = Vector3::new(x[3], x[4], x[5]);
-    let mut dx = SVector::<f64, 13>::zeros();
-    let tau_e = wall.map_or_else(Vector3::zeros, |w| w.torque(&q, &qd));
-    let damping = Vector3::from(p.joint_damping).component_mul(&qd);
-    let rhs = actuator_torque(p, x) - damping - p.arm.coriolis(&q, &qd) - p.arm.gravity(&q) - tau_e;
-    // The inertia matrix is block diagonal: base alone, then a 2×2 block.
-    let m = p.arm.mass_matrix(&q);
-    let det = m[(1, 1)] * m[(2, 2)] - m[(1, 2)] * m[(2, 1)];
-    let qdd = Vector3::new(
-        rhs[0] / m[(0, 0)],
-        (m[(2, 2)] * rhs[1] - m[(1, 2)] * rhs[2]) / det,
-        (m[(1, 1)] * rhs[2] - m[(2, 1)] * rhs[1]) / det,
-    );
-    for j in 0..3 {
-        dx[j] = qd[j];
-        dx[3 + j] = qdd[j];
+    /// Break-away friction of each joint as a joint torque (N·m) at `q1, q2`.
+    fn static_limit(&self, j: usize, x: &SVector<f64, N>) -> f64 {
+        if j == 0 {
+            self.p.base.stiction.static_friction
+        } else {
+            let c = &self.p.cylinders[j - 1];
+            c.mount.moment_arm(x[j]) * self.p.seals[j - 1].static_friction
+        }
     }
-    let b = &p.base;
-    dx[6] = (cmd.base_torque.clamp(-b.torque_limit, b.torque_limit) - x[6]) / b.time_constant;
-    for (i, c) in p.cylinders.iter().enumerate() {
-        let j = i + 1;
-        let xv = x[7 + i];
-        dx[7 + i] = (cmd.spool[i].clamp(-1.0, 1.0) - xv) / c.valve_time_constant;
-        let (pa, pb) = (x[9 + 2 * i], x[10 + 2 * i]);
-        let (qa, qb) = c.valve_flows(xv, pa, pb);
-        let st = c.at(q[j]);
-        let vp = st.moment_arm * qd[j];
-        let leak = c.leakage * (pa - pb);
-        dx[9 + 2 * i] = c.bulk_modulus / st.piston_volume * (qa - c.piston_area * vp - leak);
-        dx[10 + 2 * i] = c.bulk_modulus / st.annulus_volume * (qb + c.annulus_area * vp + leak);
+
+    /// Release stuck joints whose holding torque exceeds break-away, the
+    /// largest excess first (releasing one changes what the others must
+    /// hold); `start` is [`rhs`](Self::rhs) at `x` with the current modes.
+    /// Whether any mode changed.
+    fn break_away(&mut self, x: &SVector<f64, N>, start: &Rhs) -> bool {
+        let mut changed = false;
+        for _ in 0..3 {
+            let stuck = self.modes.map(|m| m == FrictionMode::Stuck);
+            if !stuck.iter().any(|&s| s) {
+                return changed;
+            }
+            let (m, rhs) = if changed {
+                let (m, rhs, _) = self.rhs(x);
+                (m, rhs)
+            } else {
+                (start.0, start.1)
+            };
+            let (_, hold) = constrained_acceleration(&m, &rhs, stuck);
+            let mut worst = None;
+            let mut excess = 1.0;
+            for j in (0..3).filter(|&j| stuck[j]) {
+                let e = hold[j].abs() / self.static_limit(j, x);
+                if e > excess {
+                    excess = e;
+                    worst = Some(j);
+                }
+            }
+            let Some(j) = worst else { return changed };
+            // friction holds with `hold`; the joint moves the other way
+            self.modes[j] = FrictionMode::Slip(if hold[j] > 0.0 { -1 } else { 1 });
+            changed = true;
+        }
+        changed
     }
-    dx
+
+    fn derivative(&self, x: &SVector<f64, N>) -> SVector<f64, N> {
+        self.finish(x, self.rhs(x))
+    }
+
+    /// The state derivative from [`rhs`](Self::rhs) at `x`.
+    #[inline]
+    fn finish(&self, x: &SVector<f64, N>, (m, rhs, cyl): Rhs) -> SVector<f64, N> {
+        let p = self.p;
+        let stuck = self.modes.map(|m| m == FrictionMode::Stuck);
+        let (qdd, _) = constrained_acceleration(&m, &rhs, stuck);
+        let mut dx = SVector::<f64, N>::zeros();
+        for j in 0..3 {
+            dx[j] = x[QD + j];
+            dx[QD + j] = qdd[j];
+        }
+        let b = &p.base;
+        dx[TB] =
+            (self.base_command.clamp(-b.torque_limit, b.torque_limit) - x[TB]) / b.time_constant;
+        for (i, c) in p.cylinders.iter().enumerate() {
+            let j = i + 1;
+            let valve = &p.valves[i];
+            let (dxv, dvv) = valve.spool_rate(
+                self.spool_target[i],
+                x[XV + i],
+                x[VV + i],
+                c.valve_time_constant,
+            );
+            dx[XV + i] = dxv;
+            dx[VV + i] = dvv;
+            let (pa, pb) = (x[P + 2 * i], x[P + 1 + 2 * i]);
+            let (qa, qb) = c.valve_flows(valve.opening(x[XV + i]), pa, pb);
+            let qmax = valve.flow_limit * c.rated_flow;
+            let (qa, qb) = (qa.clamp(-qmax, qmax), qb.clamp(-qmax, qmax));
+            let (r, va, vb) = cyl[i];
+            let vp = r * x[QD + j];
+            let leak = c.leakage * (pa - pb);
+            dx[P + 2 * i] = c.bulk_modulus / va * (qa - c.piston_area * vp - leak);
+            dx[P + 1 + 2 * i] = c.bulk_modulus / vb * (qb + c.annulus_area * vp + leak);
+        }
+        dx
+    }
 }
 
 impl FollowerHardware for HydraulicArm {
@@ -267,12 +379,11 @@ impl FollowerHardware for HydraulicArm {
         let q = self.position();
         let enc = self.params.encoder;
         let positions = Vector3::from_fn(|j, _| enc.measure(q[j], &mut self.rng));
-        let noise = Normal::new(0.0, self.params.pressure_noise_std.max(0.0)).ok();
+        let s = self.params.pressure_sensor;
         let mut pressures = [[0.0; 2]; 2];
         for (i, pr) in pressures.iter_mut().enumerate() {
             for (k, v) in pr.iter_mut().enumerate() {
-                let n = noise.map_or(0.0, |d| d.sample(&mut self.rng));
-                *v = self.state[9 + 2 * i + k] + n;
+                *v = s.sample(self.sensed[i][k], &mut self.rng);
             }
         }
         FollowerSensors {
@@ -287,35 +398,4 @@ impl FollowerHardware for HydraulicArm {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn unpowered_arm_holds_with_centred_valves() {
-        let start = Vector3::new(0.0, 0.5, 0.3);
-        let mut arm = HydraulicArm::new(HydraulicArmParams::default(), None, start, 1);
-        for _ in 0..2000 {
-            arm.step(1e-3);
-        }
-        let q = arm.position();
-        // Centred valves trap the oil: the pitch joints sag only by compliance
-        // and leakage (well under a degree in 2 s).
-        assert!((q - start).abs().max() < 0.5f64.to_radians(), "{q:?}");
-        assert!(q.iter().all(|v| v.is_finite()));
-    }
-
-    #[test]
-    fn open_valve_extends_the_cylinder_and_raises_the_joint() {
-        let start = Vector3::new(0.0, 0.5, 0.3);
-        let mut arm = HydraulicArm::new(HydraulicArmParams::default(), None, start, 1);
-        arm.set_amplifiers(true);
-        arm.write(&FollowerActuation {
-            base_torque: 0.0,
-            spool: [0.3, 0.0],
-        });
-        for _ in 0..300 {
-            arm.step(1e-3);
-        }
-        assert!(arm.position()[1] > start[1] + 0.05);
-    }
-}
+mod tests;

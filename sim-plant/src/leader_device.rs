@@ -3,7 +3,9 @@
 //!
 //! True dynamics per joint: `J θ̈ + B θ̇ + F_c tanh(θ̇/v_s) = sat(u) + τ_h`,
 //! with `τ_h` from the [`Operator`] evaluated inside the integrator, so hand and
-//! device are integrated as one system.
+//! device are integrated as one system. The reflex share of the hand acts on
+//! the device state of one reflex delay ago, kept in a ring of past states
+//! allocated at construction.
 
 use crate::encoder::EncoderParams;
 use crate::integrate::rk4;
@@ -38,11 +40,12 @@ impl Default for LeaderDeviceParams {
             damping: [0.08, 0.08, 0.05],
             coulomb: [0.05, 0.05, 0.03],
             torque_limit: [20.0, 20.0, 25.0],
+            // 1 count RMS of a 16-bit encoder, as on the arm
             encoder: EncoderParams {
                 counts_per_rev: 1 << 16,
-                noise_std: 0.0,
+                noise_std: 0.0055f64.to_radians(),
             },
-            substeps: 2,
+            substeps: 1,
         }
     }
 }
@@ -60,19 +63,25 @@ pub struct LeaderDevice {
     script_time: f64,
     script_running: bool,
     script_rate: f64,
+    /// Past `(time, θ, θ̇)`, newest at `history_head`, for the reflex delay.
+    history: Vec<(f64, Vector3<f64>, Vector3<f64>)>,
+    history_head: usize,
     rng: SmallRng,
 }
 
 impl LeaderDevice {
-    /// A device at rest at `start` (rad), amplifiers off.
+    /// A device at rest at `start` (rad), amplifiers off, stepped at
+    /// `period` (s) or faster (it sizes the reflex-delay history).
     pub fn new(
         params: LeaderDeviceParams,
         operator: Operator,
         start: Vector3<f64>,
+        period: f64,
         seed: u64,
     ) -> Self {
         let mut state = SVector::<f64, 6>::zeros();
         state.fixed_rows_mut::<3>(0).copy_from(&start);
+        let len = (operator.reflex_delay / period.max(1e-6)).ceil() as usize + 2;
         Self {
             params,
             operator,
@@ -83,6 +92,8 @@ impl LeaderDevice {
             script_time: 0.0,
             script_running: true,
             script_rate: 1.0,
+            history: vec![(0.0, start, Vector3::zeros()); len],
+            history_head: 0,
             rng: SmallRng::seed_from_u64(seed),
         }
     }
@@ -109,7 +120,27 @@ impl LeaderDevice {
             self.current_rate(),
             &self.position(),
             &self.velocity(),
+            &self.sensed(),
         )
+    }
+
+    /// The device state the operator's reflex responds to: the newest past
+    /// state at least one reflex delay old (the oldest kept if none is).
+    fn sensed(&self) -> (Vector3<f64>, Vector3<f64>) {
+        // from the oldest forward: the ring holds just over one delay, so the
+        // newest state old enough is one or two entries in
+        let n = self.history.len();
+        let due = self.time - self.operator.reflex_delay + 1e-12;
+        let mut k = (self.history_head + 1) % n;
+        for _ in 1..n {
+            let next = (k + 1) % n;
+            if self.history[next].0 > due {
+                break;
+            }
+            k = next;
+        }
+        let (_, q, qd) = self.history[k];
+        (q, qd)
     }
 
     /// Simulated time (s).
@@ -157,13 +188,18 @@ impl LeaderDevice {
             Vector3::zeros()
         };
         let rate = self.current_rate();
+        let sensed = self.sensed();
         for _ in 0..n {
             let t0 = self.script_time;
             let op = &self.operator;
-            let f = |x: &SVector<f64, 6>, t: f64| {
+            // RK4 asks for the hand's target at the sub-step's start, middle
+            // (twice) and end: sample the script three times, not four.
+            let targets = [0.0, 0.5, 1.0].map(|k| op.target(t0 + rate * h * k, rate));
+            let f = |x: &SVector<f64, 6>, tau: f64| {
                 let q: Vector3<f64> = x.fixed_rows::<3>(0).into();
                 let qd: Vector3<f64> = x.fixed_rows::<3>(3).into();
-                let th = op.torque(t, rate, &q, &qd);
+                let k = ((2.0 * tau / h).round() as usize).min(2);
+                let th = op.torque_to(&targets[k], &q, &qd, &sensed);
                 let mut dx = SVector::<f64, 6>::zeros();
                 for j in 0..3 {
                     dx[j] = qd[j];
@@ -174,10 +210,12 @@ impl LeaderDevice {
                 dx
             };
             // physical time τ from the sub-step's start; the hand's target at script time t0 + rate·τ
-            self.state = rk4(&self.state, 0.0, h, |x, tau| f(x, t0 + rate * tau));
+            self.state = rk4(&self.state, 0.0, h, f);
             self.time += h;
             self.script_time += h * rate;
         }
+        self.history_head = (self.history_head + 1) % self.history.len();
+        self.history[self.history_head] = (self.time, self.position(), self.velocity());
     }
 }
 

@@ -5,25 +5,35 @@
 //! period, and is deterministic for a given seed. The true contact torque is
 //! exposed for evaluation only; the controllers never see it.
 
+pub mod arm_params;
+pub mod dynamics;
 pub mod encoder;
 pub mod environment;
+pub mod friction;
 pub mod hydraulic_arm;
 pub mod integrate;
 pub mod leader_device;
+pub mod network;
 pub mod operator;
+pub mod sensors;
+pub mod valve;
 
-pub use environment::Wall;
-pub use hydraulic_arm::{HydraulicArm, HydraulicArmParams};
+pub use arm_params::{BaseMotorParams, HydraulicArmParams};
+pub use environment::{Payload, ToolKinematics, Wall};
+pub use hydraulic_arm::HydraulicArm;
 pub use leader_device::{LeaderDevice, LeaderDeviceParams};
 pub use operator::{Operator, Trajectory};
 
-/// Smooth Coulomb friction `F_c tanh(v / v_s)` with `v_s` = [`STICTION_VELOCITY`].
+/// Smooth Coulomb friction `F_c x / sqrt(1 + x²)`, `x = v / v_s`, with
+/// `v_s` = [`STICTION_VELOCITY`] (an algebraic sigmoid: the shape of a tanh
+/// at a third of its cost).
 ///
-/// A tanh keeps the dynamics Lipschitz for the explicit integrator; it
-/// under-models true stiction (a stopped joint carries no friction torque).
+/// Used by the leader device, whose friction is small against its motors; the
+/// hydraulic arm has stiction ([`friction`]).
 #[inline]
 pub fn coulomb(fc: f64, v: f64) -> f64 {
-    fc * (v / STICTION_VELOCITY).tanh()
+    let x = v / STICTION_VELOCITY;
+    fc * x / (1.0 + x * x).sqrt()
 }
 
 /// Velocity scale of the smooth Coulomb model (m/s or rad/s).

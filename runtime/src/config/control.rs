@@ -1,5 +1,6 @@
 //! The controllers' and the simulated plant's sections: `[run]`,
 //! `[follower]`, `[leader]`, `[mismatch]`, `[operator]`, `[environment]`.
+//! `[nominal]` is in `model`, `[sim_link]` in `sim_link`.
 
 use super::FollowerSafetyConfig;
 use serde::{Deserialize, Serialize};
@@ -133,25 +134,33 @@ impl Default for LeaderConfig {
     }
 }
 
-/// Model mismatch: the true value is the nominal one times `1 + x`.
+/// The `[mismatch]` shortcut: the true plants are those of `[plant]` and
+/// `[leader_device]` with each of these applied (`true = given × (1 + x)`);
+/// all zero by default, the per-parameter differences from `[nominal]` being
+/// in `[plant]` itself.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct MismatchConfig {
-    /// Masses and inertias, −0.9 ..= 10. Default 0.15.
+    /// Masses and inertias of both arms, −0.9 ..= 10.
     pub inertia: f64,
-    /// Viscous damping, −0.9 ..= 10. Default 0.3.
+    /// Viscous damping of both arms, −0.9 ..= 10.
     pub damping: f64,
-    /// Oil bulk modulus seen by the valve force loop, −0.9 ..= 10. Default −0.2
-    /// (the real oil holds more air than the nominal model assumes).
+    /// Oil bulk modulus, −0.9 ..= 10.
     pub bulk_modulus: f64,
+    /// Valve flow gain, −0.9 ..= 10.
+    pub flow_gain: f64,
+    /// A mass at the tool for the whole run (kg), 0 ..= 200.
+    pub payload_kg: f64,
 }
 
 impl Default for MismatchConfig {
     fn default() -> Self {
         Self {
-            inertia: 0.15,
-            damping: 0.3,
-            bulk_modulus: -0.2,
+            inertia: 0.0,
+            damping: 0.0,
+            bulk_modulus: 0.0,
+            flow_gain: 0.0,
+            payload_kg: 0.0,
         }
     }
 }
@@ -164,29 +173,52 @@ pub struct OperatorConfig {
     pub stiffness: [f64; 3],
     /// Hand damping (N·m·s/rad), 0 ..= 100.
     pub damping: [f64; 3],
+    /// Delay of the hand's reflex share (ms), 0 ..= 300.
+    pub reflex_delay_ms: f64,
+    /// Share of stiffness and damping that is reflex (acts on the delayed
+    /// device state), 0 ..= 1.
+    pub reflex_share: f64,
+    /// Tremor amplitude on the hand's target (deg), 0 ..= 2; 0 = none.
+    pub tremor_deg: f64,
+    /// Tremor frequency (Hz), 1 ..= 30.
+    pub tremor_hz: f64,
 }
 
 impl Default for OperatorConfig {
+    /// A relaxed grip; 30 % of it is stretch reflex with a 30 ms latency (the
+    /// short-latency reflex of the forearm); no tremor.
     fn default() -> Self {
         Self {
             stiffness: [60.0, 60.0, 40.0],
             damping: [2.0, 2.0, 1.5],
+            reflex_delay_ms: 30.0,
+            reflex_share: 0.3,
+            tremor_deg: 0.0,
+            tremor_hz: 9.0,
         }
     }
 }
 
-/// The wall of the contact scenarios.
+/// The wall of the contact scenarios and the payload of `payload`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EnvironmentConfig {
     /// `"stiff"` or `"compliant"`; `stiffness`/`damping` override it.
     pub preset: String,
-    /// Contact stiffness (N·m/rad), 1 ..= 1e7.
+    /// Contact stiffness along the wall's normal (N/m), 1 ..= 1e8.
     pub stiffness: Option<f64>,
-    /// Contact damping (N·m·s/rad), 0 ..= 1e5.
+    /// Contact damping along the normal (N·s/m), 0 ..= 1e6.
     pub damping: Option<f64>,
-    /// Contact position of the end effector (deg), −10 ..= 100.
+    /// Coulomb friction coefficient along the wall, 0 ..= 2.
+    pub friction: f64,
+    /// End-effector angle at which the tool touches the wall, base and link 2
+    /// at the scenario's start pose (deg), −10 ..= 100.
     pub position_deg: f64,
+    /// Tilt of the wall's normal out of the arm's vertical plane (deg),
+    /// −45 ..= 45: the base carries a share of the contact load.
+    pub tilt_deg: f64,
+    /// Mass the `payload` scenario picks up (kg), 0 ..= 200.
+    pub payload_kg: f64,
 }
 
 impl Default for EnvironmentConfig {
@@ -195,15 +227,18 @@ impl Default for EnvironmentConfig {
             preset: "stiff".into(),
             stiffness: None,
             damping: None,
+            friction: 0.3,
             position_deg: 45.0,
+            tilt_deg: 5.0,
+            payload_kg: 10.0,
         }
     }
 }
 
 impl EnvironmentConfig {
-    /// Resolved `(stiffness, damping)`.
+    /// Resolved `(stiffness N/m, damping N·s/m)`.
     pub fn contact(&self) -> (f64, f64) {
-        let (k, b) = teleop_sim::environment::preset(&self.preset).unwrap_or((6.0e4, 600.0));
+        let (k, b) = teleop_sim::environment::preset(&self.preset).unwrap_or((2.0e5, 1500.0));
         (self.stiffness.unwrap_or(k), self.damping.unwrap_or(b))
     }
 }
