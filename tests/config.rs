@@ -138,11 +138,15 @@ fn poles_too_fast_for_the_period_and_thin_boundary_layers_are_refused() {
 fn meaningless_plant_parameters_are_refused() {
     let base =
         std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/sim.toml")).unwrap();
+    let bad = base.replacen("annulus_area = 0.00201539", "annulus_area = 0.004", 1);
+    let msg = err(&bad);
+    assert!(msg.contains("plant.cylinders[0].annulus_area"), "{msg}");
+    // the nominal model is checked alike
     let bad = base.replacen(
         "annulus_area = 0.0020993692907613796",
         "annulus_area = 0.004",
         1,
     );
     let msg = err(&bad);
-    assert!(msg.contains("plant.cylinders[0].annulus_area"), "{msg}");
+    assert!(msg.contains("nominal.cylinders[0].annulus_area"), "{msg}");
 }
