@@ -267,12 +267,8 @@ type DaemonPhase = (StatusReport, StatusReport, Vec<String>);
 async fn daemons(cfg: &SimConfig, seconds: f64) -> Result<DaemonPhase> {
     let dir = std::env::temp_dir().join(format!("teleop-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let key = dir.join("bench.key");
-    let _ = std::fs::remove_file(&key);
-    teleop_runtime::keyfile::generate(&key)?;
     let mut cfg = cfg.clone();
-    cfg.link.auth = teleop_runtime::config::AuthConfig::Keyed;
-    cfg.link.key_file = Some(key);
+    teleop_runtime::keyfile::throwaway_pair(&mut cfg, &dir)?;
     cfg.leader_daemon.listen = "127.0.0.1:0".into();
     cfg.leader_daemon.operator = "127.0.0.1:0".into();
     cfg.follower_daemon.operator = "127.0.0.1:0".into();

@@ -1,5 +1,5 @@
 //! `teleop demo`: a leader and a follower daemon on 127.0.0.1, with simulated
-//! hardware and a fresh key, talking over real loopback sockets; the operator
+//! hardware and fresh throwaway key pairs, talking over real loopback sockets; the operator
 //! procedure of 000 §4.1; the `ee-contact` scenario in real time; a graceful
 //! stop; and the report of `teleop sim` plus loop and link statistics.
 
@@ -71,15 +71,13 @@ pub async fn run(opts: DemoOptions) -> Result<DemoReport> {
         .with_context(|| format!("unknown scenario {:?}", opts.scenario))?;
     let dir = std::env::temp_dir().join(format!("teleop-demo-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
-    let key = dir.join("demo.key");
-    let _ = std::fs::remove_file(&key);
-    teleop_runtime::keyfile::generate(&key)?;
+    let mut cfg = opts.config;
+    // Throwaway key pairs, made afresh for every run: the repository ships no
+    // private key anyone could copy into a real installation.
+    teleop_runtime::keyfile::throwaway_pair(&mut cfg, &dir)?;
     let token = dir.join("operator.token");
     let _ = std::fs::remove_file(&token);
     teleop_runtime::token::generate(&token)?;
-    let mut cfg = opts.config;
-    cfg.link.auth = teleop_runtime::config::AuthConfig::Keyed;
-    cfg.link.key_file = Some(key.clone());
     cfg.leader_daemon.listen = "127.0.0.1:0".into();
     cfg.leader_daemon.operator = "127.0.0.1:0".into();
     cfg.follower_daemon.operator = "127.0.0.1:0".into();
@@ -92,8 +90,8 @@ pub async fn run(opts: DemoOptions) -> Result<DemoReport> {
     cfg.validate("<demo>")?;
 
     eprintln!(
-        "starting leader and follower on 127.0.0.1 with a fresh key ({}) and operator token ({})",
-        key.display(),
+        "starting leader and follower on 127.0.0.1 with fresh key pairs (in {}) and operator token ({})",
+        dir.display(),
         token.display()
     );
     let mut leader = daemon::start_leader(&cfg, "<demo>").await?;

@@ -25,13 +25,20 @@ enum Command {
     Sim(SimArgs),
     /// Time the daemons' control loops and link against a bare-thread reference, back to back.
     Bench(BenchArgs),
-    /// Write a fresh pre-shared key for the link, or with --operator a bearer token for the operator endpoint (mode 0600).
+    /// Write this host's link key pair for an identity (private key mode 0600, public key printed and in FILE.pub), or with --operator a bearer token for the operator endpoint.
     Keygen {
-        /// Write an operator endpoint token (for `leader_daemon.operator_token_file` / `follower_daemon.operator_token_file`) instead of a link key.
+        /// Identity of the key pair: `leader` on the leader's host, the follower's `follower_daemon.identity` on a follower's.
+        #[arg(
+            long,
+            conflicts_with = "operator",
+            required_unless_present = "operator"
+        )]
+        identity: Option<String>,
+        /// Write an operator endpoint token (for `leader_daemon.operator_token_file` / `follower_daemon.operator_token_file`) instead of a key pair.
         #[arg(long)]
         operator: bool,
-        /// File to create (never overwritten).
-        file: PathBuf,
+        /// File to create (never overwritten); default `IDENTITY.key`. Required with --operator.
+        file: Option<PathBuf>,
     },
 }
 
@@ -111,23 +118,48 @@ fn main() -> Result<()> {
         Command::Demo(args) => run_demo(args),
         Command::Bench(args) => run_bench(args),
         Command::Keygen {
-            operator: false,
+            identity: Some(identity),
             file,
-        } => {
-            teleop_runtime::keyfile::generate(&file)?;
-            eprintln!("wrote a new key to {} (mode 0600); give the same file to both daemons as link.key_file", file.display());
-            Ok(())
-        }
-        Command::Keygen {
-            operator: true,
-            file,
-        } => {
+            ..
+        } => keygen(&identity, file),
+        Command::Keygen { file, .. } => {
+            let Some(file) = file else {
+                bail!("--operator needs the FILE to write");
+            };
             teleop_runtime::token::generate(&file)?;
             let f = file.display();
             eprintln!("wrote a new operator token to {f} (mode 0600); name it in leader_daemon.operator_token_file or follower_daemon.operator_token_file, and send it as `curl -H \"Authorization: Bearer $(cat {f})\" ...`");
             Ok(())
         }
     }
+}
+
+/// `teleop keygen --identity NAME [FILE]`: the key pair, and where its public key goes.
+fn keygen(identity: &str, file: Option<PathBuf>) -> Result<()> {
+    if identity.is_empty() || identity.len() > teleop_protocol::message::MAX_IDENTITY {
+        bail!("--identity {identity:?} must be 1 to 64 bytes");
+    }
+    let file = file.unwrap_or_else(|| PathBuf::from(format!("{identity}.key")));
+    let public = teleop_runtime::keyfile::generate(&file, identity)?;
+    let pub_file = teleop_runtime::keyfile::public_path(&file);
+    println!("{public}");
+    eprintln!(
+        "wrote the private key of {identity:?} to {} (mode 0600: it never leaves this host) and its public key to {}",
+        file.display(),
+        pub_file.display()
+    );
+    eprintln!(
+        "on this host name the private key in the daemon's section: private_key_file = \"{}\"",
+        file.display()
+    );
+    if identity == "leader" {
+        eprintln!("on each follower's host pin the public key: [follower_daemon] leader_public_key = \"{public}\"");
+    } else {
+        eprintln!(
+            "on the leader's host allow it: [leader_daemon.followers] {identity} = \"{public}\""
+        );
+    }
+    Ok(())
 }
 
 fn run_demo(args: DemoArgs) -> Result<()> {

@@ -1,6 +1,7 @@
-//! The `leader` and `follower` executables over loopback: the procedure, the
-//! refusals, connection loss, a stalled link, hostile bytes, replay and
-//! forgery, a second follower, and bad data on the wire. Timings are printed,
+//! The `leader` and `follower` executables over loopback: the procedure,
+//! connection loss, a stalled link, hostile bytes, replay and forgery, a
+//! second follower, and bad data on the wire (the attacks on the handshake
+//! are in `tests/link_security.rs`). Timings are printed,
 //! and asserted only against generous bounds.
 
 mod support;
@@ -8,21 +9,17 @@ mod support;
 use std::time::{Duration, Instant};
 use support::*;
 use teleop_protocol::message::{FollowerState, Message};
-use teleop_protocol::session::Event;
 use teleop_protocol::CloseCode;
 
 const LEADER: &str = env!("CARGO_BIN_EXE_leader");
 const FOLLOWER: &str = env!("CARGO_BIN_EXE_follower");
 
-fn pair(dir: &Dir, net: &Net, connect: u16, extra: &str) -> (Proc, Proc) {
-    let key = dir.0.join("k");
-    if !key.exists() {
-        teleop_runtime::keyfile::generate(&key).unwrap();
-    }
-    let cfg = config(net, &key, connect, extra);
+fn pair(dir: &Dir, net: &Net, connect: u16, extra: &str) -> (Proc, Proc, Keys) {
+    let keys = dir.keys();
+    let cfg = config(net, &keys, connect, extra);
     let leader = Proc::spawn(LEADER, dir, "leader", &cfg);
     let follower = Proc::spawn(FOLLOWER, dir, "follower", &cfg);
-    (leader, follower)
+    (leader, follower, keys)
 }
 
 fn deg(v: &serde_json::Value, j: usize) -> f64 {
@@ -33,7 +30,7 @@ fn deg(v: &serde_json::Value, j: usize) -> f64 {
 fn two_processes_handshake_teleoperate_and_track() {
     let _g = serial();
     let (dir, net) = (Dir::new("track"), Net::new());
-    let (leader, follower) = pair(&dir, &net, net.link, "script_rate = 4.0\n");
+    let (leader, follower, _) = pair(&dir, &net, net.link, "script_rate = 4.0\n");
     // amplifiers are down until the operator acts
     assert!(
         wait_status(net.leader_op, 10.0, |s| s["link"] == "green").is_some(),
@@ -93,16 +90,10 @@ fn two_processes_handshake_teleoperate_and_track() {
     );
 }
 
-fn leader_alone(tag: &str) -> (Dir, Net, Proc, [u8; 32]) {
+fn leader_alone(tag: &str) -> (Dir, Net, Proc, Keys) {
     let (dir, net) = (Dir::new(tag), Net::new());
-    let key_path = dir.key("k");
-    let key = teleop_runtime::keyfile::load(&key_path).unwrap();
-    let leader = Proc::spawn(
-        LEADER,
-        &dir,
-        "leader",
-        &config(&net, &key_path, net.link, ""),
-    );
+    let key = dir.keys();
+    let leader = Proc::spawn(LEADER, &dir, "leader", &config(&net, &key, net.link, ""));
     assert!(
         wait_status(net.leader_op, 10.0, |_| true).is_some(),
         "leader did not start"
@@ -110,85 +101,11 @@ fn leader_alone(tag: &str) -> (Dir, Net, Proc, [u8; 32]) {
     (dir, net, leader, key)
 }
 
-fn assert_never_on(net: &Net) {
-    let s = status(net.leader_op).unwrap();
-    assert_eq!(
-        (s["link"].as_str(), s["amplifiers"].as_bool()),
-        (Some("red"), Some(false)),
-        "{s}"
-    );
-    let (code, body) = post(net.leader_op, "/switch-on");
-    assert_eq!(code, 409, "{body}");
-    assert!(body.contains("link is not up"), "{body}");
-}
-
-#[test]
-fn wrong_puzzle_unknown_identity_and_wrong_key_are_each_refused() {
-    let _g = serial();
-    let (_dir, net, _leader, key) = leader_alone("refuse");
-    // wrong key
-    let mut p = Peer::connect(net.link, peer_config(Some([0x42; 32]), "follower-1"));
-    assert_eq!(closed(&p.pump(3.0)), Some(CloseCode::BadKey));
-    assert_never_on(&net);
-    // unknown identity
-    let mut p = Peer::connect(net.link, peer_config(Some(key), "intruder"));
-    assert_eq!(closed(&p.pump(3.0)), Some(CloseCode::UnknownIdentity));
-    assert_never_on(&net);
-    // wrong bit-reversal answer, from a hand-written client
-    use std::io::{Read, Write};
-    let mut s = std::net::TcpStream::connect(("127.0.0.1", net.link)).unwrap();
-    s.set_read_timeout(Some(Duration::from_secs(3))).unwrap();
-    let send = |s: &mut std::net::TcpStream, m: &Message| {
-        let mut b = [0u8; 128];
-        s.write_all(&teleop_protocol::frame::encode(m.encode(&mut b).unwrap()))
-            .unwrap();
-    };
-    use teleop_protocol::message::{AuthMode, Role};
-    send(
-        &mut s,
-        &Message::Hello {
-            version: teleop_protocol::PROTOCOL_VERSION,
-            role: Role::Follower,
-            auth: AuthMode::Keyed,
-        },
-    );
-    send(
-        &mut s,
-        &Message::Identity {
-            name: "follower-1".into(),
-        },
-    );
-    send(&mut s, &Message::PuzzleAnswer { answer: 12345 });
-    let mut bytes = Vec::new();
-    let _ = s.read_to_end(&mut bytes);
-    let mut d = teleop_protocol::frame::FrameDecoder::new();
-    d.push(&bytes);
-    let msgs: Vec<_> = std::iter::from_fn(|| d.next_payload().ok().flatten())
-        .map(|p| Message::decode(&p).unwrap())
-        .collect();
-    assert_eq!(
-        msgs.last(),
-        Some(&Message::Close {
-            code: CloseCode::BadPuzzle
-        }),
-        "{msgs:?}"
-    );
-    assert_never_on(&net);
-    // and the right key still gets in
-    let mut p = Peer::connect(net.link, peer_config(Some(key), "follower-1"));
-    assert!(
-        p.pump(3.0)
-            .iter()
-            .any(|e| matches!(e, Event::Authorised { .. }))
-            || p.conn.is_authorised()
-    );
-}
-
 #[test]
 fn kill_9_of_either_side_powers_the_other_down() {
     let _g = serial();
     let (dir, net) = (Dir::new("kill"), Net::new());
-    let (leader, mut follower) = pair(&dir, &net, net.link, "");
+    let (leader, mut follower, _) = pair(&dir, &net, net.link, "");
     start_teleoperation(&net);
     let t = Instant::now();
     follower.kill9();
@@ -201,7 +118,7 @@ fn kill_9_of_either_side_powers_the_other_down() {
     drop(leader);
 
     let (dir, net) = (Dir::new("kill2"), Net::new());
-    let (mut leader, follower) = pair(&dir, &net, net.link, "");
+    let (mut leader, follower, _) = pair(&dir, &net, net.link, "");
     start_teleoperation(&net);
     let t = Instant::now();
     leader.kill9();
@@ -222,7 +139,7 @@ fn a_stalled_link_powers_both_sides_down_within_the_watchdog() {
     let _g = serial();
     let (dir, net) = (Dir::new("stall"), Net::new());
     let proxy = Proxy::start(net.link);
-    let (_leader, _follower) = pair(&dir, &net, proxy.port, "");
+    let (_leader, _follower, _) = pair(&dir, &net, proxy.port, "");
     start_teleoperation(&net);
     let t = Instant::now();
     proxy.set(STALL);
@@ -274,7 +191,7 @@ fn a_stalled_link_powers_both_sides_down_within_the_watchdog() {
 #[test]
 fn hostile_bytes_are_dropped_and_a_correct_follower_is_still_served() {
     let _g = serial();
-    let (_dir, net, leader, key) = leader_alone("hostile");
+    let (_dir, net, leader, keys) = leader_alone("hostile");
     use std::io::{Read, Write};
     let attempts: Vec<(&str, Vec<u8>)> = vec![
         (
@@ -318,7 +235,7 @@ fn hostile_bytes_are_dropped_and_a_correct_follower_is_still_served() {
         log.contains("ProtocolViolation"),
         "each was closed with a protocol violation"
     );
-    let mut p = Peer::connect(net.link, peer_config(Some(key), "follower-1"));
+    let mut p = Peer::connect(net.link, peer_config(&keys, keys.follower_key(), "follower-1"));
     p.pump(2.0);
     assert!(
         p.conn.is_authorised(),
@@ -331,7 +248,7 @@ fn replayed_and_forged_frames_are_rejected_on_the_live_link() {
     let _g = serial();
     let (dir, net) = (Dir::new("replay"), Net::new());
     let proxy = Proxy::start(net.link);
-    let (_leader, _follower) = pair(&dir, &net, proxy.port, "");
+    let (_leader, _follower, _) = pair(&dir, &net, proxy.port, "");
     start_teleoperation(&net);
     let rejected = || {
         status(net.follower_op).unwrap()["link_stats"]["rejected"]
@@ -359,13 +276,15 @@ fn replayed_and_forged_frames_are_rejected_on_the_live_link() {
 fn a_second_follower_is_refused_without_disturbing_the_live_session() {
     let _g = serial();
     let (dir, net) = (Dir::new("second"), Net::new());
-    let (leader, _follower) = pair(&dir, &net, net.link, "");
+    let (leader, _follower, keys) = pair(&dir, &net, net.link, "");
     start_teleoperation(&net);
     let before = status(net.leader_op).unwrap()["link_stats"]["received"]
         .as_u64()
         .unwrap();
-    let key = teleop_runtime::keyfile::load(&dir.0.join("k")).unwrap();
-    let mut intruder = Peer::connect(net.link, peer_config(Some(key), "follower-1"));
+    let mut intruder = Peer::connect(
+        net.link,
+        peer_config(&keys, keys.follower_key(), "follower-1"),
+    );
     assert_eq!(closed(&intruder.pump(3.0)), Some(CloseCode::Busy));
     std::thread::sleep(Duration::from_millis(300));
     let s = status(net.leader_op).unwrap();
@@ -383,8 +302,8 @@ fn a_second_follower_is_refused_without_disturbing_the_live_session() {
 #[test]
 fn non_finite_and_out_of_range_values_on_the_wire_trip_the_safe_state() {
     let _g = serial();
-    let (_dir, net, leader, key) = leader_alone("inject");
-    let mut p = Peer::connect(net.link, peer_config(Some(key), "follower-1"));
+    let (_dir, net, leader, keys) = leader_alone("inject");
+    let mut p = Peer::connect(net.link, peer_config(&keys, keys.follower_key(), "follower-1"));
     let ev = p.pump(1.0);
     assert!(
         p.conn.is_authorised(),
@@ -436,13 +355,13 @@ fn non_finite_and_out_of_range_values_on_the_wire_trip_the_safe_state() {
 fn group_readable_key_files_are_refused_with_the_fix() {
     let _g = serial();
     let (dir, net) = (Dir::new("perm"), Net::new());
-    let key = dir.key("k");
+    let keys = dir.keys();
     #[cfg(unix)]
     {
         use std::os::unix::fs::PermissionsExt;
-        std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o640)).unwrap();
+        std::fs::set_permissions(&keys.leader, std::fs::Permissions::from_mode(0o640)).unwrap();
     }
-    let mut p = Proc::spawn(LEADER, &dir, "leader", &config(&net, &key, net.link, ""));
+    let mut p = Proc::spawn(LEADER, &dir, "leader", &config(&net, &keys, net.link, ""));
     let status = p.child.wait().unwrap();
     assert!(!status.success());
     let log = p.log_text();

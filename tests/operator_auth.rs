@@ -56,8 +56,8 @@ fn state(d: &Running) -> (u64, bool, bool, bool, bool, bool) {
 fn missing_or_wrong_token_gets_401_and_changes_nothing_and_the_right_one_works() {
     let _g = serial();
     let (dir, net) = (Dir::new("opauth"), Net::new());
-    let key = dir.key("k");
-    let cfg = SimConfig::parse(&config(&net, &key, net.link, ""), "<test>").unwrap();
+    let keys = dir.keys();
+    let cfg = SimConfig::parse(&config(&net, &keys, net.link, ""), "<test>").unwrap();
     let rt = runtime();
     let leader = rt.block_on(daemon::start_leader(&cfg, "<test>")).unwrap();
     let follower = rt.block_on(daemon::start_follower(&cfg, "<test>")).unwrap();
@@ -137,8 +137,8 @@ fn missing_or_wrong_token_gets_401_and_changes_nothing_and_the_right_one_works()
 fn off_loopback_every_request_needs_the_token_including_status() {
     let _g = serial();
     let (dir, net) = (Dir::new("opauth-any"), Net::new());
-    let key = dir.key("k");
-    let cfg = config(&net, &key, net.link, "").replace(
+    let keys = dir.keys();
+    let cfg = config(&net, &keys, net.link, "").replace(
         &format!("operator = \"127.0.0.1:{}\"", net.leader_op),
         &format!("operator = \"0.0.0.0:{}\"", net.leader_op),
     );
@@ -169,8 +169,8 @@ fn off_loopback_every_request_needs_the_token_including_status() {
 fn off_loopback_without_a_token_file_is_refused_at_start() {
     let _g = serial();
     let (dir, net) = (Dir::new("opauth-open"), Net::new());
-    let key = dir.key("k");
-    let base = config_with_token(&net, &key, net.link, "", None);
+    let keys = dir.keys();
+    let base = config_with_token(&net, &keys, net.link, "", None);
     for (bin, name, port) in [
         (LEADER, "leader", net.leader_op),
         (FOLLOWER, "follower", net.follower_op),
@@ -201,15 +201,15 @@ fn off_loopback_without_a_token_file_is_refused_at_start() {
 fn unusable_token_files_are_refused_at_start_with_the_fix() {
     let _g = serial();
     let (dir, net) = (Dir::new("opauth-file"), Net::new());
-    let key = dir.key("k");
-    let open = token_file(&key);
+    let keys = dir.keys();
+    let open = token_file(&keys);
     #[cfg(unix)]
     {
         use std::os::unix::fs::PermissionsExt;
         std::fs::set_permissions(&open, std::fs::Permissions::from_mode(0o644)).unwrap();
     }
-    for (file, expected) in [(&open, "chmod 600"), (&key, "teleop keygen --operator")] {
-        let cfg = config_with_token(&net, &key, net.link, "", Some(file));
+    for (file, expected) in [(&open, "chmod 600"), (&keys.leader, "teleop keygen --operator")] {
+        let cfg = config_with_token(&net, &keys, net.link, "", Some(file));
         let mut p = Proc::spawn(LEADER, &dir, "leader", &cfg);
         let status = exit_within(&mut p, 10.0);
         let log = p.log_text();
@@ -241,9 +241,29 @@ fn keygen_operator_writes_a_private_token_and_never_overwrites() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("exists"));
     assert_eq!(teleop_runtime::token::load(&file).unwrap(), token);
-    // the link key, as before
-    let key = dir.0.join("teleop.key");
-    let out = run(&["keygen".as_ref(), key.as_os_str()]).unwrap();
-    assert!(out.status.success());
-    teleop_runtime::keyfile::load(&key).unwrap();
+    // a link key pair: private key 0600, public key printed and in .pub
+    let key = dir.0.join("follower-1.key");
+    let out = run(&[
+        "keygen".as_ref(),
+        "--identity".as_ref(),
+        "follower-1".as_ref(),
+        key.as_os_str(),
+    ])
+    .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let printed = String::from_utf8_lossy(&out.stdout).trim().to_string();
+    let private = teleop_runtime::keyfile::load(&key).unwrap();
+    assert_eq!(printed, private.public().to_string());
+    assert!(err.contains("[leader_daemon.followers] follower-1 = "), "{err}");
+    let pub_file = std::fs::read_to_string(teleop_runtime::keyfile::public_path(&key)).unwrap();
+    assert_eq!(pub_file, format!("{printed} follower-1\n"));
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(&key).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o600);
+    }
+    let again = run(&["keygen".as_ref(), "--identity".as_ref(), "x".as_ref(), key.as_os_str()]).unwrap();
+    assert!(!again.status.success(), "never overwrites");
 }

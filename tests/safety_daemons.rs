@@ -14,10 +14,8 @@ use support::*;
 const LEADER: &str = env!("CARGO_BIN_EXE_leader");
 const FOLLOWER: &str = env!("CARGO_BIN_EXE_follower");
 
-fn key(dir: &Dir) -> std::path::PathBuf {
-    let key = dir.0.join("k");
-    teleop_runtime::keyfile::generate(&key).unwrap();
-    key
+fn key(dir: &Dir) -> Keys {
+    dir.keys()
 }
 
 #[test]
@@ -186,8 +184,7 @@ fn a_peer_that_stops_reading_is_closed_and_the_leader_powers_down() {
         config(&net, &k, net.link, "").replace("watchdog_ms = 200.0", "watchdog_ms = 10000.0");
     let leader = Proc::spawn(LEADER, &dir, "leader", &cfg);
     assert!(wait_status(net.leader_op, 10.0, |_| true).is_some());
-    let key = teleop_runtime::keyfile::load(&k).unwrap();
-    let mut pc = peer_config(Some(key), "follower-1");
+    let mut pc = peer_config(&k, k.follower_key(), "follower-1");
     pc.parameters.watchdog_ms = 10_000;
     let mut p = Peer::connect_small_buffer(net.link, pc);
     p.pump(0.5);

@@ -1,181 +1,119 @@
-//! The puzzle of 000 §4.1, the pre-shared-key proofs, session keys and sealed frames.
+//! Who may connect: the puzzle of 000 §4.1 and the leader's table of
+//! follower identities and their public keys, with the verdict it reaches
+//! after the puzzle.
 //!
-//! Sealed payload (after the key exchange; see `PROTOCOL.md`):
-//! `seq: u64 LE ‖ message (postcard) ‖ tag` where
-//! `tag = HMAC-SHA256(session_key, direction ‖ seq ‖ message)[..16]` and
-//! `direction` is `b'L'` for leader→follower and `b'F'` for follower→leader, so a
-//! frame cannot be reflected back to its sender. In puzzle-only mode the tag is
-//! absent (0 bytes) and only the sequence number is checked.
+//! Every refusal looks the same on the wire (`Close{Refused}`, sent after the
+//! puzzle answer whatever went wrong); only the leader's log says which
+//! [`Refusal`] it was, so a prober cannot learn which names exist.
 
-use crate::error::ProtocolError;
-use crate::message::Message;
-use hmac::{Hmac, Mac};
-use sha2::Sha256;
-
-type HmacSha256 = Hmac<Sha256>;
-
-/// Bytes of the truncated tag on sealed frames.
-pub const TAG_LEN: usize = 16;
+use crate::keys::PublicKey;
 
 /// The answer to a puzzle: its bits reversed (000 §4.1).
 pub fn puzzle_answer(challenge: u64) -> u64 {
     challenge.reverse_bits()
 }
 
-fn mac(key: &[u8; 32], parts: &[&[u8]]) -> HmacSha256 {
-    // HMAC accepts keys of any length; 32 bytes cannot fail.
-    let mut m = <HmacSha256 as Mac>::new_from_slice(key).unwrap_or_else(|_| unreachable!());
-    for p in parts {
-        m.update(p);
-    }
-    m
+/// A follower the leader accepts.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Follower {
+    /// Its identity (≤ [`crate::message::MAX_IDENTITY`] bytes).
+    pub name: String,
+    /// Its static public key; `None` in puzzle-only mode, which has no keys.
+    pub key: Option<PublicKey>,
 }
 
-fn tag32(m: HmacSha256) -> [u8; 32] {
-    m.finalize().into_bytes().into()
+/// The leader's table: allowed followers, and keys refused whoever presents them.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Followers {
+    /// Allowed identities with their keys.
+    pub allowed: Vec<Follower>,
+    /// Revoked keys (kept so the log can say "revoked" rather than "unknown").
+    pub revoked: Vec<PublicKey>,
 }
 
-/// `HMAC(K, "teleop-v1 follower" ‖ N_L ‖ N_F ‖ identity)`: the follower's proof.
-pub fn follower_proof(
-    key: &[u8; 32],
-    nonce_l: &[u8; 32],
-    nonce_f: &[u8; 32],
-    identity: &str,
-) -> [u8; 32] {
-    tag32(mac(
-        key,
-        &[b"teleop-v1 follower", nonce_l, nonce_f, identity.as_bytes()],
-    ))
+/// Why the leader refused a follower: logged, never sent.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Refusal {
+    /// The key presented is in the revoked list.
+    RevokedKey {
+        /// Identity claimed.
+        name: String,
+        /// Key presented.
+        key: PublicKey,
+    },
+    /// No allowed follower has this name.
+    UnknownIdentity {
+        /// Identity claimed.
+        name: String,
+    },
+    /// The name is allowed, but with another key.
+    WrongKey {
+        /// Identity claimed.
+        name: String,
+        /// Key presented.
+        key: PublicKey,
+    },
+    /// The bit-reversal answer was wrong.
+    BadPuzzle {
+        /// Identity claimed.
+        name: String,
+    },
 }
 
-/// `HMAC(K, "teleop-v1 leader" ‖ N_F ‖ N_L)`: the leader's proof.
-pub fn leader_proof(key: &[u8; 32], nonce_l: &[u8; 32], nonce_f: &[u8; 32]) -> [u8; 32] {
-    tag32(mac(key, &[b"teleop-v1 leader", nonce_f, nonce_l]))
-}
-
-/// Constant-time check of a proof computed as `expected_parts`.
-fn verify(key: &[u8; 32], parts: &[&[u8]], got: &[u8]) -> bool {
-    mac(key, parts).verify_slice(got).is_ok()
-}
-
-/// Verify the follower's proof in constant time.
-pub fn verify_follower_proof(
-    key: &[u8; 32],
-    nonce_l: &[u8; 32],
-    nonce_f: &[u8; 32],
-    identity: &str,
-    got: &[u8; 32],
-) -> bool {
-    verify(
-        key,
-        &[b"teleop-v1 follower", nonce_l, nonce_f, identity.as_bytes()],
-        got,
-    )
-}
-
-/// Verify the leader's proof in constant time.
-pub fn verify_leader_proof(
-    key: &[u8; 32],
-    nonce_l: &[u8; 32],
-    nonce_f: &[u8; 32],
-    got: &[u8; 32],
-) -> bool {
-    verify(key, &[b"teleop-v1 leader", nonce_f, nonce_l], got)
-}
-
-/// `HMAC(K, "teleop-v1 session" ‖ N_L ‖ N_F)`: the key of the session's frame MACs.
-pub fn session_key(key: &[u8; 32], nonce_l: &[u8; 32], nonce_f: &[u8; 32]) -> [u8; 32] {
-    tag32(mac(key, &[b"teleop-v1 session", nonce_l, nonce_f]))
-}
-
-/// Seals outgoing session frames in one direction.
-#[derive(Debug, Clone)]
-pub struct Sealer {
-    key: Option<[u8; 32]>,
-    direction: u8,
-    seq: u64,
-}
-
-impl Sealer {
-    /// `key: None` for puzzle-only mode; `direction` is `b'L'` or `b'F'`.
-    pub fn new(key: Option<[u8; 32]>, direction: u8) -> Self {
-        Self {
-            key,
-            direction,
-            seq: 0,
+impl core::fmt::Display for Refusal {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Refusal::RevokedKey { name, key } => {
+                write!(f, "revoked key {key} presented as {name:?}")
+            }
+            Refusal::UnknownIdentity { name } => write!(f, "unknown identity {name:?}"),
+            Refusal::WrongKey { name, key } => write!(
+                f,
+                "identity {name:?} presented key {key}, which is not the key configured for it"
+            ),
+            Refusal::BadPuzzle { name } => write!(f, "wrong bit-reversal answer from {name:?}"),
         }
     }
+}
 
-    /// Build the sealed payload of `msg` (sequence numbers start at 1).
+impl Followers {
+    /// The verdict on a follower that claimed `name`, proved `key` in the
+    /// Noise handshake (`None` in puzzle-only mode) and answered `answer` to
+    /// `challenge`. All checks are made, in this order, whatever fails first.
     ///
     /// # Errors
-    /// If the message does not fit a frame.
-    pub fn seal(&mut self, msg: &Message) -> Result<Vec<u8>, ProtocolError> {
-        let mut buf = [0u8; crate::frame::MAX_PAYLOAD];
-        let body = msg.encode(&mut buf)?;
-        self.seq += 1;
-        let seq = self.seq.to_le_bytes();
-        let mut out = Vec::with_capacity(8 + body.len() + TAG_LEN);
-        out.extend_from_slice(&seq);
-        out.extend_from_slice(body);
-        if let Some(k) = &self.key {
-            let t = tag32(mac(k, &[&[self.direction], &seq, body]));
-            out.extend_from_slice(&t[..TAG_LEN]);
-        }
-        Ok(out)
-    }
-}
-
-/// Opens incoming session frames from one direction, rejecting forged,
-/// replayed and reordered ones.
-#[derive(Debug, Clone)]
-pub struct Opener {
-    key: Option<[u8; 32]>,
-    direction: u8,
-    last: u64,
-}
-
-impl Opener {
-    /// `key: None` for puzzle-only mode; `direction` is the sender's (`b'L'` or `b'F'`).
-    pub fn new(key: Option<[u8; 32]>, direction: u8) -> Self {
-        Self {
-            key,
-            direction,
-            last: 0,
-        }
-    }
-
-    /// Check and decode one sealed payload.
-    ///
-    /// # Errors
-    /// [`ProtocolError::BadMac`] (checked first, in constant time),
-    /// [`ProtocolError::Replay`] for a sequence number not above the last
-    /// accepted, [`ProtocolError::Decode`] for a malformed body.
-    pub fn open(&mut self, payload: &[u8]) -> Result<Message, ProtocolError> {
-        let tag_len = if self.key.is_some() { TAG_LEN } else { 0 };
-        if payload.len() < 8 + 1 + tag_len {
-            return Err(ProtocolError::Decode);
-        }
-        let (seq_bytes, rest) = payload.split_at(8);
-        let (body, tag) = rest.split_at(rest.len() - tag_len);
-        if let Some(k) = &self.key {
-            let m = mac(k, &[&[self.direction], seq_bytes, body]);
-            if m.verify_truncated_left(tag).is_err() {
-                return Err(ProtocolError::BadMac);
+    /// The [`Refusal`], for the log.
+    pub fn judge(
+        &self,
+        name: &str,
+        key: Option<PublicKey>,
+        challenge: u64,
+        answer: u64,
+    ) -> Result<(), Refusal> {
+        let name_s = || name.to_string();
+        if let Some(k) = key {
+            if self.revoked.contains(&k) {
+                return Err(Refusal::RevokedKey {
+                    name: name_s(),
+                    key: k,
+                });
             }
         }
-        let mut s = [0u8; 8];
-        s.copy_from_slice(seq_bytes);
-        let seq = u64::from_le_bytes(s);
-        if seq <= self.last {
-            return Err(ProtocolError::Replay {
-                got: seq,
-                last: self.last,
-            });
+        let Some(entry) = self.allowed.iter().find(|f| f.name == name) else {
+            return Err(Refusal::UnknownIdentity { name: name_s() });
+        };
+        if let Some(k) = key {
+            if entry.key != Some(k) {
+                return Err(Refusal::WrongKey {
+                    name: name_s(),
+                    key: k,
+                });
+            }
         }
-        let msg = Message::decode(body)?;
-        self.last = seq;
-        Ok(msg)
+        if answer != puzzle_answer(challenge) {
+            return Err(Refusal::BadPuzzle { name: name_s() });
+        }
+        Ok(())
     }
 }
 
@@ -194,40 +132,43 @@ mod tests {
     }
 
     #[test]
-    fn sealed_frames_reject_forgery_replay_and_reflection() {
-        let k = [7u8; 32];
-        let mut tx = Sealer::new(Some(k), b'L');
-        let mut rx = Opener::new(Some(k), b'L');
-        let a = tx.seal(&Message::SwitchOff).unwrap();
-        let b = tx.seal(&Message::IdentityRequest).unwrap();
-        assert_eq!(rx.open(&a).unwrap(), Message::SwitchOff);
-        assert_eq!(rx.open(&a), Err(ProtocolError::Replay { got: 1, last: 1 }));
-        let mut forged = b.clone();
-        let n = forged.len();
-        forged[n - 1] ^= 1;
-        assert_eq!(rx.open(&forged), Err(ProtocolError::BadMac));
-        // a frame of the other direction does not verify
-        let mut back = Opener::new(Some(k), b'F');
-        assert_eq!(back.open(&b), Err(ProtocolError::BadMac));
-        assert_eq!(rx.open(&b).unwrap(), Message::IdentityRequest);
-        // wrong key
-        let mut other = Opener::new(Some([8u8; 32]), b'L');
-        assert_eq!(
-            other.open(&tx.seal(&Message::SwitchOff).unwrap()),
-            Err(ProtocolError::BadMac)
-        );
-    }
-
-    #[test]
-    fn proofs_depend_on_key_nonces_and_identity() {
-        let (k, nl, nf) = ([1u8; 32], [2u8; 32], [3u8; 32]);
-        let p = follower_proof(&k, &nl, &nf, "arm-1");
-        assert!(verify_follower_proof(&k, &nl, &nf, "arm-1", &p));
-        assert!(!verify_follower_proof(&k, &nl, &nf, "arm-2", &p));
-        assert!(!verify_follower_proof(&[9u8; 32], &nl, &nf, "arm-1", &p));
-        let q = leader_proof(&k, &nl, &nf);
-        assert!(verify_leader_proof(&k, &nl, &nf, &q));
-        assert!(!verify_leader_proof(&k, &nf, &nl, &q));
-        assert_ne!(session_key(&k, &nl, &nf), session_key(&k, &nf, &nl));
+    fn verdicts_name_what_failed() {
+        let (a, b, c) = (PublicKey([1; 32]), PublicKey([2; 32]), PublicKey([3; 32]));
+        let t = Followers {
+            allowed: vec![
+                Follower {
+                    name: "arm-1".into(),
+                    key: Some(a),
+                },
+                Follower {
+                    name: "arm-2".into(),
+                    key: Some(b),
+                },
+            ],
+            revoked: vec![c],
+        };
+        let ok = puzzle_answer(7);
+        assert_eq!(t.judge("arm-1", Some(a), 7, ok), Ok(()));
+        assert!(matches!(
+            t.judge("arm-1", Some(c), 7, ok),
+            Err(Refusal::RevokedKey { .. })
+        ));
+        assert!(matches!(
+            t.judge("arm-9", Some(a), 7, ok),
+            Err(Refusal::UnknownIdentity { .. })
+        ));
+        assert!(matches!(
+            t.judge("arm-1", Some(b), 7, ok),
+            Err(Refusal::WrongKey { .. })
+        ));
+        assert!(matches!(
+            t.judge("arm-1", Some(a), 7, 7),
+            Err(Refusal::BadPuzzle { .. })
+        ));
+        // revoking arm-2's key does not touch arm-1
+        let mut t2 = t.clone();
+        t2.revoked.push(b);
+        assert_eq!(t2.judge("arm-1", Some(a), 7, ok), Ok(()));
+        assert!(t2.judge("arm-2", Some(b), 7, ok).is_err());
     }
 }

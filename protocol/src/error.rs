@@ -11,26 +11,50 @@ pub enum CloseCode {
     Normal = 0,
     /// The peer speaks another protocol version.
     VersionMismatch = 1,
-    /// The peer's role or authentication mode does not match ours.
+    /// The peer's role, authentication mode or session parameters do not match ours.
     ConfigMismatch = 2,
-    /// The follower's identity is not allowed by the leader's configuration.
-    UnknownIdentity = 3,
-    /// The bit-reversal answer was wrong.
-    BadPuzzle = 4,
-    /// The pre-shared-key proof failed (wrong key).
-    BadKey = 5,
-    /// A frame could not be decoded or arrived out of sequence in the handshake.
-    ProtocolViolation = 6,
-    /// Too many frames failed their MAC or sequence check.
-    TooManyRejected = 7,
+    /// The follower is not admitted: unknown identity, revoked key, a key that
+    /// is not the one configured for its identity, or a wrong puzzle answer.
+    /// One code for all, sent at the same step, so a prober learns nothing;
+    /// the leader's log says which.
+    Refused = 3,
+    /// A Noise handshake message did not verify: the leader does not hold the
+    /// key the follower pinned, or a Hello was altered in transit.
+    HandshakeFailed = 4,
+    /// A frame could not be decoded, or arrived out of order in the handshake.
+    ProtocolViolation = 5,
+    /// Too many frames failed their tag or sequence check.
+    TooManyRejected = 6,
     /// No valid frame within the watchdog period.
-    Watchdog = 8,
+    Watchdog = 7,
     /// A variable was non-finite or out of range too many times in a row.
-    InvalidData = 9,
+    InvalidData = 8,
     /// The local control loop failed (panic or deadline overruns).
-    ControlFailure = 10,
-    /// The leader already serves a follower.
-    Busy = 11,
+    ControlFailure = 9,
+    /// The leader already serves a follower (sent only to an authenticated one).
+    Busy = 10,
+}
+
+impl CloseCode {
+    /// Every code, in wire order (the index is the discriminant).
+    pub const ALL: [CloseCode; 11] = [
+        CloseCode::Normal,
+        CloseCode::VersionMismatch,
+        CloseCode::ConfigMismatch,
+        CloseCode::Refused,
+        CloseCode::HandshakeFailed,
+        CloseCode::ProtocolViolation,
+        CloseCode::TooManyRejected,
+        CloseCode::Watchdog,
+        CloseCode::InvalidData,
+        CloseCode::ControlFailure,
+        CloseCode::Busy,
+    ];
+
+    /// The code with this discriminant.
+    pub fn from_u8(n: u8) -> Option<Self> {
+        Self::ALL.get(usize::from(n)).copied()
+    }
 }
 
 /// Errors of the protocol layer; `Copy`, no allocation.
@@ -51,8 +75,8 @@ pub enum ProtocolError {
     /// The payload is not a valid message.
     #[error("undecodable message")]
     Decode,
-    /// The frame's MAC does not verify.
-    #[error("MAC check failed")]
+    /// The frame's authentication tag does not verify.
+    #[error("authentication tag check failed")]
     BadMac,
     /// The frame's sequence number is not above the last accepted one (replay or reorder).
     #[error("sequence {got} not above {last}")]
@@ -68,6 +92,9 @@ pub enum ProtocolError {
         /// State name.
         state: &'static str,
     },
+    /// A Noise handshake message did not verify.
+    #[error("Noise handshake message did not verify")]
+    Handshake,
     /// The connection was closed by the peer with this code.
     #[error("closed by peer: {0:?}")]
     Closed(CloseCode),

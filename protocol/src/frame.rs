@@ -5,7 +5,13 @@ use crate::error::ProtocolError;
 /// Largest payload accepted (bytes). The largest message is far smaller.
 pub const MAX_PAYLOAD: usize = 512;
 
-/// Accumulates bytes from a stream and yields complete payloads.
+/// Largest frame: length prefix and payload.
+pub const MAX_FRAME: usize = 4 + MAX_PAYLOAD;
+
+/// Accumulates bytes from a stream and yields complete payloads. Fed at most
+/// [`MAX_FRAME`] bytes between calls to [`FrameDecoder::next_payload`] (as
+/// [`crate::session::Connection::handle_bytes`] does), it never holds more
+/// than `2 × MAX_FRAME` bytes and never grows its buffer.
 #[derive(Debug, Default)]
 pub struct FrameDecoder {
     buf: Vec<u8>,
@@ -15,8 +21,18 @@ impl FrameDecoder {
     /// New, empty.
     pub fn new() -> Self {
         Self {
-            buf: Vec::with_capacity(4 * (MAX_PAYLOAD + 4)),
+            buf: Vec::with_capacity(2 * MAX_FRAME),
         }
+    }
+
+    /// Bytes held, waiting for the rest of their frame.
+    pub fn buffered(&self) -> usize {
+        self.buf.len()
+    }
+
+    /// Capacity of the buffer (bytes), for the memory-bound tests.
+    pub fn capacity(&self) -> usize {
+        self.buf.capacity()
     }
 
     /// Append received bytes.

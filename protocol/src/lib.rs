@@ -5,18 +5,21 @@
 //! the caller's monotonic clock). It opens no sockets and reads no clock; the
 //! daemons own both. `PROTOCOL.md` beside this crate specifies the bytes.
 //!
-//! The procedure is that of 000 §4.1: the follower (client) connects to the
-//! leader (server); the leader requests the follower's identity, checks it,
-//! sends a random puzzle and authorises the session only if the follower answers
-//! with the puzzle's bits reversed. Beyond the paper, both sides then prove
-//! knowledge of a pre-shared key by mutual HMAC-SHA256 challenge-response, and
-//! every later frame carries a sequence number and a MAC under a session key
-//! derived from both sides' nonces.
+//! The procedure is that of 000 §4.1 (the follower connects; the leader
+//! requests its identity and authorises it only if it answers a random
+//! puzzle with its bits reversed), run inside a Noise IK channel
+//! (`Noise_IK_25519_ChaChaPoly_BLAKE2s`, crate `snow`): each side holds its
+//! own static key, the follower pins the leader's, the leader lists its
+//! followers' keys, both Hello messages are bound in the prologue, and every
+//! frame after the handshake is encrypted and authenticated.
 
 pub mod auth;
+pub mod channel;
 pub mod error;
 pub mod frame;
+pub mod keys;
 pub mod message;
+pub mod noise;
 pub mod params;
 pub mod safety;
 pub mod session;
@@ -26,4 +29,4 @@ pub use error::{CloseCode, ProtocolError};
 pub use message::{FollowerState, LeaderState, Message};
 
 /// Protocol version exchanged first; a mismatch closes with [`CloseCode::VersionMismatch`].
-pub const PROTOCOL_VERSION: u16 = 2;
+pub const PROTOCOL_VERSION: u16 = 3;

@@ -16,9 +16,11 @@ pub enum Role {
 /// How the session is authenticated.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum AuthMode {
-    /// Identity, puzzle, then mutual pre-shared-key proof; every session frame MACed.
+    /// A Noise IK channel with per-identity static keys, then identity and
+    /// puzzle inside it; every later frame encrypted and authenticated.
     Keyed,
-    /// Identity and puzzle only, as in 000: no MAC on session frames. Logged as a warning.
+    /// Identity and puzzle only, as in 000, all in the clear: no channel.
+    /// Both sides must set it; logged as a warning.
     PuzzleOnly,
 }
 
@@ -69,10 +71,38 @@ pub struct FollowerState {
     pub read: bool,
 }
 
+/// A Noise handshake message: its bytes, encoded as a postcard byte string
+/// (varint length, then the bytes). Decoding never allocates more than the
+/// frame holds.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct NoiseBytes(pub Vec<u8>);
+
+impl Serialize for NoiseBytes {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_bytes(&self.0)
+    }
+}
+
+impl<'de> Deserialize<'de> for NoiseBytes {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl serde::de::Visitor<'_> for V {
+            type Value = NoiseBytes;
+            fn expecting(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+                f.write_str("a Noise handshake message")
+            }
+            fn visit_bytes<E: serde::de::Error>(self, v: &[u8]) -> Result<NoiseBytes, E> {
+                Ok(NoiseBytes(v.to_vec()))
+            }
+        }
+        d.deserialize_bytes(V)
+    }
+}
+
 /// Every message of the protocol. The variant order is the wire discriminant.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Message {
-    /// 0: first message of each side.
+    /// 0: first message of each side, in the clear.
     Hello {
         /// [`crate::PROTOCOL_VERSION`].
         version: u16,
@@ -81,68 +111,55 @@ pub enum Message {
         /// Sender's authentication mode.
         auth: AuthMode,
     },
-    /// 1: leader asks for the follower's identity.
+    /// 1: a Noise handshake message (keyed mode), in the clear.
+    Handshake {
+        /// Noise message bytes.
+        noise: NoiseBytes,
+    },
+    /// 2: leader asks for the follower's identity.
     IdentityRequest,
-    /// 2: follower's identity (≤ [`MAX_IDENTITY`] bytes).
+    /// 3: follower's identity (≤ [`MAX_IDENTITY`] bytes).
     Identity {
         /// Name.
         name: String,
     },
-    /// 3: leader's random puzzle.
+    /// 4: leader's random puzzle.
     Puzzle {
         /// Challenge.
         challenge: u64,
     },
-    /// 4: follower's answer, `challenge.reverse_bits()`.
+    /// 5: follower's answer, `challenge.reverse_bits()`.
     PuzzleAnswer {
         /// Answer.
         answer: u64,
     },
-    /// 5: leader's key challenge.
-    KeyChallenge {
-        /// Leader nonce.
-        nonce: [u8; 32],
-    },
-    /// 6: follower's proof and counter-challenge.
-    KeyResponse {
-        /// Follower nonce.
-        nonce: [u8; 32],
-        /// `HMAC(K, "teleop-v1 follower" ‖ N_L ‖ N_F ‖ identity)`.
-        mac: [u8; 32],
-    },
-    /// 7: leader's proof.
-    KeyConfirm {
-        /// `HMAC(K, "teleop-v1 leader" ‖ N_F ‖ N_L)`.
-        mac: [u8; 32],
-    },
-    /// 8: the session is authorised.
-    Authorised {
-        /// Watchdog both sides apply (ms).
-        watchdog_ms: u32,
-    },
-    /// 9: leader's tick data.
-    LeaderState(LeaderState),
-    /// 10: follower's tick data.
-    FollowerState(FollowerState),
-    /// 11: the operator switched the sender's amplifiers off; the receiver powers down too.
-    SwitchOff,
-    /// 12: graceful stop notice; the receiver powers down.
-    Shutdown {
-        /// Why.
-        reason: CloseCode,
-    },
-    /// 13: the connection is being closed.
-    Close {
-        /// Why.
-        code: CloseCode,
-    },
-    /// 14: the sender's session parameters and their digest; the first sealed
-    /// frame of each direction.
+    /// 6: the sender's session parameters and their digest.
     Parameters {
         /// The values, so a mismatch can name the key.
         parameters: SessionParameters,
         /// SHA-256 of the postcard encoding of `parameters`.
         digest: [u8; 32],
+    },
+    /// 7: the session is authorised.
+    Authorised {
+        /// Watchdog both sides apply (ms).
+        watchdog_ms: u32,
+    },
+    /// 8: leader's tick data.
+    LeaderState(LeaderState),
+    /// 9: follower's tick data.
+    FollowerState(FollowerState),
+    /// 10: the operator switched the sender's amplifiers off; the receiver powers down too.
+    SwitchOff,
+    /// 11: graceful stop notice; the receiver powers down.
+    Shutdown {
+        /// Why.
+        reason: CloseCode,
+    },
+    /// 12: the connection is being closed.
+    Close {
+        /// Why.
+        code: CloseCode,
     },
 }
 

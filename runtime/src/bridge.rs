@@ -71,24 +71,7 @@ impl Signals {
 }
 
 fn close_code(n: u8) -> CloseCode {
-    use CloseCode as C;
-    [
-        C::Normal,
-        C::VersionMismatch,
-        C::ConfigMismatch,
-        C::UnknownIdentity,
-        C::BadPuzzle,
-        C::BadKey,
-        C::ProtocolViolation,
-        C::TooManyRejected,
-        C::Watchdog,
-        C::InvalidData,
-        C::ControlFailure,
-        C::Busy,
-    ]
-    .get(usize::from(n))
-    .copied()
-    .unwrap_or(C::ControlFailure)
+    CloseCode::from_u8(n).unwrap_or(CloseCode::ControlFailure)
 }
 
 /// Network → control.
@@ -255,6 +238,21 @@ pub struct StatusReport {
     pub joints: JointsReport,
     /// Real-time set-up in effect (what was applied, what was refused).
     pub realtime: Option<crate::realtime::RealtimeReport>,
+    /// How the link is secured (set at start).
+    pub link_auth: Option<LinkAuth>,
+}
+
+/// How the link is secured, as `/status` shows it.
+#[derive(Debug, Clone, Serialize)]
+pub struct LinkAuth {
+    /// `keyed` or `puzzle-only`.
+    pub mode: &'static str,
+    /// Whether the peer is authenticated by a key and the frames encrypted.
+    pub authenticated: bool,
+    /// This host's public key (keyed mode).
+    pub public_key: Option<String>,
+    /// The warning puzzle-only mode logs at every start.
+    pub warning: Option<String>,
 }
 
 /// A fault as shown to the operator.
@@ -304,6 +302,7 @@ impl StatusReport {
                 following_error_deg: s.joints.following_error.map(f64::to_degrees),
             },
             realtime: None,
+            link_auth: None,
         }
     }
 }

@@ -4,6 +4,7 @@
 //! `teleop demo`, which hosts both in one process.
 
 use crate::assemble::joint_limits;
+use crate::bridge::LinkAuth;
 use crate::bridge::{Status, Truth};
 use crate::config::{AuthConfig, ConfigError, SimConfig};
 use crate::keyfile::{self, KeyFileError};
@@ -17,6 +18,8 @@ use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
+use teleop_protocol::auth::{Follower, Followers};
+use teleop_protocol::keys::{PrivateKey, PublicKey};
 use teleop_protocol::message::{AuthMode, Role};
 use teleop_protocol::session::Config;
 use teleop_protocol::validity::Limits;
@@ -32,11 +35,37 @@ pub enum DaemonError {
     /// Bad key file.
     #[error(transparent)]
     Key(#[from] KeyFileError),
-    /// Keyed authentication without a key file.
-    #[error("{file}: `link.key_file` is required with auth = \"keyed\" (create one with `teleop keygen FILE`), or set auth = \"puzzle-only\"")]
+    /// Keyed authentication without this side's private key file.
+    #[error("{file}: `{key}` is required with link.auth = \"keyed\": create a key pair on this host with `teleop keygen --identity {identity} {identity}.key` and name the file there")]
     NoKey {
         /// Configuration file.
         file: String,
+        /// The missing key.
+        key: &'static str,
+        /// The identity to suggest.
+        identity: String,
+    },
+    /// The follower has no pinned leader key.
+    #[error("{file}: `follower_daemon.leader_public_key` is required with link.auth = \"keyed\": paste the public key that `teleop keygen --identity leader` printed on the leader's host (also in its .pub file)")]
+    NoLeaderKey {
+        /// Configuration file.
+        file: String,
+    },
+    /// The leader allows no follower.
+    #[error("{file}: no follower is allowed: add `[leader_daemon.followers]` with a line `NAME = \"x25519:…\"` per follower, its public key as `teleop keygen --identity NAME` printed it on the follower's host")]
+    NoFollowers {
+        /// Configuration file.
+        file: String,
+    },
+    /// Puzzle-only mode on a non-loopback address without the explicit flag.
+    #[error("{file}: link.auth = \"puzzle-only\" leaves the link unauthenticated and unencrypted, and {addr} (`{key}`) is not a loopback address; use auth = \"keyed\", or, on an isolated bench network only, also set link.allow_unauthenticated = true")]
+    Unauthenticated {
+        /// Configuration file.
+        file: String,
+        /// The configuration key of the address.
+        key: &'static str,
+        /// The address.
+        addr: String,
     },
     /// The operator endpoint cannot be served as configured.
     #[error(transparent)]
@@ -105,30 +134,131 @@ impl Running {
     }
 }
 
-fn protocol_config(cfg: &SimConfig, file: &str, role: Role) -> Result<Config, DaemonError> {
-    let key = match (cfg.link.auth, &cfg.link.key_file) {
-        (AuthConfig::Keyed, Some(p)) => Some(keyfile::load(p)?),
-        (AuthConfig::Keyed, None) => return Err(DaemonError::NoKey { file: file.into() }),
-        (AuthConfig::PuzzleOnly, _) => {
-            warn!(event = "auth", "auth = \"puzzle-only\": the link is NOT authenticated by a key; anyone who knows the bit-reversal rule can connect");
-            None
-        }
+fn is_loopback(addr: &str) -> bool {
+    addr.parse::<SocketAddr>()
+        .is_ok_and(|a| a.ip().is_loopback())
+}
+
+/// The link's keys and admission table from the configuration, with the
+/// downgrade rules of puzzle-only mode; logs the mode at every start and
+/// returns what `/status` shows of it.
+fn link_security(
+    cfg: &SimConfig,
+    file: &str,
+    role: Role,
+) -> Result<(Option<PrivateKey>, Option<PublicKey>, Followers, LinkAuth), DaemonError> {
+    let side = if role == Role::Leader {
+        "leader"
+    } else {
+        "follower"
     };
+    let (ld, fd) = (&cfg.leader_daemon, &cfg.follower_daemon);
+    let names = |with_keys: bool| Followers {
+        allowed: ld
+            .followers
+            .iter()
+            .map(|(name, k)| Follower {
+                name: name.clone(),
+                key: if with_keys { PublicKey::parse(k) } else { None },
+            })
+            .collect(),
+        revoked: ld
+            .revoked_keys
+            .iter()
+            .filter_map(|k| PublicKey::parse(k))
+            .collect(),
+    };
+    if role == Role::Leader && ld.followers.is_empty() {
+        return Err(DaemonError::NoFollowers { file: file.into() });
+    }
+    if cfg.link.auth == AuthConfig::PuzzleOnly {
+        let (key, addr) = match role {
+            Role::Leader => ("leader_daemon.listen", &ld.listen),
+            Role::Follower => ("follower_daemon.connect", &fd.connect),
+        };
+        if !is_loopback(addr) && !cfg.link.allow_unauthenticated {
+            return Err(DaemonError::Unauthenticated {
+                file: file.into(),
+                key,
+                addr: addr.clone(),
+            });
+        }
+        let warning = "link.auth = \"puzzle-only\": the link is NOT authenticated and NOT encrypted; anyone who can reach it and knows the bit-reversal rule can connect, read and inject states";
+        warn!(
+            side,
+            event = "auth",
+            allow_unauthenticated = cfg.link.allow_unauthenticated,
+            "{warning}"
+        );
+        let status = LinkAuth {
+            mode: "puzzle-only",
+            authenticated: false,
+            public_key: None,
+            warning: Some(warning.into()),
+        };
+        return Ok((None, None, names(false), status));
+    }
+    let (key_name, path, identity) = match role {
+        Role::Leader => (
+            "leader_daemon.private_key_file",
+            &ld.private_key_file,
+            "leader",
+        ),
+        Role::Follower => (
+            "follower_daemon.private_key_file",
+            &fd.private_key_file,
+            fd.identity.as_str(),
+        ),
+    };
+    let Some(path) = path else {
+        return Err(DaemonError::NoKey {
+            file: file.into(),
+            key: key_name,
+            identity: identity.into(),
+        });
+    };
+    let key = keyfile::load(path)?;
+    let pinned = match role {
+        Role::Leader => None,
+        Role::Follower => Some(
+            fd.leader_public_key
+                .as_deref()
+                .and_then(PublicKey::parse)
+                .ok_or_else(|| DaemonError::NoLeaderKey { file: file.into() })?,
+        ),
+    };
+    info!(side, event = "auth", mode = "keyed", noise = teleop_protocol::noise::PARAMS, public_key = %key.public(), leader_key = ?pinned, "link: Noise channel, this host's public key {}", key.public());
+    let status = LinkAuth {
+        mode: "keyed",
+        authenticated: true,
+        public_key: Some(key.public().to_string()),
+        warning: None,
+    };
+    Ok((Some(key), pinned, names(true), status))
+}
+
+fn protocol_config(
+    cfg: &SimConfig,
+    file: &str,
+    role: Role,
+) -> Result<(Config, LinkAuth), DaemonError> {
+    let (static_key, leader_key, followers, status) = link_security(cfg, file, role)?;
     let jl = joint_limits(cfg, 0.0);
     let max_torque = cfg
         .follower
         .torque_limit
         .iter()
         .fold(0.0f64, |a, &b| a.max(b));
-    Ok(Config {
+    let config = Config {
         role,
         auth: match cfg.link.auth {
             AuthConfig::Keyed => AuthMode::Keyed,
             AuthConfig::PuzzleOnly => AuthMode::PuzzleOnly,
         },
-        key,
+        static_key,
+        leader_key,
         identity: cfg.follower_daemon.identity.clone(),
-        allowed_identities: cfg.leader_daemon.allowed_identities.clone(),
+        followers,
         watchdog_us: (cfg.watchdog_ms() * 1e3) as u64,
         handshake_timeout_us: (cfg.link.handshake_timeout_ms * 1e3) as u64,
         max_rejected_streak: cfg.link.max_rejected_streak,
@@ -142,7 +272,8 @@ fn protocol_config(cfg: &SimConfig, file: &str, role: Role) -> Result<Config, Da
             perturbation_max: 1e6,
         },
         parameters: session_parameters(cfg),
-    })
+    };
+    Ok((config, status))
 }
 
 /// What both sides must share, from the configuration (compared in the handshake).
@@ -336,7 +467,7 @@ pub async fn start_leader(cfg: &SimConfig, file: &str) -> Result<Running, Daemon
         message: "unknown".into(),
     })?;
     let side = LeaderSim::new(cfg, &sc, file)?;
-    let pcfg = protocol_config(cfg, file, Role::Leader)?;
+    let (pcfg, link_auth) = protocol_config(cfg, file, Role::Leader)?;
     let r = rings::<LeaderSim>()?;
     let stats = SharedLinkStats::default();
     let ld = &cfg.leader_daemon;
@@ -356,6 +487,7 @@ pub async fn start_leader(cfg: &SimConfig, file: &str) -> Result<Running, Daemon
         stats.clone(),
     )
     .await?;
+    c.operator.set_link_auth(link_auth);
     let listener = tokio::net::TcpListener::bind(&cfg.leader_daemon.listen)
         .await
         .map_err(io(format!("listening on {}", cfg.leader_daemon.listen)))?;
@@ -399,7 +531,7 @@ pub async fn start_follower(cfg: &SimConfig, file: &str) -> Result<Running, Daem
         message: "unknown".into(),
     })?;
     let side = FollowerSim::new(cfg, &sc, file)?;
-    let pcfg = protocol_config(cfg, file, Role::Follower)?;
+    let (pcfg, link_auth) = protocol_config(cfg, file, Role::Follower)?;
     let r = rings::<FollowerSim>()?;
     let stats = SharedLinkStats::default();
     let access = Access::configure(
@@ -418,6 +550,7 @@ pub async fn start_follower(cfg: &SimConfig, file: &str) -> Result<Running, Daem
         stats.clone(),
     )
     .await?;
+    c.operator.set_link_auth(link_auth);
     let (control, rt) =
         spawn_control("follower", side, r.control, cfg, epoch, c.stop_flag.clone())?;
     c.operator.set_realtime(rt);

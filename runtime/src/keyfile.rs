@@ -1,9 +1,17 @@
-//! Pre-shared key files: 32 random bytes as 64 hex digits and a newline,
-//! readable by the owner only. The helpers that create and read such owner-only
-//! files are shared with the operator tokens of [`crate::token`].
+//! Static key files of the Noise channel, managed like SSH's (`PROTOCOL.md` §7).
+//!
+//! `teleop keygen --identity NAME FILE` writes `FILE` (mode 0600, never
+//! overwritten) holding comment lines (`#`) and one line
+//! `x25519-private:` + 64 hex digits, and `FILE.pub` (mode 0644) holding
+//! `x25519:` + 64 hex digits, a space and the identity. The public key goes
+//! into the peer's configuration: the leader lists each follower's under
+//! `[leader_daemon.followers]`, the follower pins the leader's as
+//! `follower_daemon.leader_public_key`. The helpers that create and read such
+//! owner-only files are shared with the operator tokens of [`crate::token`].
 
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use teleop_protocol::keys::{PrivateKey, PublicKey, PRIVATE_PREFIX};
 
 /// Why a key file cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -24,9 +32,15 @@ pub enum KeyFileError {
         /// Its permission bits.
         mode: u32,
     },
-    /// Not 64 hex digits.
-    #[error("{path}: not a teleop key (expected 64 hex digits, as written by `teleop keygen`)")]
+    /// Not a private key file.
+    #[error("{path}: not a teleop private key (expected one line `x25519-private:` and 64 hex digits, as written by `teleop keygen --identity NAME FILE`)")]
     Format {
+        /// File.
+        path: String,
+    },
+    /// A pre-shared key of protocol version 2.
+    #[error("{path}: a pre-shared link key of protocol version 2; the link now uses a key pair per identity: create one with `teleop keygen --identity NAME FILE` on each host and exchange the public keys (README, \"Running the daemons on two hosts\")")]
+    OldSharedKey {
         /// File.
         path: String,
     },
@@ -101,34 +115,92 @@ pub(crate) fn read_private(path: &Path) -> Result<String, KeyFileError> {
     std::fs::read_to_string(path).map_err(io(path))
 }
 
-/// Write a fresh random key to `path` with mode 0600; never overwrites.
-///
-/// # Errors
-/// [`KeyFileError`] if the file exists or cannot be written.
-pub fn generate(path: &Path) -> Result<(), KeyFileError> {
-    let key: [u8; 32] = rand::random();
-    let hex: String = key.iter().map(|b| format!("{b:02x}")).collect();
-    write_private(path, &hex)
+/// Where the public key of the private key file `path` is written: `path.pub`.
+pub fn public_path(path: &Path) -> PathBuf {
+    let mut p = path.as_os_str().to_owned();
+    p.push(".pub");
+    PathBuf::from(p)
 }
 
-/// Read a key, refusing files that group or others can access.
+/// Write a fresh key pair for `identity`: the private key to `path` (mode
+/// 0600), the public key to `path.pub`; returns the public key. Never
+/// overwrites either file.
+///
+/// # Errors
+/// [`KeyFileError`] if a file exists or cannot be written.
+pub fn generate(path: &Path, identity: &str) -> Result<PublicKey, KeyFileError> {
+    let key = PrivateKey::from_bytes(rand::random());
+    let public = key.public();
+    let pub_path = public_path(path);
+    if pub_path.exists() {
+        return Err(KeyFileError::Exists {
+            path: pub_path.display().to_string(),
+        });
+    }
+    write_private(
+        path,
+        &format!(
+            "# teleop private key of identity {identity:?} (Noise static key, X25519). Keep it secret: mode 0600.\n# public key: {public}\n{}",
+            key.to_text()
+        ),
+    )?;
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&pub_path)
+        .map_err(io(&pub_path))?;
+    writeln!(f, "{public} {identity}").map_err(io(&pub_path))?;
+    Ok(public)
+}
+
+/// Read a private key, refusing files that group or others can access.
 ///
 /// # Errors
 /// [`KeyFileError`] naming the file and how to fix it.
-pub fn load(path: &Path) -> Result<[u8; 32], KeyFileError> {
+pub fn load(path: &Path) -> Result<PrivateKey, KeyFileError> {
     let text = read_private(path)?;
-    let hex = text.trim();
-    let format = || KeyFileError::Format {
-        path: path.display().to_string(),
+    let lines: Vec<&str> = text
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with('#'))
+        .collect();
+    let p = || path.display().to_string();
+    match lines[..] {
+        [line] if line.starts_with(PRIVATE_PREFIX) => {
+            PrivateKey::parse(line).ok_or(KeyFileError::Format { path: p() })
+        }
+        [line] if line.len() == 64 && line.bytes().all(|b| b.is_ascii_hexdigit()) => {
+            Err(KeyFileError::OldSharedKey { path: p() })
+        }
+        _ => Err(KeyFileError::Format { path: p() }),
+    }
+}
+
+/// Fresh throwaway key pairs for the leader and the follower of `cfg`, in
+/// `dir` (replacing what an earlier run left there), and `cfg` set to use
+/// them in keyed mode: how `teleop demo` and `teleop bench` run out of the box.
+///
+/// # Errors
+/// [`KeyFileError`] if a file cannot be written.
+pub fn throwaway_pair(cfg: &mut crate::config::SimConfig, dir: &Path) -> Result<(), KeyFileError> {
+    let identity = cfg.follower_daemon.identity.clone();
+    let key = |name: &str| {
+        let path = dir.join(format!("{name}.key"));
+        for p in [&path, &public_path(&path)] {
+            if p.exists() {
+                std::fs::remove_file(p).map_err(io(p))?;
+            }
+        }
+        generate(&path, name).map(|public| (path, public))
     };
-    if hex.len() != 64 || !hex.bytes().all(|b| b.is_ascii_hexdigit()) {
-        return Err(format());
-    }
-    let mut key = [0u8; 32];
-    for (i, k) in key.iter_mut().enumerate() {
-        *k = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).map_err(|_| format())?;
-    }
-    Ok(key)
+    let (leader_path, leader_public) = key("leader")?;
+    let (follower_path, follower_public) = key(&identity)?;
+    cfg.link.auth = crate::config::AuthConfig::Keyed;
+    cfg.leader_daemon.private_key_file = Some(leader_path);
+    cfg.leader_daemon.followers = [(identity, follower_public.to_string())].into();
+    cfg.follower_daemon.private_key_file = Some(follower_path);
+    cfg.follower_daemon.leader_public_key = Some(leader_public.to_string());
+    Ok(())
 }
 
 #[cfg(test)]
@@ -136,18 +208,34 @@ mod tests {
     use super::*;
 
     #[test]
-    fn generate_load_and_refuse_open_permissions() {
+    fn generate_load_and_refuse_open_permissions_and_old_keys() {
         let dir = std::env::temp_dir().join(format!("teleop-key-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join("k");
         let _ = std::fs::remove_file(&p);
-        generate(&p).unwrap();
+        let _ = std::fs::remove_file(public_path(&p));
+        let public = generate(&p, "follower-1").unwrap();
         let k = load(&p).unwrap();
-        assert_ne!(k, [0; 32]);
-        assert!(matches!(generate(&p), Err(KeyFileError::Exists { .. })));
+        assert_eq!(k.public(), public);
+        let pub_text = std::fs::read_to_string(public_path(&p)).unwrap();
+        assert_eq!(pub_text, format!("{public} follower-1\n"));
+        assert_eq!(
+            PublicKey::parse(pub_text.split_whitespace().next().unwrap()),
+            Some(public)
+        );
+        assert!(matches!(
+            generate(&p, "x"),
+            Err(KeyFileError::Exists { .. })
+        ));
+        let old = dir.join("old");
+        let _ = std::fs::remove_file(&old);
+        write_private(&old, &"ab".repeat(32)).unwrap();
+        assert!(matches!(load(&old), Err(KeyFileError::OldSharedKey { .. })));
         #[cfg(unix)]
         {
             use std::os::unix::fs::PermissionsExt;
+            let mode = std::fs::metadata(&p).unwrap().permissions().mode() & 0o777;
+            assert_eq!(mode, 0o600);
             std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o644)).unwrap();
             let e = load(&p).unwrap_err();
             assert!(e.to_string().contains("chmod 600"), "{e}");

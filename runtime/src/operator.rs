@@ -41,6 +41,7 @@ pub struct Operator {
     link: SharedLinkStats,
     stop: watch::Sender<bool>,
     realtime: OnceLock<RealtimeReport>,
+    link_auth: OnceLock<crate::bridge::LinkAuth>,
 }
 
 /// Outcome of an operator command.
@@ -70,12 +71,18 @@ impl Operator {
             link,
             stop,
             realtime: OnceLock::new(),
+            link_auth: OnceLock::new(),
         }
     }
 
     /// Record the real-time set-up in effect, shown in `/status` (set once, at start).
     pub fn set_realtime(&self, r: RealtimeReport) {
         let _ = self.realtime.set(r);
+    }
+
+    /// Record how the link is secured, shown in `/status` (set once, at start).
+    pub fn set_link_auth(&self, a: crate::bridge::LinkAuth) {
+        let _ = self.link_auth.set(a);
     }
 
     /// The latest status snapshot.
@@ -92,6 +99,7 @@ impl Operator {
             .summary();
         let mut r = StatusReport::new(self.side, &self.snapshot(), link);
         r.realtime = self.realtime.get().cloned();
+        r.link_auth = self.link_auth.get().cloned();
         r
     }
 

@@ -7,7 +7,7 @@
 //! as it is: `Authorization: Bearer $(cat FILE)`.
 //!
 //! The prefix keeps the two secrets apart: a link key given as a token file,
-//! or a token given as `link.key_file`, is refused with the reason.
+//! or a token given as a private key file, is refused with the reason.
 
 use crate::keyfile::{self, KeyFileError};
 use std::path::Path;
@@ -103,7 +103,8 @@ mod tests {
         // a link key is not a token, nor a token a link key
         let key = dir.join("link.key");
         let _ = std::fs::remove_file(&key);
-        keyfile::generate(&key).unwrap();
+        let _ = std::fs::remove_file(keyfile::public_path(&key));
+        keyfile::generate(&key, "follower-1").unwrap();
         let e = load(&key).unwrap_err();
         assert!(e.to_string().contains("teleop keygen --operator"), "{e}");
         assert!(keyfile::load(&p).is_err());

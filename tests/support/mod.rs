@@ -8,6 +8,8 @@ use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU8, Ordering};
 use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
+use teleop_protocol::auth::Followers;
+use teleop_protocol::keys::{PrivateKey, PublicKey};
 use teleop_protocol::message::{AuthMode, Role};
 use teleop_protocol::session::{Config, Connection, Event};
 use teleop_protocol::validity::Limits;
@@ -38,10 +40,38 @@ impl Dir {
         std::fs::create_dir_all(&p).unwrap();
         Dir(p)
     }
-    pub fn key(&self, name: &str) -> PathBuf {
-        let p = self.0.join(name);
-        teleop_runtime::keyfile::generate(&p).unwrap();
-        p
+    /// A fresh key pair of `identity` in `NAME.key` / `NAME.key.pub`.
+    pub fn key(&self, identity: &str) -> (PathBuf, PublicKey) {
+        let p = self.0.join(format!("{identity}.key"));
+        let public = teleop_runtime::keyfile::generate(&p, identity).unwrap();
+        (p, public)
+    }
+
+    /// Key pairs of the leader and of `follower-1`.
+    pub fn keys(&self) -> Keys {
+        let (leader, leader_public) = self.key("leader");
+        let (follower, follower_public) = self.key("follower-1");
+        Keys {
+            leader,
+            leader_public,
+            follower,
+            follower_public,
+        }
+    }
+}
+
+/// The key files of a leader and its follower `follower-1`.
+pub struct Keys {
+    pub leader: PathBuf,
+    pub leader_public: PublicKey,
+    pub follower: PathBuf,
+    pub follower_public: PublicKey,
+}
+
+impl Keys {
+    /// The follower's private key.
+    pub fn follower_key(&self) -> PrivateKey {
+        teleop_runtime::keyfile::load(&self.follower).unwrap()
     }
 }
 
@@ -74,8 +104,9 @@ pub fn token() -> &'static OperatorToken {
     TOKEN.get_or_init(OperatorToken::random)
 }
 
-/// The token file beside `key` (written on first use), holding [`token`].
-pub fn token_file(key: &std::path::Path) -> PathBuf {
+/// The token file beside `keys` (written on first use), holding [`token`].
+pub fn token_file(keys: &Keys) -> PathBuf {
+    let key = &keys.leader;
     let p = key.with_file_name("operator.token");
     if !p.exists() {
         teleop_runtime::token::write(&p, token()).unwrap();
@@ -85,14 +116,14 @@ pub fn token_file(key: &std::path::Path) -> PathBuf {
 
 /// A configuration for both daemons; `connect` is where the follower connects.
 /// Both operator endpoints require [`token`], which [`post`] sends.
-pub fn config(net: &Net, key: &std::path::Path, connect: u16, extra: &str) -> String {
-    config_with_token(net, key, connect, extra, Some(&token_file(key)))
+pub fn config(net: &Net, keys: &Keys, connect: u16, extra: &str) -> String {
+    config_with_token(net, keys, connect, extra, Some(&token_file(keys)))
 }
 
 /// [`config`] with the given operator token file, or none.
 pub fn config_with_token(
     net: &Net,
-    key: &std::path::Path,
+    keys: &Keys,
     connect: u16,
     extra: &str,
     token_file: Option<&std::path::Path>,
@@ -104,7 +135,6 @@ pub fn config_with_token(
         r#"
 [link]
 auth = "keyed"
-key_file = "{key}"
 watchdog_ms = 200.0
 [realtime]
 max_miss_streak = 10000
@@ -114,16 +144,23 @@ listen = "127.0.0.1:{link}"
 operator = "127.0.0.1:{lop}"
 {token}
 scenario = "ee-free"
+private_key_file = "{lkey}"
+followers = {{ "follower-1" = "{fpub}" }}
 {extra}
 [follower_daemon]
 connect = "127.0.0.1:{connect}"
 operator = "127.0.0.1:{fop}"
 {token}
 scenario = "ee-free"
+private_key_file = "{fkey}"
+leader_public_key = "{lpub}"
 reconnect_min_ms = 50.0
 reconnect_max_ms = 200.0
 "#,
-        key = key.display(),
+        lkey = keys.leader.display(),
+        fkey = keys.follower.display(),
+        lpub = keys.leader_public,
+        fpub = keys.follower_public,
         link = net.link,
         lop = net.leader_op,
         fop = net.follower_op,
@@ -223,6 +260,20 @@ pub fn post(port: u16, path: &str) -> (u16, String) {
     http(port, "POST", path).unwrap_or((0, String::new()))
 }
 
+/// The leader never went green and refuses to switch on.
+pub fn assert_never_on(net: &Net) {
+    let s = status(net.leader_op).unwrap();
+    assert_eq!(
+        (s["link"].as_str(), s["amplifiers"].as_bool()),
+        (Some("red"), Some(false)),
+        "{s}"
+    );
+    let (code, body) = post(net.leader_op, "/switch-on");
+    assert_eq!(code, 409, "{body}");
+    assert!(body.contains("link is not up"), "{body}");
+}
+
+
 /// The operator procedure of 000 §4.1 on both daemons; panics with the refusal if any.
 pub fn start_teleoperation(net: &Net) {
     assert!(
@@ -260,13 +311,15 @@ pub fn limits() -> Limits {
     }
 }
 
-pub fn peer_config(key: Option<[u8; 32]>, identity: &str) -> Config {
+/// A follower played by the test: `identity` with `key`, pinning the leader of `keys`.
+pub fn peer_config(keys: &Keys, key: PrivateKey, identity: &str) -> Config {
     Config {
         role: Role::Follower,
         auth: AuthMode::Keyed,
-        key,
+        static_key: Some(key),
+        leader_key: Some(keys.leader_public),
         identity: identity.into(),
-        allowed_identities: vec![],
+        followers: Followers::default(),
         watchdog_us: 5_000_000,
         handshake_timeout_us: 5_000_000,
         max_rejected_streak: 3,
@@ -288,6 +341,13 @@ pub struct Peer {
     epoch: Instant,
     /// Sent every pump cycle once authorised, as a real follower streams its state.
     pub heartbeat: Option<teleop_protocol::FollowerState>,
+    /// Every byte received, as it came off the wire.
+    pub wire: Vec<u8>,
+    /// Answer the puzzle without reversing its bits (the leader's 4th frame
+    /// is the puzzle: Hello, Noise answer, IdentityRequest, Puzzle).
+    pub wrong_answer: bool,
+    frames: teleop_protocol::frame::FrameDecoder,
+    frames_in: usize,
 }
 
 impl Peer {
@@ -325,6 +385,10 @@ impl Peer {
             conn,
             epoch,
             heartbeat,
+            wire: Vec::new(),
+            wrong_answer: false,
+            frames: teleop_protocol::frame::FrameDecoder::new(),
+            frames_in: 0,
         }
     }
 
@@ -369,7 +433,19 @@ impl Peer {
                 Ok(0) => break,
                 Ok(n) => {
                     let now = self.now();
-                    self.conn.handle_bytes(&buf[..n], now);
+                    self.wire.extend_from_slice(&buf[..n]);
+                    self.frames.push(&buf[..n]);
+                    while let Ok(Some(p)) = self.frames.next_payload() {
+                        self.frames_in += 1;
+                        if self.wrong_answer && self.frames_in == 4 {
+                            self.conn.send_unchecked(&teleop_protocol::Message::PuzzleAnswer {
+                                answer: 12345,
+                            });
+                        } else {
+                            self.conn
+                                .handle_bytes(&teleop_protocol::frame::encode(&p), now);
+                        }
+                    }
                 }
                 Err(e)
                     if e.kind() == std::io::ErrorKind::WouldBlock
@@ -402,19 +478,41 @@ pub const FORWARD: u8 = 0;
 pub const STALL: u8 = 1;
 pub const REPLAY_ONE: u8 = 2;
 pub const CORRUPT_ONE: u8 = 3;
+/// What it does to the follower's Hello (the first frame towards the leader):
+/// version 3 → 2,
+pub const HELLO_VERSION: u8 = 4;
+/// auth Keyed → PuzzleOnly,
+pub const HELLO_AUTH: u8 = 5;
+/// the same Hello in other bytes (the version as the two-byte varint `83 00`).
+pub const HELLO_BYTES: u8 = 6;
+
+/// The frames of a byte stream.
+pub fn frames(bytes: &[u8]) -> Vec<Vec<u8>> {
+    let mut d = teleop_protocol::frame::FrameDecoder::new();
+    d.push(bytes);
+    std::iter::from_fn(|| d.next_payload().ok().flatten()).collect()
+}
 
 /// A frame-aware TCP proxy between a follower and the leader.
 pub struct Proxy {
     pub port: u16,
     pub mode: Arc<AtomicU8>,
+    /// Every byte the followers sent towards the leader, in order.
+    pub recorded: Arc<Mutex<Vec<u8>>>,
 }
 
 impl Proxy {
     pub fn start(leader_port: u16) -> Proxy {
+        Self::start_with(leader_port, FORWARD)
+    }
+
+    /// A proxy in `mode` from its first connection on.
+    pub fn start_with(leader_port: u16, mode: u8) -> Proxy {
         let listener = TcpListener::bind("127.0.0.1:0").unwrap();
         let port = listener.local_addr().unwrap().port();
-        let mode = Arc::new(AtomicU8::new(FORWARD));
-        let m = mode.clone();
+        let mode = Arc::new(AtomicU8::new(mode));
+        let recorded = Arc::new(Mutex::new(Vec::new()));
+        let (m, rec) = (mode.clone(), recorded.clone());
         std::thread::spawn(move || {
             for client in listener.incoming() {
                 let Ok(client) = client else { return };
@@ -425,13 +523,17 @@ impl Proxy {
                 let _ = client.set_nodelay(true);
                 let _ = server.set_nodelay(true);
                 let (c2, s2) = (client.try_clone().unwrap(), server.try_clone().unwrap());
-                let m1 = m.clone();
-                std::thread::spawn(move || pipe(c2, s2, m1, false));
+                let (m1, r1) = (m.clone(), rec.clone());
+                std::thread::spawn(move || pipe(c2, s2, m1, false, Some(r1)));
                 let m2 = m.clone();
-                std::thread::spawn(move || pipe(server, client, m2, true));
+                std::thread::spawn(move || pipe(server, client, m2, true, None));
             }
         });
-        Proxy { port, mode }
+        Proxy {
+            port,
+            mode,
+            recorded,
+        }
     }
 
     pub fn set(&self, mode: u8) {
@@ -439,15 +541,26 @@ impl Proxy {
     }
 }
 
-/// Copy frames from `from` to `to`; `tamper` applies the proxy's mode.
-fn pipe(mut from: TcpStream, mut to: TcpStream, mode: Arc<AtomicU8>, tamper: bool) {
+/// Copy frames from `from` to `to`; `tamper` applies the proxy's mode to
+/// the leader → follower stream, the Hello modes apply to the other.
+fn pipe(
+    mut from: TcpStream,
+    mut to: TcpStream,
+    mode: Arc<AtomicU8>,
+    tamper: bool,
+    record: Option<Arc<Mutex<Vec<u8>>>>,
+) {
     let mut pending = Vec::new();
     let mut buf = [0u8; 4096];
+    let mut first = true;
     loop {
         let n = match from.read(&mut buf) {
             Ok(0) | Err(_) => break,
             Ok(n) => n,
         };
+        if let Some(r) = &record {
+            r.lock().unwrap().extend_from_slice(&buf[..n]);
+        }
         pending.extend_from_slice(&buf[..n]);
         while pending.len() >= 4 {
             let len = u32::from_le_bytes([pending[0], pending[1], pending[2], pending[3]]) as usize;
@@ -459,6 +572,16 @@ fn pipe(mut from: TcpStream, mut to: TcpStream, mode: Arc<AtomicU8>, tamper: boo
             if m == STALL {
                 continue; // swallow: the peer sees silence on an open connection
             }
+            if !tamper && first {
+                // Hello{3, Follower, Keyed} = 04 00 00 00 | 00 03 01 00
+                match m {
+                    HELLO_VERSION => frame[5] = 2,
+                    HELLO_AUTH => frame[7] = 1,
+                    HELLO_BYTES => frame = vec![5, 0, 0, 0, 0, 0x83, 0x00, 1, 0],
+                    _ => {}
+                }
+            }
+            first = false;
             if tamper && m == CORRUPT_ONE {
                 let last = frame.len() - 1;
                 frame[last] ^= 0x01;

@@ -3,15 +3,21 @@
 
 use super::{Checker, ConfigError};
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use teleop_protocol::keys::PublicKey;
 
 /// Authentication mode of the link (see `protocol/PROTOCOL.md`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum AuthConfig {
-    /// Puzzle, then mutual pre-shared-key proof; every session frame MACed.
+    /// A Noise IK channel with a key pair per identity, then 000's identity
+    /// and puzzle inside it; every frame encrypted and authenticated.
     #[default]
     Keyed,
-    /// 000's identity and puzzle only; logged as a warning at every start.
+    /// 000's identity and puzzle only, in the clear: both sides must set it,
+    /// refused off loopback without `link.allow_unauthenticated`, warned at
+    /// every start and shown in `/status`.
     PuzzleOnly,
 }
 
@@ -21,8 +27,9 @@ pub enum AuthConfig {
 pub struct LinkConfig {
     /// `"keyed"` or `"puzzle-only"`.
     pub auth: AuthConfig,
-    /// Pre-shared key file (written by `teleop keygen`); required for `"keyed"`.
-    pub key_file: Option<std::path::PathBuf>,
+    /// Let `"puzzle-only"` run on a non-loopback address (an isolated bench
+    /// network only: nothing on the link is authenticated).
+    pub allow_unauthenticated: bool,
     /// No valid frame for this long faults the session (ms), 5 ..= 10000.
     /// Absent: 50 ms with `realtime.scheduling = "fifo"`, 250 ms otherwise
     /// (see [`SimConfig::watchdog_ms`]).
@@ -39,7 +46,7 @@ impl Default for LinkConfig {
     fn default() -> Self {
         Self {
             auth: AuthConfig::Keyed,
-            key_file: None,
+            allow_unauthenticated: false,
             watchdog_ms: None,
             handshake_timeout_ms: 2000.0,
             max_rejected_streak: 3,
@@ -63,8 +70,17 @@ pub struct LeaderDaemonConfig {
     /// `Authorization: Bearer <token>`, and so does `GET /status` unless
     /// `operator` is a loopback address. Required when it is not.
     pub operator_token_file: Option<std::path::PathBuf>,
-    /// Follower identities allowed to connect.
-    pub allowed_identities: Vec<String>,
+    /// This host's private key file (`teleop keygen --identity leader FILE`,
+    /// mode 0600); required for `link.auth = "keyed"`.
+    pub private_key_file: Option<PathBuf>,
+    /// Public keys (`x25519:…`) refused whoever presents them; the log then
+    /// says "revoked" rather than "unknown". Deleting a follower's entry from
+    /// `followers` refuses it too.
+    pub revoked_keys: Vec<String>,
+    /// The followers allowed to connect: identity = its public key, as
+    /// `teleop keygen --identity NAME` printed it. In puzzle-only mode only
+    /// the names count.
+    pub followers: BTreeMap<String, String>,
     /// Scenario whose start pose and operator script the sim backend plays.
     pub scenario: String,
     /// The sim operator plays the script this many times faster than real time, 0.1 ..= 20.
@@ -84,7 +100,9 @@ impl Default for LeaderDaemonConfig {
             listen: "127.0.0.1:7700".into(),
             operator: "127.0.0.1:7701".into(),
             operator_token_file: None,
-            allowed_identities: vec!["follower-1".into()],
+            private_key_file: None,
+            revoked_keys: Vec::new(),
+            followers: BTreeMap::new(),
             scenario: "ee-contact".into(),
             script_rate: 1.0,
             script_start_s: 0.0,
@@ -110,6 +128,13 @@ pub struct FollowerDaemonConfig {
     pub operator_token_file: Option<std::path::PathBuf>,
     /// Identity presented to the leader.
     pub identity: String,
+    /// This host's private key file (`teleop keygen --identity NAME FILE`,
+    /// mode 0600); required for `link.auth = "keyed"`.
+    pub private_key_file: Option<PathBuf>,
+    /// The leader's public key (`x25519:…`, printed by `teleop keygen` on the
+    /// leader's host), pinned: a leader without its private key is refused.
+    /// Required for `link.auth = "keyed"`.
+    pub leader_public_key: Option<String>,
     /// Scenario whose start pose and wall the sim backend uses.
     pub scenario: String,
     /// First reconnection delay after a loss (ms), doubled up to `reconnect_max_ms`.
@@ -132,6 +157,8 @@ impl Default for FollowerDaemonConfig {
             operator: "127.0.0.1:7702".into(),
             operator_token_file: None,
             identity: "follower-1".into(),
+            private_key_file: None,
+            leader_public_key: None,
             scenario: "ee-contact".into(),
             reconnect_min_ms: 100.0,
             reconnect_max_ms: 2000.0,
@@ -199,14 +226,32 @@ impl super::SimConfig {
                 ));
             }
         }
-        if ld.allowed_identities.is_empty() {
-            return Err(c.invalid(
-                "leader_daemon.allowed_identities",
-                "no follower could ever connect",
-            ));
+        let identity = |key: &str, name: &str| {
+            if name.is_empty() || name.len() > teleop_protocol::message::MAX_IDENTITY {
+                return Err(c.invalid(key, format!("identity {name:?} must be 1 to 64 bytes")));
+            }
+            Ok(())
+        };
+        let public = |key: &str, text: &str| {
+            PublicKey::parse(text).map(|_| ()).ok_or_else(|| {
+                c.invalid(
+                    key,
+                    format!("{text:?} is not a public key (`x25519:` and 64 hex digits, as printed by `teleop keygen --identity NAME FILE`)"),
+                )
+            })
+        };
+        for (name, key) in &ld.followers {
+            identity("leader_daemon.followers", name)?;
+            if self.link.auth == AuthConfig::Keyed {
+                public(&format!("leader_daemon.followers.{name}"), key)?;
+            }
         }
-        if fd.identity.is_empty() || fd.identity.len() > 64 {
-            return Err(c.invalid("follower_daemon.identity", "must be 1 to 64 bytes"));
+        for (i, k) in ld.revoked_keys.iter().enumerate() {
+            public(&format!("leader_daemon.revoked_keys[{i}]"), k)?;
+        }
+        identity("follower_daemon.identity", &fd.identity)?;
+        if let Some(k) = &fd.leader_public_key {
+            public("follower_daemon.leader_public_key", k)?;
         }
         c.range("leader_daemon.script_rate", ld.script_rate, 0.1, 20.0)?;
         let duration = crate::scenario::find(&ld.scenario).map_or(0.0, |s| s.duration);

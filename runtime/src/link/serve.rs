@@ -20,8 +20,8 @@ use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{oneshot, watch};
 use tracing::{error, info, warn};
 
-/// Random bytes for nonces and puzzles.
-fn nonce() -> [u8; 32] {
+/// Fresh random bytes: a connection's Noise ephemeral key.
+fn ephemeral() -> [u8; 32] {
     rand::random()
 }
 
@@ -73,6 +73,10 @@ fn log_refusal(conn: &mut Connection, peer: &str) {
             }
             Event::Rejected(err) => {
                 warn!(event = "rejected", peer, error = %err, "handshake frame rejected")
+            }
+            Event::Refused(r) => {
+                // The wire said only `Refused`; this is the one place that says which.
+                warn!(event = "link", peer, refusal = %r, "follower refused: {r}")
             }
             _ => {}
         }
@@ -157,7 +161,7 @@ async fn serve_one(
     evict: oneshot::Receiver<()>,
 ) {
     let mut w = Wire::new(stream);
-    let mut conn = Connection::server(cfg, nonce(), rand::random(), now_us(epoch));
+    let mut conn = Connection::server(cfg, ephemeral(), rand::random(), now_us(epoch));
     let evicted = async {
         let _ = evict.await;
     };
@@ -212,7 +216,7 @@ pub async fn connect(
             Ok(Ok(stream)) => {
                 info!(event = "link", leader = %addr, "connected; handshake");
                 let mut w = Wire::new(stream);
-                let mut conn = Connection::client(cfg.clone(), nonce(), now_us(epoch));
+                let mut conn = Connection::client(cfg.clone(), ephemeral(), now_us(epoch));
                 let before = lock(&stats).sessions;
                 let mut hs_stop = stop.clone();
                 let stopped = async move {

@@ -145,6 +145,15 @@ pub(super) async fn session<L: WireState, R: WireState>(
                 }
                 Event::Closed { code, by_peer } => {
                     let who = if *by_peer { "peer" } else { "us" };
+                    match code {
+                        CloseCode::Refused if *by_peer => {
+                            warn!(event = "link", peer = %peer, "the leader refused this follower: identity, key or puzzle answer not accepted (the leader's log says which)")
+                        }
+                        CloseCode::HandshakeFailed => {
+                            warn!(event = "link", peer = %peer, by = who, "Noise handshake failed: the leader does not hold the private key of follower_daemon.leader_public_key, or a Hello was altered in transit")
+                        }
+                        _ => {}
+                    }
                     if *code == CloseCode::Normal {
                         info!(event = "link", status = "red", code = ?code, by = who, "session closed");
                     } else {

@@ -1,0 +1,146 @@
+//! Sealed frames (`PROTOCOL.md` §4): every frame after the handshake.
+//!
+//! `payload = seq: u64 LE ‖ ciphertext ‖ tag`, where the ciphertext and the
+//! 16-byte tag are Noise's `ENCRYPT(k, n = seq, ad = empty, message)` with the
+//! key of the sending direction from the handshake's `Split()`. The sequence
+//! number is explicit, not Noise's implicit counter, so a frame that is
+//! rejected does not desynchronise the channel and the same frames can later
+//! travel over datagrams (snow's stateless transport). In puzzle-only mode
+//! there is no key: `payload = seq ‖ message`, checked for order only.
+
+use crate::error::ProtocolError;
+use crate::frame::MAX_PAYLOAD;
+use crate::message::Message;
+use snow::StatelessTransportState;
+
+/// Bytes of the AEAD tag on encrypted frames.
+pub const TAG_LEN: usize = 16;
+
+/// One connection's sealing and opening, both directions.
+pub struct Channel {
+    noise: Option<StatelessTransportState>,
+    sent: u64,
+    last: u64,
+}
+
+impl core::fmt::Debug for Channel {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Channel")
+            .field("encrypted", &self.noise.is_some())
+            .field("sent", &self.sent)
+            .field("last", &self.last)
+            .finish()
+    }
+}
+
+impl Channel {
+    /// The channel of a finished Noise handshake.
+    pub fn noise(t: StatelessTransportState) -> Self {
+        Self {
+            noise: Some(t),
+            sent: 0,
+            last: 0,
+        }
+    }
+
+    /// Puzzle-only mode: sequence numbers, no key.
+    pub fn clear() -> Self {
+        Self {
+            noise: None,
+            sent: 0,
+            last: 0,
+        }
+    }
+
+    /// Whether frames are encrypted and authenticated.
+    pub fn is_encrypted(&self) -> bool {
+        self.noise.is_some()
+    }
+
+    /// Seal `msg` into `out` (sequence numbers start at 1); returns the bytes used.
+    ///
+    /// # Errors
+    /// [`ProtocolError::Decode`] if the message does not fit `out` or a frame.
+    pub fn seal_into(&mut self, msg: &Message, out: &mut [u8]) -> Result<usize, ProtocolError> {
+        let mut buf = [0u8; MAX_PAYLOAD];
+        let body = msg.encode(&mut buf)?;
+        let tag = if self.noise.is_some() { TAG_LEN } else { 0 };
+        let n = 8 + body.len() + tag;
+        if n > out.len().min(MAX_PAYLOAD) {
+            return Err(ProtocolError::Decode);
+        }
+        self.sent += 1;
+        out[..8].copy_from_slice(&self.sent.to_le_bytes());
+        match &self.noise {
+            Some(t) => {
+                t.write_message(self.sent, body, &mut out[8..n])
+                    .map_err(|_| ProtocolError::Decode)?;
+            }
+            None => out[8..n].copy_from_slice(body),
+        }
+        Ok(n)
+    }
+
+    /// Seal `msg` into a new payload.
+    ///
+    /// # Errors
+    /// As [`Channel::seal_into`].
+    pub fn seal(&mut self, msg: &Message) -> Result<Vec<u8>, ProtocolError> {
+        let mut out = [0u8; MAX_PAYLOAD];
+        let n = self.seal_into(msg, &mut out)?;
+        Ok(out[..n].to_vec())
+    }
+
+    /// Seal arbitrary plaintext (not necessarily a message), as a hostile
+    /// peer holding the keys would. Only with the `test-peer` feature.
+    #[cfg(feature = "test-peer")]
+    pub fn seal_raw(&mut self, plaintext: &[u8]) -> Vec<u8> {
+        let tag = if self.noise.is_some() { TAG_LEN } else { 0 };
+        let mut out = vec![0u8; 8 + plaintext.len() + tag];
+        self.sent += 1;
+        out[..8].copy_from_slice(&self.sent.to_le_bytes());
+        match &self.noise {
+            Some(t) => {
+                let _fits = t.write_message(self.sent, plaintext, &mut out[8..]);
+            }
+            None => out[8..].copy_from_slice(plaintext),
+        }
+        out
+    }
+
+    /// Check and decode one sealed payload.
+    ///
+    /// # Errors
+    /// [`ProtocolError::BadMac`] if the tag does not verify (checked first),
+    /// [`ProtocolError::Replay`] for a sequence number not above the last
+    /// accepted, [`ProtocolError::Decode`] for a short or malformed frame.
+    pub fn open(&mut self, payload: &[u8]) -> Result<Message, ProtocolError> {
+        let tag = if self.noise.is_some() { TAG_LEN } else { 0 };
+        if payload.len() < 8 + 1 + tag || payload.len() > MAX_PAYLOAD {
+            return Err(ProtocolError::Decode);
+        }
+        let mut s = [0u8; 8];
+        s.copy_from_slice(&payload[..8]);
+        let seq = u64::from_le_bytes(s);
+        let mut plain = [0u8; MAX_PAYLOAD];
+        let n = match &self.noise {
+            Some(t) => t
+                .read_message(seq, &payload[8..], &mut plain)
+                .map_err(|_| ProtocolError::BadMac)?,
+            None => {
+                let body = &payload[8..];
+                plain[..body.len()].copy_from_slice(body);
+                body.len()
+            }
+        };
+        if seq <= self.last {
+            return Err(ProtocolError::Replay {
+                got: seq,
+                last: self.last,
+            });
+        }
+        let msg = Message::decode(&plain[..n])?;
+        self.last = seq;
+        Ok(msg)
+    }
+}
