@@ -235,7 +235,10 @@ fn hostile_bytes_are_dropped_and_a_correct_follower_is_still_served() {
         log.contains("ProtocolViolation"),
         "each was closed with a protocol violation"
     );
-    let mut p = Peer::connect(net.link, peer_config(&keys, keys.follower_key(), "follower-1"));
+    let mut p = Peer::connect(
+        net.link,
+        peer_config(&keys, keys.follower_key(), "follower-1"),
+    );
     p.pump(2.0);
     assert!(
         p.conn.is_authorised(),
@@ -303,7 +306,10 @@ fn a_second_follower_is_refused_without_disturbing_the_live_session() {
 fn non_finite_and_out_of_range_values_on_the_wire_trip_the_safe_state() {
     let _g = serial();
     let (_dir, net, leader, keys) = leader_alone("inject");
-    let mut p = Peer::connect(net.link, peer_config(&keys, keys.follower_key(), "follower-1"));
+    let mut p = Peer::connect(
+        net.link,
+        peer_config(&keys, keys.follower_key(), "follower-1"),
+    );
     let ev = p.pump(1.0);
     assert!(
         p.conn.is_authorised(),

@@ -34,7 +34,12 @@ fn unknown_identity_revoked_key_wrong_key_and_bad_puzzle_are_refused_alike() {
     let keys = dir.keys();
     let revoked = PrivateKey::from_bytes(rand::random());
     let extra = format!("revoked_keys = [\"{}\"]\n", revoked.public());
-    let leader = Proc::spawn(LEADER, &dir, "leader", &config(&net, &keys, net.link, &extra));
+    let leader = Proc::spawn(
+        LEADER,
+        &dir,
+        "leader",
+        &config(&net, &keys, net.link, &extra),
+    );
     assert!(wait_status(net.leader_op, 10.0, |_| true).is_some());
     let fresh = || PrivateKey::from_bytes(rand::random());
     let cases = [
@@ -49,7 +54,10 @@ fn unknown_identity_revoked_key_wrong_key_and_bad_puzzle_are_refused_alike() {
         p.wrong_answer = wrong_answer;
         let ev = p.pump(3.0);
         let shape: Vec<usize> = frames(&p.wire).iter().map(Vec::len).collect();
-        println!("{what}: {:?}; frames from the leader (bytes) {shape:?}", closed(&ev));
+        println!(
+            "{what}: {:?}; frames from the leader (bytes) {shape:?}",
+            closed(&ev)
+        );
         assert_eq!(closed(&ev), Some(CloseCode::Refused), "{what}: {ev:?}");
         shapes.push(shape);
         assert_never_on(&net);
@@ -65,10 +73,17 @@ fn unknown_identity_revoked_key_wrong_key_and_bad_puzzle_are_refused_alike() {
         "which is not the key configured for it",
         "wrong bit-reversal answer",
     ] {
-        assert!(wait_for_log(&leader, says, 3.0), "{says}: {}", leader.log_text());
+        assert!(
+            wait_for_log(&leader, says, 3.0),
+            "{says}: {}",
+            leader.log_text()
+        );
     }
     // and the real follower still gets in
-    let mut p = Peer::connect(net.link, peer_config(&keys, keys.follower_key(), "follower-1"));
+    let mut p = Peer::connect(
+        net.link,
+        peer_config(&keys, keys.follower_key(), "follower-1"),
+    );
     p.pump(2.0);
     assert!(p.conn.is_authorised(), "{}", leader.log_text());
 }
@@ -99,7 +114,12 @@ fn a_leader_that_is_not_the_pinned_one_is_refused_by_the_follower() {
     let (dir, net) = (Dir::new("impostor"), Net::new());
     let keys = dir.keys();
     let listener = std::net::TcpListener::bind(("127.0.0.1", net.link)).unwrap();
-    let follower = Proc::spawn(FOLLOWER, &dir, "follower", &config(&net, &keys, net.link, ""));
+    let follower = Proc::spawn(
+        FOLLOWER,
+        &dir,
+        "follower",
+        &config(&net, &keys, net.link, ""),
+    );
     let (mut s, _) = listener.accept().unwrap();
     s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
     let mut got = Vec::new();
@@ -121,7 +141,8 @@ fn a_leader_that_is_not_the_pinned_one_is_refused_by_the_follower() {
             let fake = Message::Handshake {
                 noise: NoiseBytes(rand::random::<[u8; 32]>().repeat(2)[..48].to_vec()),
             };
-            s.write_all(&frame::encode(fake.encode(&mut b).unwrap())).unwrap();
+            s.write_all(&frame::encode(fake.encode(&mut b).unwrap()))
+                .unwrap();
         }
     }
     let last = frames(&got).last().map(|p| Message::decode(p).unwrap());
@@ -133,7 +154,9 @@ fn a_leader_that_is_not_the_pinned_one_is_refused_by_the_follower() {
         "{}",
         follower.log_text()
     );
-    assert!(wait_for_log(&follower, "by=\"us\"", 3.0) || follower.log_text().contains("\"by\":\"us\""));
+    assert!(
+        wait_for_log(&follower, "by=\"us\"", 3.0) || follower.log_text().contains("\"by\":\"us\"")
+    );
     assert_eq!(status(net.follower_op).unwrap()["link"], "red");
 }
 

@@ -208,7 +208,10 @@ fn unusable_token_files_are_refused_at_start_with_the_fix() {
         use std::os::unix::fs::PermissionsExt;
         std::fs::set_permissions(&open, std::fs::Permissions::from_mode(0o644)).unwrap();
     }
-    for (file, expected) in [(&open, "chmod 600"), (&keys.leader, "teleop keygen --operator")] {
+    for (file, expected) in [
+        (&open, "chmod 600"),
+        (&keys.leader, "teleop keygen --operator"),
+    ] {
         let cfg = config_with_token(&net, &keys, net.link, "", Some(file));
         let mut p = Proc::spawn(LEADER, &dir, "leader", &cfg);
         let status = exit_within(&mut p, 10.0);
@@ -255,7 +258,10 @@ fn keygen_operator_writes_a_private_token_and_never_overwrites() {
     let printed = String::from_utf8_lossy(&out.stdout).trim().to_string();
     let private = teleop_runtime::keyfile::load(&key).unwrap();
     assert_eq!(printed, private.public().to_string());
-    assert!(err.contains("[leader_daemon.followers] follower-1 = "), "{err}");
+    assert!(
+        err.contains("[leader_daemon.followers] follower-1 = "),
+        "{err}"
+    );
     let pub_file = std::fs::read_to_string(teleop_runtime::keyfile::public_path(&key)).unwrap();
     assert_eq!(pub_file, format!("{printed} follower-1\n"));
     #[cfg(unix)]
@@ -264,6 +270,12 @@ fn keygen_operator_writes_a_private_token_and_never_overwrites() {
         let mode = std::fs::metadata(&key).unwrap().permissions().mode() & 0o777;
         assert_eq!(mode, 0o600);
     }
-    let again = run(&["keygen".as_ref(), "--identity".as_ref(), "x".as_ref(), key.as_os_str()]).unwrap();
+    let again = run(&[
+        "keygen".as_ref(),
+        "--identity".as_ref(),
+        "x".as_ref(),
+        key.as_os_str(),
+    ])
+    .unwrap();
     assert!(!again.status.success(), "never overwrites");
 }

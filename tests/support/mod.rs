@@ -273,7 +273,6 @@ pub fn assert_never_on(net: &Net) {
     assert!(body.contains("link is not up"), "{body}");
 }
 
-
 /// The operator procedure of 000 §4.1 on both daemons; panics with the refusal if any.
 pub fn start_teleoperation(net: &Net) {
     assert!(
@@ -438,9 +437,10 @@ impl Peer {
                     while let Ok(Some(p)) = self.frames.next_payload() {
                         self.frames_in += 1;
                         if self.wrong_answer && self.frames_in == 4 {
-                            self.conn.send_unchecked(&teleop_protocol::Message::PuzzleAnswer {
-                                answer: 12345,
-                            });
+                            self.conn
+                                .send_unchecked(&teleop_protocol::Message::PuzzleAnswer {
+                                    answer: 12345,
+                                });
                         } else {
                             self.conn
                                 .handle_bytes(&teleop_protocol::frame::encode(&p), now);

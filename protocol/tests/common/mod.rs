@@ -2,6 +2,8 @@
 //! connections stepped against each other in simulated time.
 #![allow(dead_code)] // each test file uses a different subset
 
+pub mod fuzz;
+
 use teleop_protocol::auth::{Follower, Followers};
 use teleop_protocol::keys::PrivateKey;
 use teleop_protocol::message::{AuthMode, Role};
