@@ -21,7 +21,8 @@
 //! that background load may differ between the phases.
 //!
 //! Every statistic comes from [`teleop_runtime::stats::Histogram`]
-//! (hdrhistogram, 3 significant digits).
+//! (hdrhistogram, 3 significant digits). Before both phases, [`crypto`]
+//! measures the link's encryption and authentication per frame.
 
 use anyhow::{bail, Context, Result};
 use serde::Serialize;
@@ -34,6 +35,8 @@ use teleop_runtime::config::{Scheduling, SimConfig};
 use teleop_runtime::daemon::{self, Running};
 use teleop_runtime::realtime::{self, Applied};
 use teleop_runtime::stats::{Histogram, Summary};
+
+pub mod crypto;
 
 /// Bytes per echo message.
 const ECHO_BYTES: usize = 32;
@@ -111,6 +114,8 @@ pub struct BenchReport {
     pub follower: DaemonTiming,
     /// The bare reference.
     pub reference: ReferenceTiming,
+    /// The link's cryptography per state frame.
+    pub crypto: crypto::CryptoTiming,
 }
 
 fn monotonic_ns() -> Result<i64> {
@@ -337,6 +342,7 @@ async fn daemons(cfg: &SimConfig, seconds: f64) -> Result<DaemonPhase> {
 /// A thread or socket error in the reference, a daemon that does not start,
 /// a refused operator command, or a fault that stops teleoperation.
 pub fn run(rt: &tokio::runtime::Runtime, opts: &BenchOptions) -> Result<BenchReport> {
+    let crypto = crypto::measure()?;
     eprintln!(
         "reference: bare threads, 1 kHz absolute-deadline loop and paced 32-byte TCP echo, {} s",
         opts.seconds
@@ -380,6 +386,7 @@ pub fn run(rt: &tokio::runtime::Runtime, opts: &BenchOptions) -> Result<BenchRep
         leader: timing(&l),
         follower: timing(&f),
         reference: r.timing,
+        crypto,
     })
 }
 
@@ -470,6 +477,15 @@ impl BenchReport {
             }
         }
         out += "reference round trip: 32-byte echo; daemons': state frame to the partner's echo of its timestamp\n";
+        let c = &self.crypto;
+        out += &format!(
+            "link crypto per {}-byte LeaderState frame (Noise transport keys, ChaCha20-Poly1305; CPU time of one thread): seal {:.0} ns, open {:.0} ns, both {:.2} µs (wall clock {:.2} µs)\n",
+            c.frame_bytes,
+            c.seal_ns,
+            c.open_ns,
+            (c.seal_ns + c.open_ns) * 1e-3,
+            c.wall_ns * 1e-3
+        );
         out
     }
 }

@@ -199,7 +199,14 @@ fn bench_prints_the_documented_json_shape() {
     };
     assert_eq!(
         keys(&v),
-        ["follower", "leader", "realtime", "reference", "seconds"]
+        [
+            "crypto",
+            "follower",
+            "leader",
+            "realtime",
+            "reference",
+            "seconds"
+        ]
     );
     assert_eq!(v["seconds"], 2.0);
     assert!(["fifo", "other"].contains(&v["realtime"].as_str().unwrap()));
