@@ -40,7 +40,9 @@ pub fn key(b: [u8; 32]) -> PrivateKey {
 /// A configuration of `role`: the follower `arm-1` with [`FOLLOWER_KEY`],
 /// pinning [`LEADER_KEY`]'s public key; the leader allowing exactly that.
 pub fn cfg(role: Role, auth: AuthMode) -> Config {
-    let (l, f) = (key(LEADER_KEY), key(FOLLOWER_KEY));
+    // Derived once: a public key costs a scalar multiplication.
+    static KEYS: std::sync::OnceLock<(PrivateKey, PrivateKey)> = std::sync::OnceLock::new();
+    let (l, f) = KEYS.get_or_init(|| (key(LEADER_KEY), key(FOLLOWER_KEY)));
     Config {
         role,
         auth,
