@@ -1,6 +1,6 @@
 //! `leader`: the leader daemon. Reads the leader device's encoders, runs the
 //! impedance controller at the configured rate, serves one follower over TCP
-//! (handshake of 000 §4.1 plus keyed authentication), and offers the local
+//! (a Noise IK channel, then the handshake of 000 §4.1 inside it), and offers the local
 //! operator endpoint (`GET /status`, `POST /switch-on|/switch-off|/read|/stop`).
 
 use clap::Parser;

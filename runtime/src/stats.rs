@@ -139,7 +139,7 @@ pub struct LinkStats {
     pub sent: u64,
     /// Frames received and accepted.
     pub received: u64,
-    /// Frames rejected (bad MAC, replay, undecodable).
+    /// Frames rejected (bad tag, replay, undecodable).
     pub rejected: u64,
     /// States received out of range.
     pub invalid: u64,
