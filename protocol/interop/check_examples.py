@@ -1,0 +1,42 @@
+# Independent check of PROTOCOL.md §8 with another Noise implementation:
+#   pip install noiseprotocol && python3 protocol/interop/check_examples.py
+# Uses only what PROTOCOL.md states (fixed keys, prologue, framing, seq as nonce).
+import re
+from noise.connection import NoiseConnection, Keypair
+doc = open('__import__('os').path.join(__import__('os').path.dirname(__file__), '..', 'PROTOCOL.md')').read()
+def ex(name):
+    m = re.search(r'<!-- example: %s -->\n```text\n(.*?)```' % re.escape(name), doc, re.S)
+    return bytes(int(h, 16) for h in m.group(1).split())
+keys = ex('public-keys'); leader_pub = keys[:32]
+hello_f, hello_l = ex('hello')[4:], ex('leader-hello')[4:]
+prologue = b'teleop/3' + hello_f + hello_l
+assert prologue == ex('prologue')
+i = NoiseConnection.from_name(b'Noise_IK_25519_ChaChaPoly_BLAKE2s')
+i.set_as_initiator()
+i.set_keypair_from_private_bytes(Keypair.STATIC, bytes([0x46]*32))
+i.set_keypair_from_public_bytes(Keypair.REMOTE_STATIC, leader_pub)
+i.set_keypair_from_private_bytes(Keypair.EPHEMERAL, bytes([0xE1]*32))
+i.set_prologue(prologue)
+i.start_handshake()
+m1 = i.write_message()
+assert len(m1) == 96
+assert ex('noise-1') == (98).to_bytes(4,'little') + bytes([1, 96]) + m1, "noise-1"
+r = NoiseConnection.from_name(b'Noise_IK_25519_ChaChaPoly_BLAKE2s')
+r.set_as_responder()
+r.set_keypair_from_private_bytes(Keypair.STATIC, bytes([0x4C]*32))
+r.set_keypair_from_private_bytes(Keypair.EPHEMERAL, bytes([0xE2]*32))
+r.set_prologue(prologue)
+r.start_handshake()
+r.read_message(m1)
+m2 = r.write_message()
+assert ex('noise-2') == (50).to_bytes(4,'little') + bytes([1, 48]) + m2, "noise-2"
+i.read_message(m2)
+def seal(conn, seq, plain):
+    cs = conn.noise_protocol.cipher_state_encrypt
+    cs.n = seq
+    ct = conn.encrypt(plain)
+    p = seq.to_bytes(8, 'little') + ct
+    return len(p).to_bytes(4, 'little') + p
+assert ex('identity-request') == seal(r, 1, bytes([2])), "identity-request"
+assert ex('identity') == seal(i, 1, bytes([3, 5]) + b'arm-1'), "identity"
+print("PROTOCOL.md §8 reproduced by python noiseprotocol: public keys, prologue, noise-1, noise-2, identity-request, identity")
