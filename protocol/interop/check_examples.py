@@ -1,9 +1,10 @@
 # Independent check of PROTOCOL.md §8 with another Noise implementation:
 #   pip install noiseprotocol && python3 protocol/interop/check_examples.py
 # Uses only what PROTOCOL.md states (fixed keys, prologue, framing, seq as nonce).
+import os
 import re
 from noise.connection import NoiseConnection, Keypair
-doc = open('__import__('os').path.join(__import__('os').path.dirname(__file__), '..', 'PROTOCOL.md')').read()
+doc = open(os.path.join(os.path.dirname(__file__), '..', 'PROTOCOL.md')).read()
 def ex(name):
     m = re.search(r'<!-- example: %s -->\n```text\n(.*?)```' % re.escape(name), doc, re.S)
     return bytes(int(h, 16) for h in m.group(1).split())
