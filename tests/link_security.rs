@@ -131,7 +131,7 @@ fn a_leader_that_is_not_the_pinned_one_is_refused_by_the_follower() {
         }
         got.extend_from_slice(&buf[..n]);
         let f = frames(&got);
-        if f.len() >= 1 && answered == 0 {
+        if !f.is_empty() && answered == 0 {
             answered = 1;
             s.write_all(&frame::encode(&[0, 3, 0, 0])).unwrap(); // Hello{3, Leader, Keyed}
         }
