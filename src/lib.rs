@@ -3,10 +3,12 @@
 //! against the plants of `teleop-sim`, and its reports.
 
 pub mod bench;
+pub mod compare;
 pub mod demo;
 pub mod plot;
 pub mod report;
 pub mod series;
 pub mod sim;
+pub mod sweep;
 
 pub use teleop_runtime::{config, scenario};

@@ -2,6 +2,7 @@
 
 use crate::error::{check_range, ControlError};
 use crate::impedance::{ImpedanceFeedforward, TargetImpedance};
+use crate::law::{ControllerKind, EstimatorKind, PdGains};
 use crate::reaction::reaction_torque;
 use crate::spo::{Spo, SpoEstimate, SpoGains};
 use crate::tsmc::{Reference, Tsmc, TsmcGains};
@@ -54,13 +55,25 @@ pub struct FollowerOutput<const N: usize> {
     pub reaction_torque: JointVector<N>,
     /// Observer estimates at this tick.
     pub estimate: SpoEstimate<N>,
-    /// Estimated sliding variable `ŝ` (rad/s).
+    /// Estimated sliding variable `ŝ` (rad/s); zero under the PD baseline.
     pub sliding: JointVector<N>,
     /// Whether any joint's command was clamped.
     pub saturated: bool,
 }
 
-/// TSMCSPO follower: SPO + TSMC + target-impedance feed-forward + actuator mapping.
+/// The follower's law and estimator choice ([`crate::law`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LawChoice<const N: usize> {
+    /// Tracking law.
+    pub controller: ControllerKind,
+    /// Reaction-torque estimate reflected to the leader and fed forward.
+    pub estimator: EstimatorKind,
+    /// Gains of the PD baseline (used only when `controller` is `Pd`).
+    pub pd: PdGains<N>,
+}
+
+/// TSMCSPO follower: SPO + TSMC + target-impedance feed-forward + actuator
+/// mapping; or one of the baselines of [`crate::law`] on the same SPO.
 #[derive(Debug, Clone)]
 pub struct FollowerController<const N: usize> {
     model: FollowerModel<N>,
@@ -68,6 +81,7 @@ pub struct FollowerController<const N: usize> {
     feedforward: ImpedanceFeedforward,
     spo: Spo<N>,
     tsmc: Tsmc<N>,
+    law: LawChoice<N>,
 }
 
 impl<const N: usize> FollowerController<N> {
@@ -92,7 +106,34 @@ impl<const N: usize> FollowerController<N> {
             feedforward,
             spo: Spo::new(spo),
             tsmc,
+            law: LawChoice {
+                controller: ControllerKind::Tsmcspo,
+                estimator: EstimatorKind::Spo,
+                pd: PdGains {
+                    bandwidth: JointVector::repeat(1.0),
+                    damping_ratio: 1.0,
+                },
+            },
         })
+    }
+
+    /// The same controller with another law or estimator (default: TSMCSPO
+    /// with the SPO estimate).
+    ///
+    /// # Errors
+    /// [`ControlError::OutOfRange`] if a PD gain is out of range.
+    pub fn with_law(mut self, law: LawChoice<N>) -> Result<Self, ControlError> {
+        law.pd.validate()?;
+        if law.controller == ControllerKind::Smcspo {
+            self.tsmc = self.tsmc.linear();
+        }
+        self.law = law;
+        Ok(self)
+    }
+
+    /// The law and estimator in use.
+    pub fn law(&self) -> &LawChoice<N> {
+        &self.law
     }
 
     /// Nominal model in use.
@@ -115,6 +156,8 @@ impl<const N: usize> FollowerController<N> {
     /// * `theta`: measured joint positions (rad);
     /// * `gravity`: nominal gravity torque `G_n(θ)` at `theta` (N·m), from the
     ///   arm model the caller owns;
+    /// * `actuator`: joint torque the actuators measure they produce (N·m),
+    ///   used only by the pressure estimate;
     /// * `leader`: the latest leader state;
     /// * `dt`: control period (s).
     ///
@@ -123,16 +166,21 @@ impl<const N: usize> FollowerController<N> {
     /// the sign of ERRATA 8 unless configured otherwise. The actuator mapping is
     /// the inverse of the nominal model the observer assumes (ERRATA 7), in place
     /// of eq 44's `J_s ū + B_s θ̂̇`:
-    /// `T = J_n α3 ū + D_n x̂2 + G_n(θ)`.
+    /// `T = J_n α3 ū + D_n x̂2 + G_n(θ)`. The PD baseline commands
+    /// `T = K_p (x_m − θ) + K_d (ẋ_m − x̂2) + G_n(θ)` instead.
     pub fn step(
         &mut self,
         theta: &JointVector<N>,
         gravity: &JointVector<N>,
+        actuator: &JointVector<N>,
         leader: &LeaderState<N>,
         dt: f64,
     ) -> FollowerOutput<N> {
         let est = self.spo.observe(theta);
-        let tau_e = reaction_torque(&self.model.inertia, &est.perturbation);
+        let tau_e = match self.law.estimator {
+            EstimatorKind::Spo => reaction_torque(&self.model.inertia, &est.perturbation),
+            EstimatorKind::Pressure => actuator - gravity,
+        };
         let acceleration = self.impedance.acceleration(
             &leader.position,
             &leader.velocity,
@@ -144,16 +192,31 @@ impl<const N: usize> FollowerController<N> {
             velocity: leader.velocity,
             acceleration,
         };
-        let law = self.tsmc.control(self.spo.gains(), &est, &reference);
         let alpha3 = self.spo.gains().alpha3;
+        let law = match self.law.controller {
+            ControllerKind::Tsmcspo | ControllerKind::Smcspo => {
+                Some(self.tsmc.control(self.spo.gains(), &est, &reference))
+            }
+            ControllerKind::Pd => None,
+        };
         let mut torque = JointVector::zeros();
         let mut ubar = JointVector::zeros();
         let mut saturated = false;
         for j in 0..N {
             let m = &self.model;
-            let t = m.inertia[j] * alpha3[j] * law.ubar[j]
-                + m.damping[j] * est.velocity[j]
-                + gravity[j];
+            let t = match &law {
+                Some(law) => {
+                    m.inertia[j] * alpha3[j] * law.ubar[j]
+                        + m.damping[j] * est.velocity[j]
+                        + gravity[j]
+                }
+                None => {
+                    let (kp, kd) = self.law.pd.gains(j, m.inertia[j]);
+                    kp * (leader.position[j] - theta[j])
+                        + kd * (leader.velocity[j] - est.velocity[j])
+                        + gravity[j]
+                }
+            };
             let lim = m.torque_limit[j];
             // A non-finite torque is passed on, never hidden: the station
             // faults on it and writes its safe command (replacing it by 0
@@ -171,7 +234,7 @@ impl<const N: usize> FollowerController<N> {
             torque,
             reaction_torque: tau_e,
             estimate: est,
-            sliding: law.sliding,
+            sliding: law.map_or(JointVector::zeros(), |l| l.sliding),
             saturated,
         }
     }
@@ -223,7 +286,13 @@ mod tests {
         };
         let mut last = None;
         for _ in 0..10_000 {
-            let o = c.step(&Vector1::new(th), &Vector1::new(0.0), &leader, 1e-3);
+            let o = c.step(
+                &Vector1::new(th),
+                &Vector1::new(0.0),
+                &Vector1::new(0.0),
+                &leader,
+                1e-3,
+            );
             for _ in 0..10 {
                 let thdd = (o.torque[0] - d * thd - tau_ext) / j;
                 thd += thdd * 1e-4;
@@ -244,7 +313,13 @@ mod tests {
             velocity: Vector1::new(0.0),
             operator_torque: Vector1::new(0.0),
         };
-        let o = c.step(&Vector1::new(0.0), &Vector1::new(0.0), &leader, 1e-3);
+        let o = c.step(
+            &Vector1::new(0.0),
+            &Vector1::new(0.0),
+            &Vector1::new(0.0),
+            &leader,
+            1e-3,
+        );
         assert!(
             o.torque[0].is_nan(),
             "a NaN torque must reach the station's check"
@@ -253,7 +328,13 @@ mod tests {
             position: Vector1::new(0.0),
             ..leader
         };
-        let o = c.step(&Vector1::new(0.0), &Vector1::new(0.0), &good, 1e-3);
+        let o = c.step(
+            &Vector1::new(0.0),
+            &Vector1::new(0.0),
+            &Vector1::new(0.0),
+            &good,
+            1e-3,
+        );
         assert!(o.torque[0].is_finite() && o.estimate.perturbation[0].is_finite());
     }
 }

@@ -87,6 +87,7 @@ pub struct FollowerStation {
     limits: JointLimits<FOLLOWER_JOINTS>,
     supervisor: RunawaySupervisor<FOLLOWER_JOINTS, 4>,
     last_spool: [f64; 2],
+    last_base_torque: f64,
     fault: Option<Fault>,
 }
 
@@ -106,6 +107,7 @@ impl FollowerStation {
             limits,
             supervisor: RunawaySupervisor::new(runaway),
             last_spool: [0.0; 2],
+            last_base_torque: 0.0,
             fault: None,
         }
     }
@@ -122,6 +124,7 @@ impl FollowerStation {
         self.controller.reset();
         self.supervisor.reset();
         self.last_spool = [0.0; 2];
+        self.last_base_torque = 0.0;
     }
 
     /// The follower controller.
@@ -166,6 +169,7 @@ impl FollowerStation {
             Err(_) => (None, FollowerActuation::SAFE),
         };
         self.last_spool = actuation.spool;
+        self.last_base_torque = actuation.base_torque;
         hw.write(&actuation);
         FollowerTick {
             output,
@@ -199,7 +203,16 @@ impl FollowerStation {
             .check_leader(&leader.position, &leader.velocity, &leader.operator_torque)?;
         self.supervisor.check_motion(&q, &leader.position, window)?;
         let gravity = self.nominal_arm.gravity(&q);
-        let out = self.controller.step(&q, &gravity, leader, dt);
+        // What the actuators produce, as a drive measures it: the base
+        // drive's torque command (its current loop), and each cylinder's
+        // pressure force (nominal areas) through its moment arm.
+        let mut actuator = Vector3::new(self.last_base_torque, 0.0, 0.0);
+        for (i, fl) in self.force_loops.iter().enumerate() {
+            let [pa, pb] = s.pressures[i];
+            actuator[i + 1] =
+                fl.nominal.mount.moment_arm(q[i + 1]) * fl.nominal.pressure_force(pa, pb);
+        }
+        let out = self.controller.step(&q, &gravity, &actuator, leader, dt);
         if let Some(j) = (0..FOLLOWER_JOINTS).find(|&j| !out.torque[j].is_finite()) {
             return Err(Fault::NonFiniteCommand { joint: j });
         }

@@ -25,6 +25,10 @@
 //!   near it (eq 29), and gives zero when `ê̇ = 0` (eq 30);
 //! * `sw(ŝ)` is `sign(ŝ)` (eq 26) or, with a boundary layer `φ > 0`,
 //!   `sat(ŝ/φ)` against chattering.
+//!
+//! Without the terminal term ([`Tsmc::linear`], the `smcspo` baseline) the
+//! same law is taken with `r = 1`: `ŝ = ê̇ + β ê`, the singular term becomes
+//! `β ê̇` and the reaching law `−K_sw·sw(ŝ) − η3 ŝ`.
 
 use crate::error::{check_range, ControlError};
 use crate::math::{sat, sig_pow};
@@ -94,6 +98,7 @@ pub struct TsmcOutput<const N: usize> {
 pub struct Tsmc<const N: usize> {
     gains: TsmcGains<N>,
     switching_gain: JointVector<N>,
+    terminal: bool,
 }
 
 impl<const N: usize> Tsmc<N> {
@@ -128,7 +133,15 @@ impl<const N: usize> Tsmc<N> {
         Ok(Self {
             gains,
             switching_gain,
+            terminal: true,
         })
+    }
+
+    /// The same law without the terminal term (`r = 1` in eqs 39 and 26):
+    /// sliding mode control with the SPO, the `smcspo` baseline.
+    pub fn linear(mut self) -> Self {
+        self.terminal = false;
+        self
     }
 
     /// Switching gain `K_sw = Γ R_max (k1/ε0)` of eq 26 per joint (rad/s²).
@@ -156,8 +169,20 @@ impl<const N: usize> Tsmc<N> {
             let inside = x1e.abs() < spo.eps0[j];
             let e = est.position[j] - reference.position[j];
             let ed = est.velocity[j] - spo.k1[j] * s1 - reference.velocity[j];
-            let s = ed + g.beta[j] * sig_pow(e, g.r[j]);
-            let singular = g.beta[j] * g.r[j] * e.abs().max(g.delta[j]).powf(g.r[j] - 1.0) * ed;
+            let (s, singular) = if self.terminal {
+                let s = ed + g.beta[j] * sig_pow(e, g.r[j]);
+                (
+                    s,
+                    g.beta[j] * g.r[j] * e.abs().max(g.delta[j]).powf(g.r[j] - 1.0) * ed,
+                )
+            } else {
+                (ed + g.beta[j] * e, g.beta[j] * ed)
+            };
+            let reach = if self.terminal {
+                g.eta3[j] * sig_pow(s, g.r[j])
+            } else {
+                g.eta3[j] * s
+            };
             let sw = if g.boundary_layer[j] > 0.0 {
                 sat(s, g.boundary_layer[j])
             } else {
@@ -168,7 +193,7 @@ impl<const N: usize> Tsmc<N> {
                 - layer_term
                 - singular
                 - self.switching_gain[j] * sw
-                - g.eta3[j] * sig_pow(s, g.r[j]);
+                - reach;
             out.ubar[j] = accel / spo.alpha3[j];
             out.sliding[j] = s;
             out.error[j] = e;

@@ -8,9 +8,10 @@
 use crate::config::{Checker, ConfigError, ObserverConfig, SimConfig};
 use crate::scenario::Scenario;
 use nalgebra::Vector3;
-use teleop_control::follower::{FollowerController, FollowerModel};
+use teleop_control::follower::{FollowerController, FollowerModel, LawChoice};
 use teleop_control::hydraulic::ForceLoop;
 use teleop_control::impedance::TargetImpedance;
+use teleop_control::law::PdGains;
 use teleop_control::leader::{LeaderController, LeaderModel};
 use teleop_control::spo::SpoGains;
 use teleop_control::station::{FollowerStation, JointLimits, LeaderStation};
@@ -122,8 +123,17 @@ pub fn follower_station(
         boundary_layer: v3(f.boundary_layer_deg_s.map(f64::to_radians)),
     };
     let spo = observer_gains(&c, "follower.observer", &f.observer, dt)?;
+    let law = LawChoice {
+        controller: f.controller,
+        estimator: f.estimator,
+        pd: PdGains {
+            bandwidth: v3(f.pd.bandwidth),
+            damping_ratio: f.pd.damping_ratio,
+        },
+    };
     let controller =
         FollowerController::new(model, target_impedance(cfg), f.feedforward, spo, tsmc, dt)
+            .and_then(|c| c.with_law(law))
             .map_err(|e| control_error(&c, "follower", e))?;
     let force_loops = nominal.cylinders.map(|nominal| ForceLoop {
         nominal,

@@ -25,7 +25,7 @@ mod safety;
 mod sim_link;
 pub use control::{
     EnvironmentConfig, FollowerConfig, LeaderConfig, MismatchConfig, ObserverConfig,
-    OperatorConfig, RunConfig,
+    OperatorConfig, PdConfig, RunConfig,
 };
 pub use daemon::{AuthConfig, FollowerDaemonConfig, LeaderDaemonConfig, LinkConfig};
 pub use model::NominalConfig;
@@ -248,6 +248,8 @@ impl SimConfig {
             2000.0,
         )?;
         c.all("follower.torque_limit", &f.torque_limit, 1.0, 1e5)?;
+        c.all("follower.pd.bandwidth", &f.pd.bandwidth, 0.1, 1000.0)?;
+        c.range("follower.pd.damping_ratio", f.pd.damping_ratio, 0.1, 10.0)?;
         f.safety.validate(&c)?;
         let l = &self.leader;
         c.all("leader.target_inertia", &l.target_inertia, 1e-4, 100.0)?;

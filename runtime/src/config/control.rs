@@ -5,6 +5,7 @@
 use super::FollowerSafetyConfig;
 use serde::{Deserialize, Serialize};
 use teleop_control::impedance::ImpedanceFeedforward;
+use teleop_control::law::{ControllerKind, EstimatorKind};
 
 /// Timing and seed.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -60,10 +61,38 @@ impl Default for ObserverConfig {
     }
 }
 
+/// Gains of the PD baseline (`follower.controller = "pd"`):
+/// `K_p = J_n ω²`, `K_d = 2 ζ J_n ω` on the nominal inertia.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct PdConfig {
+    /// Closed-loop bandwidth `ω` per joint (rad/s), 0.1 ..= 1000.
+    pub bandwidth: [f64; 3],
+    /// Damping ratio `ζ`, 0.1 ..= 10.
+    pub damping_ratio: f64,
+}
+
+impl Default for PdConfig {
+    /// The best of the search `teleop sim --tune-pd` on the default plant
+    /// (README, "Baselines").
+    fn default() -> Self {
+        Self {
+            bandwidth: [20.0, 20.0, 20.0],
+            damping_ratio: 1.0,
+        }
+    }
+}
+
 /// Follower TSMCSPO settings.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct FollowerConfig {
+    /// Tracking law: `"tsmcspo"` (000), or the baselines `"smcspo"`, `"pd"`.
+    pub controller: ControllerKind,
+    /// Reaction-torque estimate: `"spo"` (eqs 45-48 of 000) or `"pressure"`.
+    pub estimator: EstimatorKind,
+    /// PD baseline gains.
+    pub pd: PdConfig,
     /// Observer.
     pub observer: ObserverConfig,
     /// `β` of eq 39 (rad^(1−r)/s), 1e-3 ..= 1e4.
@@ -91,6 +120,9 @@ pub struct FollowerConfig {
 impl Default for FollowerConfig {
     fn default() -> Self {
         Self {
+            controller: ControllerKind::Tsmcspo,
+            estimator: EstimatorKind::Spo,
+            pd: PdConfig::default(),
             observer: ObserverConfig::default(),
             beta: [10.0; 3],
             r: [0.7; 3],
