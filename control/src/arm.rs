@@ -100,6 +100,26 @@ impl ArmParams {
         Matrix3::new(m00, 0.0, 0.0, 0.0, m11, m12, 0.0, m12, m22)
     }
 
+    /// Largest diagonal of [`mass_matrix`](Self::mass_matrix) per joint
+    /// (kg·m²) over the pitch joints' travel `pitch_min ..= pitch_max` (rad,
+    /// joints 1 and 2), sampled on a 41 × 41 grid (the base angle does not
+    /// enter the mass matrix).
+    pub fn max_diagonal_inertia(&self, pitch_min: [f64; 2], pitch_max: [f64; 2]) -> Vector3<f64> {
+        let n = 40;
+        let at =
+            |k: usize, i: usize| pitch_min[k] + (pitch_max[k] - pitch_min[k]) * i as f64 / n as f64;
+        let mut out = Vector3::zeros();
+        for a in 0..=n {
+            for b in 0..=n {
+                let m = self.mass_matrix(&Vector3::new(0.0, at(0, a), at(1, b)));
+                for j in 0..3 {
+                    out[j] = f64::max(out[j], m[(j, j)]);
+                }
+            }
+        }
+        out
+    }
+
     /// Centrifugal and Coriolis torques `B(θ, θ̇)` of eq 1 (N·m).
     pub fn coriolis(&self, q: &Vector3<f64>, qd: &Vector3<f64>) -> Vector3<f64> {
         let (i2, i3) = self.rod_inertias();

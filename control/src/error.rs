@@ -62,6 +62,23 @@ pub enum ControlError {
         /// Largest allowed value.
         max: f64,
     },
+    /// The leader's target inertia is too small for the force-reflection
+    /// gain and the follower's inertia uncertainty ([`crate::impedance`]).
+    #[error(
+        "joint {joint}: target inertia J_d = {target_inertia} kg·m² is not above \
+         k_f·ρ·J_n,max = {bound:.4} kg·m²: a follower up to ρ lighter than its nominal model \
+         puts an inertia error of up to that much into the reflected torque, and the leader's \
+         effective inertia J_d + k_f (J − J_n) turns negative (unstable). Raise \
+         leader.target_inertia or lower leader.force_gain"
+    )]
+    ReflectedInertia {
+        /// Joint index (0-based).
+        joint: usize,
+        /// Configured `J_d` (kg·m²).
+        target_inertia: f64,
+        /// `k_f ρ J_n,max` (kg·m²), which `J_d` must exceed.
+        bound: f64,
+    },
 }
 
 impl core::fmt::Display for ObserverCondition {

@@ -54,6 +54,48 @@ impl<const N: usize> TargetImpedance<N> {
     }
 }
 
+impl<const N: usize> TargetImpedance<N> {
+    /// Refuse a target inertia that a lighter-than-nominal follower would make
+    /// negative.
+    ///
+    /// The SPO's estimate is `τ̂_e = −J_n ψ̂` (eq 47), and ψ holds every model
+    /// error, so with the true joint inertia `J` it carries
+    /// `τ̂_e = τ_e + (J − J_n) θ̈` besides the other errors (see
+    /// [`crate::reaction`]). The leader's eq 38 puts `k_f τ̂_e` into its target
+    /// impedance, and the follower tracks the leader (`θ̈ ≈ θ̈_m`), so the
+    /// leader behaves as
+    /// `(J_d + k_f (J − J_n)) θ̈_m + B_d θ̇_m + K θ_m = τ_h − k_f τ_e`.
+    /// A plant lighter than its model (`J < J_n`) subtracts from `J_d`; once
+    /// the sum is negative, the impedance has a real unstable pole (the
+    /// follower's own feed-forward of eq 41, which contains the same
+    /// `−k_f τ̂_e / J_d`, closes the same loop inside one tick: its coefficient
+    /// on `ψ̂` is `k_f J_n / J_d − 1`). If the true inertia of joint `j` is
+    /// at least `(1 − ρ)` times the nominal one at every pose, stability needs
+    /// `J_d > k_f ρ max_θ J_n(θ)`; this is checked here. `max_inertia` is
+    /// the largest nominal diagonal inertia over the joints' travel (kg·m²),
+    /// `uncertainty` is `ρ` (0 disables the check).
+    ///
+    /// # Errors
+    /// [`ControlError::ReflectedInertia`] for the first joint that fails.
+    pub fn check_reflected_inertia(
+        &self,
+        max_inertia: &JointVector<N>,
+        uncertainty: f64,
+    ) -> Result<(), ControlError> {
+        for j in 0..N {
+            let bound = self.force_gain[j] * uncertainty * max_inertia[j];
+            if !(self.inertia[j] > bound) {
+                return Err(ControlError::ReflectedInertia {
+                    joint: j,
+                    target_inertia: self.inertia[j],
+                    bound,
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
 /// How the follower uses the leader's target impedance as desired acceleration.
 ///
 /// Eq 41 of 000 adds `+J_d⁻¹(B_d ẋ_m + K x_m − τ̂_h + k_f τ̂_e)`, which is minus

@@ -123,6 +123,15 @@ pub fn follower_station(
         boundary_layer: v3(f.boundary_layer_deg_s.map(f64::to_radians)),
     };
     let spo = observer_gains(&c, "follower.observer", &f.observer, dt)?;
+    let impedance = target_impedance(cfg);
+    let cyl = &nominal.cylinders;
+    let max_inertia = nominal.arm.max_diagonal_inertia(
+        [cyl[0].joint_min, cyl[1].joint_min],
+        [cyl[0].joint_max, cyl[1].joint_max],
+    );
+    impedance
+        .check_reflected_inertia(&max_inertia, f.inertia_uncertainty)
+        .map_err(|e| control_error(&c, "leader.target_inertia", e))?;
     let law = LawChoice {
         controller: f.controller,
         estimator: f.estimator,
@@ -131,10 +140,9 @@ pub fn follower_station(
             damping_ratio: f.pd.damping_ratio,
         },
     };
-    let controller =
-        FollowerController::new(model, target_impedance(cfg), f.feedforward, spo, tsmc, dt)
-            .and_then(|c| c.with_law(law))
-            .map_err(|e| control_error(&c, "follower", e))?;
+    let controller = FollowerController::new(model, impedance, f.feedforward, spo, tsmc, dt)
+        .and_then(|c| c.with_law(law))
+        .map_err(|e| control_error(&c, "follower", e))?;
     let force_loops = nominal.cylinders.map(|nominal| ForceLoop {
         nominal,
         bandwidth: f.force_loop_bandwidth,

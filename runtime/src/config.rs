@@ -248,6 +248,12 @@ impl SimConfig {
             2000.0,
         )?;
         c.all("follower.torque_limit", &f.torque_limit, 1.0, 1e5)?;
+        c.range(
+            "follower.inertia_uncertainty",
+            f.inertia_uncertainty,
+            0.0,
+            0.9,
+        )?;
         c.all("follower.pd.bandwidth", &f.pd.bandwidth, 0.1, 1000.0)?;
         c.range("follower.pd.damping_ratio", f.pd.damping_ratio, 0.1, 10.0)?;
         f.safety.validate(&c)?;

@@ -113,6 +113,10 @@ pub struct FollowerConfig {
     pub force_loop_bandwidth: f64,
     /// Largest joint torque the controller commands (N·m), 1 ..= 1e5.
     pub torque_limit: [f64; 3],
+    /// `ρ`: the true joint inertias are at least `1 − ρ` times the nominal
+    /// model's, 0 ..= 0.9. The leader's target inertia must exceed
+    /// `k_f ρ J_n,max` (checked; `TargetImpedance::check_reflected_inertia`).
+    pub inertia_uncertainty: f64,
     /// Runaway supervision.
     pub safety: FollowerSafetyConfig,
 }
@@ -133,6 +137,7 @@ impl Default for FollowerConfig {
             feedforward: ImpedanceFeedforward::Corrected,
             force_loop_bandwidth: 150.0,
             torque_limit: [800.0, 4000.0, 1500.0],
+            inertia_uncertainty: 0.3,
             safety: FollowerSafetyConfig::default(),
         }
     }
@@ -158,8 +163,11 @@ impl Default for LeaderConfig {
     fn default() -> Self {
         Self {
             observer: ObserverConfig::default(),
-            target_inertia: [0.06, 0.06, 0.04],
-            target_damping: [0.8, 0.8, 0.5],
+            // J_d > k_f ρ J_n,max with ρ = 0.3 even for the heaviest nominal
+            // model of the sweep (1/0.7 of the plant: base 96, link 2 88,
+            // end effector 5.4 kg·m² at k_f = 0.02 give 0.58, 0.53, 0.033).
+            target_inertia: [0.8, 0.8, 0.06],
+            target_damping: [2.0, 2.0, 0.6],
             target_stiffness: [0.5, 0.5, 0.5],
             force_gain: [0.02; 3],
         }
