@@ -107,7 +107,7 @@ pub fn table(sc: &Scenario, rows: &[CompareRow]) -> String {
 }
 
 /// Bandwidths `ω` (rad/s) tried by [`tune_pd`].
-pub const PD_BANDWIDTHS: [f64; 8] = [5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 40.0, 60.0];
+pub const PD_BANDWIDTHS: [f64; 10] = [5.0, 10.0, 20.0, 30.0, 45.0, 60.0, 80.0, 100.0, 130.0, 170.0];
 
 /// One bandwidth of the PD search: the worst max |error| per joint over the
 /// free-motion scenarios (deg; infinite if a run faulted).
@@ -121,15 +121,17 @@ pub struct PdTrial {
     pub fault: Option<String>,
 }
 
-/// The PD search: every free-motion scenario with `follower.pd.bandwidth` =
-/// `ω` on every joint and `ζ` as configured, for each `ω` of
-/// [`PD_BANDWIDTHS`]; the best `ω` of a joint is the one with the smallest
-/// worst max |error| on that joint. Returns the trials and the best per joint.
+/// The PD search: every scenario with `follower.pd.bandwidth` = `ω` on
+/// every joint and `ζ` as configured, for each `ω` of [`PD_BANDWIDTHS`]. A
+/// trial scores the worst max |error| per joint over the free-motion
+/// scenarios, or infinity if any scenario (contact included) faulted; the
+/// best `ω` of a joint is the one with the smallest score on that joint.
+/// Returns the trials and the best per joint.
 pub fn tune_pd(base: &SimConfig, threads: usize) -> (Vec<PdTrial>, [f64; 3]) {
-    let free: Vec<Scenario> = scenario::all().into_iter().filter(|s| !s.contact).collect();
+    let all: Vec<Scenario> = scenario::all();
     let runs: Vec<(f64, &Scenario)> = PD_BANDWIDTHS
         .iter()
-        .flat_map(|&w| free.iter().map(move |s| (w, s)))
+        .flat_map(|&w| all.iter().map(move |s| (w, s)))
         .collect();
     let results = par_map(&runs, threads, |&(w, sc)| {
         let mut cfg = base.clone();
@@ -138,7 +140,17 @@ pub fn tune_pd(base: &SimConfig, threads: usize) -> (Vec<PdTrial>, [f64; 3]) {
         Setup::new(&cfg, sc, "<tune-pd>")
             .map_err(|e| e.to_string())
             .and_then(|s| s.run(sc, false).map_err(|e| e.to_string()))
-            .map(|(r, _)| [0, 1, 2].map(|j| r.joints[j].max_abs_error_deg))
+            .map(|(r, _)| {
+                // Contact holds the follower at the wall on purpose: its
+                // error is not tracking.
+                [0, 1, 2].map(|j| {
+                    if sc.contact {
+                        0.0
+                    } else {
+                        r.joints[j].max_abs_error_deg
+                    }
+                })
+            })
     });
     let trials: Vec<PdTrial> = PD_BANDWIDTHS
         .iter()

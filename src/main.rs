@@ -390,7 +390,7 @@ fn run_tune_pd(args: &SimArgs, cfg: &SimConfig, threads: usize) -> Result<()> {
         return Ok(());
     }
     println!(
-        "PD search: K_p = J_n ω², K_d = 2ζ J_n ω (ζ = {}), ω on every joint; worst max|e| over the free-motion scenarios",
+        "PD search: K_p = J_n ω², K_d = 2ζ J_n ω (ζ = {}), ω on every joint; worst max|e| (deg) over the free-motion scenarios, inf if any scenario faulted",
         cfg.follower.pd.damping_ratio
     );
     println!(

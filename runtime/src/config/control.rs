@@ -77,7 +77,7 @@ impl Default for PdConfig {
     /// (README, "Baselines").
     fn default() -> Self {
         Self {
-            bandwidth: [20.0, 20.0, 20.0],
+            bandwidth: [130.0, 130.0, 130.0],
             damping_ratio: 1.0,
         }
     }
