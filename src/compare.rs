@@ -60,13 +60,14 @@ pub fn table(sc: &Scenario, rows: &[CompareRow]) -> String {
     );
     let _ = writeln!(
         s,
-        "{:<8} {:<9} | {:>21} | {:>21} | {:>22} | {:>15}",
+        "{:<8} {:<9} | {:>21} | {:>21} | {:>22} | {:>15} | {:>11}",
         "law",
         "estimate",
         "max|e| deg b/l2/ee",
         "mean|e| deg b/l2/ee",
         "τ̂_e RMSE N·m (% peak)",
-        "felt RMSE (%)"
+        "felt RMSE (%)",
+        "release deg"
     );
     for r in rows {
         let head = format!("{:<8} {:<9}", r.controller.name(), r.estimator.name());
@@ -81,26 +82,26 @@ pub fn table(sc: &Scenario, rows: &[CompareRow]) -> String {
                 .collect::<Vec<_>>()
                 .join("/")
         };
-        let (est, felt) =
-            rep.reaction_torque
-                .as_ref()
-                .map_or(("-".to_string(), "-".to_string()), |t| {
-                    (
-                        format!("{:.1} ({:.1}%)", t.rmse_nm, t.relative_rmse * 100.0),
-                        format!(
-                            "{:.3} ({:.0}%)",
-                            t.felt.rmse_nm,
-                            t.felt.relative_rmse * 100.0
-                        ),
-                    )
-                });
+        let (est, felt, release) = match rep.reaction_torque.as_ref() {
+            Some(t) => (
+                format!("{:.1} ({:.1}%)", t.rmse_nm, t.relative_rmse * 100.0),
+                format!(
+                    "{:.3} ({:.0}%)",
+                    t.felt.rmse_nm,
+                    t.felt.relative_rmse * 100.0
+                ),
+                format!("{:.3}", t.release_max_abs_error_deg),
+            ),
+            None => ("-".into(), "-".into(), "-".into()),
+        };
         let _ = writeln!(
             s,
-            "{head} | {:>21} | {:>21} | {:>22} | {:>15}",
+            "{head} | {:>21} | {:>21} | {:>22} | {:>15} | {:>11}",
             j(|x| x.max_abs_error_deg),
             j(|x| x.mean_abs_error_deg),
             est,
-            felt
+            felt,
+            release
         );
     }
     s

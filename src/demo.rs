@@ -183,7 +183,14 @@ pub async fn run(opts: DemoOptions) -> Result<DemoReport> {
             );
         }
         let felt = l.tau_h[w] - stiffness * l.positions[w];
-        contact.add(t, f.tau_e[w], f.tau_e_hat[w], kf * f.tau_e[w], felt);
+        contact.add(
+            t,
+            f.tau_e[w],
+            f.tau_e_hat[w],
+            kf * f.tau_e[w],
+            felt,
+            l.positions[w] - f.positions[w],
+        );
     }
     let wall = start.elapsed().as_secs_f64();
     let (lr, fr) = (leader.operator.report(), follower.operator.report());

@@ -47,19 +47,37 @@ pub struct ContactMetrics {
     peak_estimate: f64,
     peak_reflected: f64,
     peak_felt: f64,
+    release_max_error: f64,
 }
 
 impl ContactMetrics {
     /// Add one tick: true and estimated contact torque (N·m), the torque the
-    /// leader should reflect `k_f τ_e` and the part of the hand torque the
-    /// operator feels beyond the leader's own spring, `τ_h − K θ_m` (N·m).
-    pub fn add(&mut self, t: f64, tau_true: f64, tau_hat: f64, reflected: f64, felt: f64) {
+    /// leader should reflect `k_f τ_e`, the part of the hand torque the
+    /// operator feels beyond the leader's own spring, `τ_h − K θ_m` (N·m),
+    /// and the contact joint's tracking error (rad).
+    ///
+    /// The release runs from the last tick at which `|τ_e|` is at least 90 %
+    /// of its peak so far to 1 s after the last tick with contact.
+    pub fn add(
+        &mut self,
+        t: f64,
+        tau_true: f64,
+        tau_hat: f64,
+        reflected: f64,
+        felt: f64,
+        error: f64,
+    ) {
         let touching = tau_true != 0.0;
         if touching && self.start.is_none() {
             self.start = Some(t);
         }
         if self.start.is_none() {
             return;
+        }
+        if touching && tau_true.abs() >= 0.9 * self.peak_true.max(tau_true.abs()) {
+            self.release_max_error = 0.0;
+        } else if t <= self.end + 1.0 {
+            self.release_max_error = self.release_max_error.max(error.abs());
         }
         self.running[0] += (tau_hat - tau_true).powi(2);
         self.running[1] += (felt - reflected).powi(2);
@@ -127,6 +145,10 @@ pub struct ReactionReport {
     pub peak_estimate_nm: f64,
     /// `rmse_nm / peak_true_nm`.
     pub relative_rmse: f64,
+    /// Max |leader − follower| of the contact joint during the release, from
+    /// the end of the hold (last tick at ≥ 90 % of the peak contact torque)
+    /// to 1 s after the contact ends (deg).
+    pub release_max_abs_error_deg: f64,
     /// What the operator felt.
     pub felt: FeltReport,
 }
@@ -206,6 +228,7 @@ impl Report {
                 peak_true_nm: c.peak_true,
                 peak_estimate_nm: c.peak_estimate,
                 relative_rmse: rmse / c.peak_true.max(f64::MIN_POSITIVE),
+                release_max_abs_error_deg: c.release_max_error.to_degrees(),
                 felt: FeltReport {
                     rmse_nm: felt_rmse,
                     peak_reflected_nm: c.peak_reflected,
@@ -284,6 +307,11 @@ impl Report {
                 s,
                 "  estimate vs true: RMSE {:.2} N·m, peak true {:.1} N·m, peak estimate {:.1} N·m, RMSE/peak {:.2}%",
                 r.rmse_nm, r.peak_true_nm, r.peak_estimate_nm, r.relative_rmse * 100.0
+            );
+            let _ = writeln!(
+                s,
+                "  release (end of hold to 1 s after contact): max |e| {:.3} deg",
+                r.release_max_abs_error_deg
             );
             let f = &r.felt;
             let _ = writeln!(

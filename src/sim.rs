@@ -166,7 +166,7 @@ impl Setup {
         let lo = lt.output.ok_or_else(|| fault("leader", lt.fault))?;
         let state = LeaderState {
             position: lt.positions,
-            velocity: lo.estimate.velocity,
+            velocity: lo.velocity,
             operator_torque: lo.operator_torque,
         };
         self.downlink.send(t, state);
@@ -223,6 +223,7 @@ impl Setup {
                 s.tau_e_hat[w],
                 self.force_gain[w] * s.tau_e[w],
                 felt,
+                s.leader[w] - s.follower[w],
             );
             if let Some(series) = series.as_mut() {
                 let joint = |j: usize| {

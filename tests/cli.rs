@@ -228,3 +228,90 @@ fn bench_prints_the_documented_json_shape() {
     }
     println!("{}", String::from_utf8_lossy(&out.stdout));
 }
+
+#[test]
+fn compare_prints_every_controller_and_estimator() {
+    let out = teleop(&["sim", "--scenario", "link2-free", "--compare", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let rows = v.as_array().unwrap();
+    let names: Vec<_> = rows
+        .iter()
+        .map(|r| {
+            format!(
+                "{}/{}",
+                r["controller"].as_str().unwrap(),
+                r["estimator"].as_str().unwrap()
+            )
+        })
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "tsmcspo/spo",
+            "tsmcspo/pressure",
+            "smcspo/spo",
+            "smcspo/pressure",
+            "pd/spo",
+            "pd/pressure"
+        ]
+    );
+    let tsmc = &rows[0]["report"]["joints"][1]["max_abs_error_deg"];
+    assert!(tsmc.as_f64().unwrap() < 0.5, "{tsmc}");
+    let bad = teleop(&["sim", "--scenario", "ee-free", "--controller", "lqr"]);
+    assert!(!bad.status.success());
+    let e = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        e.contains("--controller") && e.contains("tsmcspo, smcspo, pd"),
+        "{e}"
+    );
+}
+
+#[test]
+fn sweep_shards_merge_into_one_table() {
+    let dir = std::env::temp_dir().join(format!("teleop-sweep-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut files = Vec::new();
+    for k in ["1/2", "2/2"] {
+        let out = teleop(&[
+            "sim",
+            "--sweep",
+            "--corners",
+            "--scenario",
+            "base-free",
+            "--shard",
+            k,
+            "--json",
+            "--threads",
+            "1",
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(String::from_utf8_lossy(&out.stderr).contains("[8/8]"));
+        let f = dir.join(format!("shard{}.json", &k[..1]));
+        std::fs::write(&f, &out.stdout).unwrap();
+        files.push(f.display().to_string());
+    }
+    let out = teleop(&["sim", "--merge", &files[0], &files[1]]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        text.contains("16 of 16 cells run (2 shard(s))")
+            && text.contains("16 bounded, 0 fault, 0 diverged"),
+        "{text}"
+    );
+    let twice = teleop(&["sim", "--merge", &files[0], &files[0]]);
+    assert!(!twice.status.success());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -89,7 +89,8 @@ fn contact_estimate_follows_the_contact() {
 /// past its velocity limit); the corrected sign runs the whole scenario.
 #[test]
 fn eq41_as_printed_is_worse_than_the_corrected_sign() {
-    let corrected = try_run("ee-contact", "").expect("corrected sign runs");
+    let corrected = try_run("ee-contact", "[follower]\nfeedforward = \"corrected\"\n")
+        .expect("corrected sign runs");
     match try_run("ee-contact", "[follower]\nfeedforward = \"as-printed\"\n") {
         Err(_) => {}
         Ok(printed) => {
@@ -146,4 +147,21 @@ fn runs_are_deterministic_for_a_seed() {
     };
     assert_eq!(key(&a), key(&b));
     assert_ne!(key(&a), key(&c));
+}
+
+/// The leader's measured acceleration as the follower's reference (the
+/// default) against eq 41's target-impedance acceleration (ERRATA 8
+/// corrected): on release the latter keeps the follower pushing into the
+/// wall, 1.5 deg behind the leader; the former stays within 0.5 deg.
+#[test]
+fn leader_rate_feedforward_releases_where_the_impedance_one_lags() {
+    let rate = common::run("ee-contact", "").reaction_torque.unwrap();
+    let imp = common::run("ee-contact", "[follower]\nfeedforward = \"corrected\"\n")
+        .reaction_torque
+        .unwrap();
+    assert!(rate.release_max_abs_error_deg <= 0.5, "{rate:?}");
+    assert!(
+        imp.release_max_abs_error_deg > 2.0 * rate.release_max_abs_error_deg,
+        "{imp:?}"
+    );
 }

@@ -1,7 +1,7 @@
 //! TSMCSPO follower tracking the leader (eqs 39-44 of 000, ERRATA 6-8).
 
 use crate::error::{check_range, ControlError};
-use crate::impedance::{ImpedanceFeedforward, TargetImpedance};
+use crate::impedance::{ImpedanceFeedforward, TargetImpedance, LEADER_RATE_TIME_CONSTANT};
 use crate::law::{ControllerKind, EstimatorKind, PdGains};
 use crate::reaction::reaction_torque;
 use crate::spo::{Spo, SpoEstimate, SpoGains};
@@ -82,6 +82,10 @@ pub struct FollowerController<const N: usize> {
     spo: Spo<N>,
     tsmc: Tsmc<N>,
     law: LawChoice<N>,
+    /// `ẋ_m` of the previous tick, for the leader-rate feed-forward (rad/s).
+    last_leader_velocity: Option<JointVector<N>>,
+    /// Filtered rate of `ẋ_m` (rad/s²).
+    leader_acceleration: JointVector<N>,
 }
 
 impl<const N: usize> FollowerController<N> {
@@ -114,6 +118,8 @@ impl<const N: usize> FollowerController<N> {
                     damping_ratio: 1.0,
                 },
             },
+            last_leader_velocity: None,
+            leader_acceleration: JointVector::zeros(),
         })
     }
 
@@ -149,6 +155,8 @@ impl<const N: usize> FollowerController<N> {
     /// Forget observer state.
     pub fn reset(&mut self) {
         self.spo.reset();
+        self.last_leader_velocity = None;
+        self.leader_acceleration = JointVector::zeros();
     }
 
     /// One tick.
@@ -162,8 +170,9 @@ impl<const N: usize> FollowerController<N> {
     /// * `dt`: control period (s).
     ///
     /// The desired trajectory is the leader's (`x_d = x_m`, `ẋ_d = ẋ_m`) and its
-    /// acceleration is the leader's target-impedance acceleration, eqs 41-43 with
-    /// the sign of ERRATA 8 unless configured otherwise. The actuator mapping is
+    /// acceleration is the leader's measured acceleration (filtered rate of
+    /// `ẋ_m`, [`ImpedanceFeedforward::LeaderRate`]) or, as configured, the
+    /// target-impedance acceleration of eqs 41-43 with either sign (ERRATA 8). The actuator mapping is
     /// the inverse of the nominal model the observer assumes (ERRATA 7), in place
     /// of eq 44's `J_s ū + B_s θ̂̇`:
     /// `T = J_n α3 ū + D_n x̂2 + G_n(θ)`. The PD baseline commands
@@ -181,12 +190,29 @@ impl<const N: usize> FollowerController<N> {
             EstimatorKind::Spo => reaction_torque(&self.model.inertia, &est.perturbation),
             EstimatorKind::Pressure => actuator - gravity,
         };
-        let acceleration = self.impedance.acceleration(
-            &leader.position,
-            &leader.velocity,
-            &leader.operator_torque,
-            &tau_e,
-        ) * self.feedforward.factor();
+        let acceleration = if self.feedforward == ImpedanceFeedforward::LeaderRate {
+            if let Some(last) = self.last_leader_velocity {
+                let raw = (leader.velocity - last) / dt;
+                let k = dt / (LEADER_RATE_TIME_CONSTANT + dt);
+                let filtered = self.leader_acceleration + (raw - self.leader_acceleration) * k;
+                // A non-finite velocity must not stick in the filter; the
+                // station faults on it this tick anyway.
+                if filtered.iter().all(|a| a.is_finite()) {
+                    self.leader_acceleration = filtered;
+                }
+            }
+            if leader.velocity.iter().all(|v| v.is_finite()) {
+                self.last_leader_velocity = Some(leader.velocity);
+            }
+            self.leader_acceleration
+        } else {
+            self.impedance.acceleration(
+                &leader.position,
+                &leader.velocity,
+                &leader.operator_torque,
+                &tau_e,
+            ) * self.feedforward.factor()
+        };
         let reference = Reference {
             position: leader.position,
             velocity: leader.velocity,

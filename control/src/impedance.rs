@@ -100,12 +100,22 @@ impl<const N: usize> TargetImpedance<N> {
 ///
 /// Eq 41 of 000 adds `+J_d⁻¹(B_d ẋ_m + K x_m − τ̂_h + k_f τ̂_e)`, which is minus
 /// the target acceleration (ERRATA 8). `teleop sim` can run either sign so the
-/// difference can be measured.
+/// difference can be measured, or the leader's measured acceleration instead.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ImpedanceFeedforward {
-    /// `ẍ_d = +J_d⁻¹(τ̂_h − k_f τ̂_e − B_d ẋ_m − K x_m)`, consistent with eq 28's `+ẍ_d`.
+    /// The leader's measured acceleration: the rate of the received `ẋ_m`
+    /// through a first-order filter of [`LEADER_RATE_TIME_CONSTANT`]. A
+    /// departure from eq 41: the target-impedance acceleration is what the
+    /// leader would do if its eq 38 held exactly, but on the leader the
+    /// realised acceleration differs from it by `(τ_h − τ̂_h)/J_m`, and a
+    /// 0.1 N·m lag of `τ̂_h` while the hand lets go of a wall is 10-20 rad/s²
+    /// on a 0.01 kg·m² leader: the follower was told to keep pushing into the
+    /// wall while the leader left it. It also keeps the follower's own `τ̂_e`
+    /// out of its reference (the `k_f J_n/J_d − 1` coefficient on `ψ̂`).
     #[default]
+    LeaderRate,
+    /// `ẍ_d = +J_d⁻¹(τ̂_h − k_f τ̂_e − B_d ẋ_m − K x_m)`, consistent with eq 28's `+ẍ_d`.
     Corrected,
     /// Eq 41 as printed (opposite sign).
     AsPrinted,
@@ -113,13 +123,82 @@ pub enum ImpedanceFeedforward {
     Off,
 }
 
+/// Time constant of the filter on the leader's velocity rate (s): 20 ms,
+/// which keeps one 16-bit encoder count of the leader (through the
+/// observer's `k1/ε0 = 180 /s`) below 1 rad/s² in the reference.
+pub const LEADER_RATE_TIME_CONSTANT: f64 = 0.02;
+
 impl ImpedanceFeedforward {
-    /// Factor applied to the target acceleration.
+    /// Factor applied to the target acceleration (0 for the leader rate,
+    /// which does not use it).
     pub fn factor(self) -> f64 {
         match self {
             Self::Corrected => 1.0,
             Self::AsPrinted => -1.0,
-            Self::Off => 0.0,
+            Self::Off | Self::LeaderRate => 0.0,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector1;
+
+    fn z(inertia: f64) -> TargetImpedance<1> {
+        TargetImpedance {
+            inertia: Vector1::new(inertia),
+            damping: Vector1::new(1.0),
+            stiffness: Vector1::new(0.5),
+            force_gain: Vector1::new(0.02),
+        }
+    }
+
+    /// Issue 6's link 2: J_n,max ≈ 77 kg·m² at ρ = 0.3 bounds J_d at 0.46
+    /// kg·m²; the old 0.06 is refused, 0.8 accepted, ρ = 0 accepts anything.
+    #[test]
+    fn target_inertia_below_the_reflected_inertia_error_is_refused() {
+        let j = Vector1::new(77.0);
+        let e = z(0.06).check_reflected_inertia(&j, 0.3).unwrap_err();
+        match e {
+            ControlError::ReflectedInertia {
+                joint: 0, bound, ..
+            } => {
+                assert!((bound - 0.462).abs() < 1e-9)
+            }
+            other => panic!("{other:?}"),
+        }
+        assert!(e.to_string().contains("negative"));
+        assert!(z(0.8).check_reflected_inertia(&j, 0.3).is_ok());
+        assert!(z(0.06).check_reflected_inertia(&j, 0.0).is_ok());
+    }
+
+    /// With the follower tracking perfectly, the reflected inertia error
+    /// feeds the leader's acceleration back on itself with gain
+    /// `k_f (J_n − J) / J_d` (here evaluated one step late, as the sampled
+    /// loop does): below the bound the gain exceeds 1 and the leader
+    /// diverges, above it the leader settles.
+    #[test]
+    fn the_bound_separates_a_settling_from_a_diverging_leader() {
+        let (jn, rho, kf, b, k) = (77.0, 0.3, 0.02, 2.0, 40.0);
+        let bound = kf * rho * jn;
+        let run = |jd: f64| {
+            // (J_d + k_f (J − J_n)) θ̈ + B θ̇ + K θ = 0 with J = (1 − ρ) J_n,
+            // written as J_d θ̈ = −B θ̇ − K θ − k_f (J − J_n) θ̈_prev.
+            let (mut th, mut thd, mut thdd) = (0.01f64, 0.0f64, 0.0f64);
+            let dt = 1e-4;
+            for _ in 0..50_000 {
+                let acc = (-b * thd - k * th - kf * (-rho * jn) * thdd) / jd;
+                thdd = acc;
+                thd += acc * dt;
+                th += thd * dt;
+                if !th.is_finite() || th.abs() > 1.0 {
+                    return false;
+                }
+            }
+            th.abs() < 1e-3
+        };
+        assert!(!run(0.5 * bound));
+        assert!(run(1.5 * bound));
     }
 }

@@ -109,3 +109,40 @@ impl<const N: usize> PdGains<N> {
         (inertia * w * w, 2.0 * self.damping_ratio * inertia * w)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector1;
+
+    #[test]
+    fn names_round_trip_and_unknown_names_list_the_choices() {
+        for &c in ControllerKind::ALL {
+            assert_eq!(c.name().parse::<ControllerKind>().unwrap(), c);
+        }
+        for &e in EstimatorKind::ALL {
+            assert_eq!(e.to_string().parse::<EstimatorKind>().unwrap(), e);
+        }
+        let e = "lqr".parse::<ControllerKind>().unwrap_err();
+        assert!(e.contains("tsmcspo, smcspo, pd"), "{e}");
+    }
+
+    /// `K_p = J ω²`, `K_d = 2ζJω` put both poles of `J θ̈ = −K_p θ − K_d θ̇`
+    /// at `−ω` for `ζ = 1`: the characteristic polynomial is `(p + ω)²`.
+    #[test]
+    fn pd_gains_place_a_double_pole_at_the_bandwidth() {
+        let g = PdGains::<1> {
+            bandwidth: Vector1::new(30.0),
+            damping_ratio: 1.0,
+        };
+        let j = 4.0;
+        let (kp, kd) = g.gains(0, j);
+        assert!((kp / j - 900.0).abs() < 1e-9 && (kd / j - 60.0).abs() < 1e-9);
+        assert!(PdGains::<1> {
+            bandwidth: Vector1::new(0.0),
+            damping_ratio: 1.0
+        }
+        .validate()
+        .is_err());
+    }
+}

@@ -39,6 +39,15 @@ pub struct LeaderOutput<const N: usize> {
     pub torque: JointVector<N>,
     /// Estimated operator torque `τ̂_h` (N·m).
     pub operator_torque: JointVector<N>,
+    /// Velocity estimate sent to the follower as `ẋ_m` (rad/s): the rate of
+    /// the observer's position estimate, `x̂̇1 = x̂2 − k1 sat(x̃1)` (eq 15),
+    /// not `x̂2`. While the hand torque ramps (pressing on, or letting go of,
+    /// a wall), `ψ = τ_h/J_m` ramps fast on a light leader, and a triple-pole
+    /// observer then holds `x̂2` off the true velocity by `3 ψ̇/λd²` (the DC
+    /// gain of eq 27's `R(p)/p`), 0.15 rad/s in `ee-contact`; `x̂̇1` has no
+    /// such bias. Sent as `x̂2`, that bias made the follower track a leader
+    /// moving into the wall while it was being pulled away.
+    pub velocity: JointVector<N>,
     /// Observer estimates at this tick.
     pub estimate: SpoEstimate<N>,
     /// Whether any joint's command was clamped to its limit.
@@ -117,10 +126,15 @@ impl<const N: usize> LeaderController<N> {
             let alpha3 = self.spo.gains().alpha3[j];
             ubar[j] = (applied - m.damping[j] * est.velocity[j]) / (m.inertia[j] * alpha3);
         }
+        let g = self.spo.gains();
+        let velocity = JointVector::from_fn(|j, _| {
+            est.velocity[j] - g.k1[j] * crate::math::sat(est.position_error[j], g.eps0[j])
+        });
         self.spo.advance(&ubar, dt);
         LeaderOutput {
             torque,
             operator_torque: tau_h,
+            velocity,
             estimate: est,
             saturated,
         }

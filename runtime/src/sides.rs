@@ -121,7 +121,7 @@ impl Side for LeaderSim {
             self.joints.command = t.torque.into();
             match (t.output, t.fault) {
                 (Some(o), _) => {
-                    state.velocities = o.estimate.velocity.into();
+                    state.velocities = o.velocity.into();
                     state.operator_torque = o.operator_torque.into();
                     self.joints.estimated_torque = state.operator_torque;
                     self.truth.perturbation_torque =

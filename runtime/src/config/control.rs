@@ -107,7 +107,8 @@ pub struct FollowerConfig {
     pub gamma: [f64; 3],
     /// Boundary layer on `ŝ` (deg/s); 0 = pure sign. 0 ..= 1000.
     pub boundary_layer_deg_s: [f64; 3],
-    /// Sign of the target-impedance feed-forward (ERRATA 8).
+    /// Desired acceleration: the leader's measured one (`"leader-rate"`) or
+    /// the target impedance's with eq 41's sign corrected or as printed (ERRATA 8).
     pub feedforward: ImpedanceFeedforward,
     /// Valve force-loop bandwidth (rad/s), 1 ..= 2000.
     pub force_loop_bandwidth: f64,
@@ -134,7 +135,7 @@ impl Default for FollowerConfig {
             eta3: [5.0; 3],
             gamma: [10.0; 3],
             boundary_layer_deg_s: [60.0; 3],
-            feedforward: ImpedanceFeedforward::Corrected,
+            feedforward: ImpedanceFeedforward::LeaderRate,
             force_loop_bandwidth: 150.0,
             torque_limit: [800.0, 4000.0, 1500.0],
             inertia_uncertainty: 0.3,
