@@ -57,7 +57,7 @@ fn lighter_plant_old_gains_are_refused_and_would_fault() {
     let unchecked = format!("{old}[follower]\ninertia_uncertainty = 0.0\n");
     let cfg = SimConfig::parse(&unchecked, "<test>").unwrap();
     let setup = teleop::sim::Setup::new(&cfg, &sc, "<test>").unwrap();
-    let fault = setup.run(&sc, false).err().expect("the old gains fault");
+    let fault = setup.run(&sc, false).expect_err("the old gains fault");
     assert!(fault.time < 60.0, "{fault}");
 
     let r = common::run("ee-free", "[mismatch]\ninertia = -0.2\n");

@@ -84,7 +84,7 @@ impl<const N: usize> TargetImpedance<N> {
     ) -> Result<(), ControlError> {
         for j in 0..N {
             let bound = self.force_gain[j] * uncertainty * max_inertia[j];
-            if !(self.inertia[j] > bound) {
+            if self.inertia[j].partial_cmp(&bound) != Some(core::cmp::Ordering::Greater) {
                 return Err(ControlError::ReflectedInertia {
                     joint: j,
                     target_inertia: self.inertia[j],
