@@ -65,7 +65,7 @@ proptest! {
         let mut c = follower();
         for (theta, g, pos, vel) in inputs {
             let leader = LeaderState { position: pos, velocity: vel, operator_torque: g };
-            let o = c.step(&theta, &g, &vel, &leader, 1e-3);
+            let o = c.step(&theta, &Vector3::new(18.0, 50.0, 3.0), &g, &vel, &leader, 1e-3);
             for j in 0..3 {
                 prop_assert!(o.torque[j].is_nan() || o.torque[j].abs() <= 1000.0);
             }

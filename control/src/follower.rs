@@ -12,7 +12,9 @@ use crate::JointVector;
 /// that the follower's actuator mapping inverts, and the torque it may command.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FollowerModel<const N: usize> {
-    /// Nominal joint inertia `J_n` (kg·m²), > 0.
+    /// Nominal joint inertia `J_n` at the start pose (kg·m²), > 0; the
+    /// controller uses the pose's own `J_n(θ)` each tick, this value is
+    /// for reports of `J_n ψ̂`.
     pub inertia: JointVector<N>,
     /// Nominal viscous damping `D_n` (N·m·s/rad), ≥ 0.
     pub damping: JointVector<N>,
@@ -162,6 +164,10 @@ impl<const N: usize> FollowerController<N> {
     /// One tick.
     ///
     /// * `theta`: measured joint positions (rad);
+    /// * `inertia`: nominal joint inertia `J_n(θ)` at `theta` (kg·m²), the
+    ///   diagonal of the nominal mass matrix of eq 1, so that the estimate
+    ///   carries only the model's error and not the pose's (the base's
+    ///   inertia changes ten-fold with link 2's pitch);
     /// * `gravity`: nominal gravity torque `G_n(θ)` at `theta` (N·m), from the
     ///   arm model the caller owns;
     /// * `actuator`: joint torque the actuators measure they produce (N·m),
@@ -175,11 +181,12 @@ impl<const N: usize> FollowerController<N> {
     /// target-impedance acceleration of eqs 41-43 with either sign (ERRATA 8). The actuator mapping is
     /// the inverse of the nominal model the observer assumes (ERRATA 7), in place
     /// of eq 44's `J_s ū + B_s θ̂̇`:
-    /// `T = J_n α3 ū + D_n x̂2 + G_n(θ)`. The PD baseline commands
+    /// `T = J_n(θ) α3 ū + D_n x̂2 + G_n(θ)`. The PD baseline commands
     /// `T = K_p (x_m − θ) + K_d (ẋ_m − x̂2) + G_n(θ)` instead.
     pub fn step(
         &mut self,
         theta: &JointVector<N>,
+        inertia: &JointVector<N>,
         gravity: &JointVector<N>,
         actuator: &JointVector<N>,
         leader: &LeaderState<N>,
@@ -187,7 +194,7 @@ impl<const N: usize> FollowerController<N> {
     ) -> FollowerOutput<N> {
         let est = self.spo.observe(theta);
         let tau_e = match self.law.estimator {
-            EstimatorKind::Spo => reaction_torque(&self.model.inertia, &est.perturbation),
+            EstimatorKind::Spo => reaction_torque(inertia, &est.perturbation),
             EstimatorKind::Pressure => actuator - gravity,
         };
         let acceleration = if self.feedforward == ImpedanceFeedforward::LeaderRate {
@@ -232,12 +239,12 @@ impl<const N: usize> FollowerController<N> {
             let m = &self.model;
             let t = match &law {
                 Some(law) => {
-                    m.inertia[j] * alpha3[j] * law.ubar[j]
+                    inertia[j] * alpha3[j] * law.ubar[j]
                         + m.damping[j] * est.velocity[j]
                         + gravity[j]
                 }
                 None => {
-                    let (kp, kd) = self.law.pd.gains(j, m.inertia[j]);
+                    let (kp, kd) = self.law.pd.gains(j, inertia[j]);
                     kp * (leader.position[j] - theta[j])
                         + kd * (leader.velocity[j] - est.velocity[j])
                         + gravity[j]
@@ -251,8 +258,8 @@ impl<const N: usize> FollowerController<N> {
             saturated |= applied != t;
             torque[j] = applied;
             // The observer sees the control actually requested of the actuator.
-            let u = (applied - m.damping[j] * est.velocity[j] - gravity[j])
-                / (m.inertia[j] * alpha3[j]);
+            let u =
+                (applied - m.damping[j] * est.velocity[j] - gravity[j]) / (inertia[j] * alpha3[j]);
             ubar[j] = if u.is_finite() { u } else { 0.0 };
         }
         self.spo.advance(&ubar, dt);

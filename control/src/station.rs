@@ -203,6 +203,8 @@ impl FollowerStation {
             .check_leader(&leader.position, &leader.velocity, &leader.operator_torque)?;
         self.supervisor.check_motion(&q, &leader.position, window)?;
         let gravity = self.nominal_arm.gravity(&q);
+        let mass = self.nominal_arm.mass_matrix(&q);
+        let inertia = Vector3::new(mass[(0, 0)], mass[(1, 1)], mass[(2, 2)]);
         // What the actuators produce, as a drive measures it: the base
         // drive's torque command (its current loop), and each cylinder's
         // pressure force (nominal areas) through its moment arm.
@@ -212,7 +214,9 @@ impl FollowerStation {
             actuator[i + 1] =
                 fl.nominal.mount.moment_arm(q[i + 1]) * fl.nominal.pressure_force(pa, pb);
         }
-        let out = self.controller.step(&q, &gravity, &actuator, leader, dt);
+        let out = self
+            .controller
+            .step(&q, &inertia, &gravity, &actuator, leader, dt);
         if let Some(j) = (0..FOLLOWER_JOINTS).find(|&j| !out.torque[j].is_finite()) {
             return Err(Fault::NonFiniteCommand { joint: j });
         }
