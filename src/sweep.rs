@@ -1,7 +1,7 @@
 //! `teleop sim --sweep`: every scenario over a grid of plant-versus-model
 //! errors, each cell judged bounded, fault (with its cause) or diverged.
 //!
-//! A cell is one scenario run with one value per [`Axis`], applied through the
+//! A cell is one scenario run with one value per axis of the [`Grid`], applied through the
 //! configuration's `[mismatch]` section (the true value is the nominal one
 //! times `1 + x`), so a cell runs exactly what `teleop sim --config` would.
 //! Cells are numbered in a fixed order; `--shard K/N` runs the cells whose
@@ -27,7 +27,7 @@ use std::time::Instant;
 pub const DIVERGED_DEG: f64 = 15.0;
 
 /// The grid: the levels of every axis and the scenarios. Mismatch levels are
-/// fractions (`-0.3` = the true plant 30 % below the nominal model).
+/// fractions (`-0.3` = the true plant 30 % below `[plant]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Grid {
     /// Scenario names.
@@ -40,16 +40,16 @@ pub struct Grid {
     pub bulk_modulus: Vec<f64>,
     /// `mismatch.flow_gain` levels (valve flow gain vs the force loop's model).
     pub flow_gain: Vec<f64>,
-    /// Payload at the tool (kg). Only 0 until the plant carries a payload.
+    /// `mismatch.payload_kg` levels: a mass at the tool for the whole run (kg).
     pub payload_kg: Vec<f64>,
 }
 
 impl Grid {
     /// The default grid of `teleop sim --sweep`: the ranges of issue 6
-    /// (inertia ±30 %, damping ±50 %, bulk modulus ±40 %, flow gain ±20 %)
-    /// at their ends, plus the nominal point on the two axes that decide
-    /// stability (inertia, bulk modulus), over every scenario. 36 plants × the
-    /// scenarios keeps the sweep within 2 minutes on 2 cores.
+    /// (inertia ±30 %, damping ±50 %, bulk modulus ±40 %, flow gain ±20 %,
+    /// payload 0 … 20 kg) at their ends, plus the middle point on the two axes
+    /// that decided stability (inertia, bulk modulus), over every scenario.
+    /// 72 plants × 7 scenarios keeps the sweep within 2 minutes on 2 cores.
     pub fn standard() -> Self {
         Self {
             scenarios: scenario::all().iter().map(|s| s.name.to_string()).collect(),
@@ -57,15 +57,17 @@ impl Grid {
             damping: vec![-0.5, 0.5],
             bulk_modulus: vec![-0.4, 0.0, 0.4],
             flow_gain: vec![-0.2, 0.2],
-            payload_kg: vec![0.0],
+            payload_kg: vec![0.0, 20.0],
         }
     }
 
-    /// The corners of the same ranges only, for tests and quick looks.
+    /// The corners of the same ranges without the payload axis, for tests
+    /// and quick looks.
     pub fn corners() -> Self {
         Self {
             inertia: vec![-0.3, 0.3],
             bulk_modulus: vec![-0.4, 0.4],
+            payload_kg: vec![0.0],
             ..Self::standard()
         }
     }
@@ -128,9 +130,7 @@ impl Cell {
         cfg.mismatch.damping = self.damping;
         cfg.mismatch.bulk_modulus = self.bulk_modulus;
         cfg.mismatch.flow_gain = self.flow_gain;
-        if self.payload_kg != 0.0 {
-            return Err("the simulated plant has no payload yet".into());
-        }
+        cfg.mismatch.payload_kg = self.payload_kg;
         cfg.validate("<sweep>").map_err(|e| e.to_string())?;
         Ok(cfg)
     }
@@ -402,7 +402,7 @@ impl SweepOutput {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "sweep: controller {}, estimator {}; true = nominal × (1 + x); max|e| in deg, RMSE of τ̂_e over the contact phase",
+            "sweep: controller {}, estimator {}; true = [plant] × (1 + x), [nominal] unchanged; max|e| in deg, RMSE of τ̂_e over the contact phase",
             self.controller, self.estimator
         );
         let _ = writeln!(

@@ -136,7 +136,10 @@ impl Default for FollowerConfig {
             gamma: [10.0; 3],
             boundary_layer_deg_s: [60.0; 3],
             feedforward: ImpedanceFeedforward::LeaderRate,
-            force_loop_bandwidth: 150.0,
+            // 60 rad/s: at 150 a plant whose valve gain (flow gain × bulk modulus)
+            // is 1.3-1.7 times the nominal model rang the end-effector pressures
+            // past the 2000 MPa/s plausibility limit (sweep, README).
+            force_loop_bandwidth: 60.0,
             torque_limit: [800.0, 4000.0, 1500.0],
             inertia_uncertainty: 0.3,
             safety: FollowerSafetyConfig::default(),
