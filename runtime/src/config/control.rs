@@ -77,7 +77,7 @@ impl Default for PdConfig {
     /// (README, "Baselines").
     fn default() -> Self {
         Self {
-            bandwidth: [130.0, 130.0, 130.0],
+            bandwidth: [80.0, 60.0, 80.0],
             damping_ratio: 1.0,
         }
     }
