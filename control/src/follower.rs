@@ -321,6 +321,7 @@ mod tests {
         for _ in 0..10_000 {
             let o = c.step(
                 &Vector1::new(th),
+                &Vector1::new(2.0),
                 &Vector1::new(0.0),
                 &Vector1::new(0.0),
                 &leader,
@@ -348,6 +349,7 @@ mod tests {
         };
         let o = c.step(
             &Vector1::new(0.0),
+            &Vector1::new(2.0),
             &Vector1::new(0.0),
             &Vector1::new(0.0),
             &leader,
@@ -363,6 +365,7 @@ mod tests {
         };
         let o = c.step(
             &Vector1::new(0.0),
+            &Vector1::new(2.0),
             &Vector1::new(0.0),
             &Vector1::new(0.0),
             &good,
