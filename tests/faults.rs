@@ -221,7 +221,9 @@ fn nan_torque_faults_and_writes_the_safe_command() {
     let t = station.tick(&mut arm, &leader, cfg.period());
     let f = t.fault.expect("a NaN torque must fault");
     println!("NaN torque: safe state in the same tick: {f}");
-    assert!(matches!(f, Fault::NonFiniteCommand { joint: 1 }), "{f}");
+    // The NaN reaches every joint whose nominal inertia or gravity uses
+    // link 2's centre of mass (the base's inertia does): the first is named.
+    assert!(matches!(f, Fault::NonFiniteCommand { .. }), "{f}");
     assert_eq!(t.actuation, FollowerActuation::SAFE);
     assert!(t.output.is_none());
 }

@@ -36,13 +36,13 @@ fn coarse_grid_is_bounded_under_tsmcspo() {
     assert_eq!(out.counts(), (8, 0, 0));
 }
 
-/// Issue 6's lighter plant (20 % below the model) with the old leader target
-/// inertia (0.06 kg·m² on link 2): the station now refuses it and says why;
-/// with the check switched off (ρ = 0) it faults as the issue reported, and
-/// with the default gains it tracks.
+/// A lighter plant (`[plant]` 30 % down: link 2 about 20 % below the
+/// nominal model) with the old leader target inertia (0.06 kg·m² on link 2):
+/// the station now refuses it and says why; with the check switched off
+/// (ρ = 0) it faults as issue 6 reported, and with the default gains it tracks.
 #[test]
 fn lighter_plant_old_gains_are_refused_and_would_fault() {
-    let old = "[leader]\ntarget_inertia = [0.06, 0.06, 0.04]\ntarget_damping = [0.8, 0.8, 0.5]\n[mismatch]\ninertia = -0.2\n";
+    let old = "[leader]\ntarget_inertia = [0.06, 0.06, 0.04]\ntarget_damping = [0.8, 0.8, 0.5]\n[mismatch]\ninertia = -0.3\n";
     let cfg = SimConfig::parse(old, "<test>").unwrap();
     let sc = teleop::scenario::find("ee-free").unwrap();
     let err = teleop::sim::Setup::new(&cfg, &sc, "<test>")
@@ -60,7 +60,7 @@ fn lighter_plant_old_gains_are_refused_and_would_fault() {
     let fault = setup.run(&sc, false).expect_err("the old gains fault");
     assert!(fault.time < 60.0, "{fault}");
 
-    let r = common::run("ee-free", "[mismatch]\ninertia = -0.2\n");
+    let r = common::run("ee-free", "[mismatch]\ninertia = -0.3\n");
     assert!(
         r.joints.iter().all(|j| j.max_abs_error_deg < 0.5),
         "{:?}",
