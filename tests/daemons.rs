@@ -264,15 +264,19 @@ fn replayed_and_forged_frames_are_rejected_on_the_live_link() {
         wait_status(net.follower_op, 3.0, |s| s["link_stats"]["rejected"] == 1).is_some(),
         "replay not rejected"
     );
-    proxy.set(CORRUPT_ONE);
-    assert!(
-        wait_status(net.follower_op, 3.0, |s| s["link_stats"]["rejected"] == 2).is_some(),
-        "bad MAC not rejected"
-    );
-    // isolated rejections are counted, the session goes on
+    // an isolated replay is counted, the session goes on
     std::thread::sleep(Duration::from_millis(200));
     let s = status(net.follower_op).unwrap();
     assert_eq!(s["teleoperating"], true, "{s}");
+    // A frame altered in transit fails its tag and uses up the leader's
+    // sequence number: the next frame is a gap, and TCP never loses frames,
+    // so the follower closes (PROTOCOL.md §4) and powers down.
+    proxy.set(CORRUPT_ONE);
+    let closed = wait_status(net.follower_op, 3.0, |s| {
+        s["amplifiers"] == false && s["link"] == "red"
+    });
+    let s = status(net.follower_op).unwrap();
+    assert!(closed.is_some(), "an altered frame closes the link: {s}");
 }
 
 #[test]
@@ -328,6 +332,9 @@ fn non_finite_and_out_of_range_values_on_the_wire_trip_the_safe_state() {
         amplifiers: true,
         read: false,
     };
+    // From now on the fake follower says its amplifiers are on, as a real
+    // one would: a drop of that bit powers the leader down.
+    p.heartbeat = Some(good);
     p.conn.send(&Message::FollowerState(good)).unwrap();
     p.pump(0.2);
     assert_eq!(status(net.leader_op).unwrap()["amplifiers"], true);

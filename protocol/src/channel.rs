@@ -113,7 +113,8 @@ impl Channel {
     /// # Errors
     /// [`ProtocolError::BadMac`] if the tag does not verify (checked first),
     /// [`ProtocolError::Replay`] for a sequence number not above the last
-    /// accepted, [`ProtocolError::Decode`] for a short or malformed frame.
+    /// accepted, [`ProtocolError::Gap`] for one beyond the next due,
+    /// [`ProtocolError::Decode`] for a short or malformed frame.
     pub fn open(&mut self, payload: &[u8]) -> Result<Message, ProtocolError> {
         let tag = if self.noise.is_some() { TAG_LEN } else { 0 };
         if payload.len() < 8 + 1 + tag || payload.len() > MAX_PAYLOAD {
@@ -138,6 +139,12 @@ impl Channel {
                 got: seq,
                 last: self.last,
             });
+        }
+        // TCP delivers every frame in order: a gap means an active attacker
+        // removed frames (a `SwitchOff` is easy to spot by its length).
+        let expected = self.last.saturating_add(1);
+        if seq != expected {
+            return Err(ProtocolError::Gap { got: seq, expected });
         }
         let msg = Message::decode(&plain[..n])?;
         self.last = seq;

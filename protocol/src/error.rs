@@ -86,6 +86,15 @@ pub enum ProtocolError {
         /// Last accepted.
         last: u64,
     },
+    /// The frame's sequence number skips ahead: on a stream transport frames
+    /// were removed in transit (for example a `SwitchOff`). Closes at once.
+    #[error("sequence {got} where {expected} was due: frames were removed in transit")]
+    Gap {
+        /// Received sequence number.
+        got: u64,
+        /// The one due (last accepted + 1).
+        expected: u64,
+    },
     /// A message that is not allowed in the current state.
     #[error("unexpected message in state {state}")]
     Unexpected {

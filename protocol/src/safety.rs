@@ -22,6 +22,9 @@ pub enum Fault {
     PartnerShutdown,
     /// The partner's operator switched off.
     PartnerSwitchOff,
+    /// The partner's authenticated state says its amplifiers went off while
+    /// ours were on: it powered down, whether or not its `SwitchOff` arrived.
+    PartnerPoweredDown,
     /// The control thread panicked.
     ControlPanic,
     /// Too many consecutive control deadlines were missed.
@@ -59,6 +62,7 @@ impl Fault {
             | Fault::Closed(_)
             | Fault::PartnerShutdown
             | Fault::PartnerSwitchOff
+            | Fault::PartnerPoweredDown
             | Fault::RemoteStale
             | Fault::SendQueueFull => StopCategory::One,
             Fault::ControlPanic
@@ -77,6 +81,7 @@ impl core::fmt::Display for Fault {
             Fault::Closed(c) => write!(f, "connection closed: {c:?}"),
             Fault::PartnerShutdown => write!(f, "partner shut down"),
             Fault::PartnerSwitchOff => write!(f, "partner switched off"),
+            Fault::PartnerPoweredDown => write!(f, "partner's amplifiers went off"),
             Fault::ControlPanic => write!(f, "control thread panicked"),
             Fault::DeadlineOverrun => write!(f, "control deadline overrun streak"),
             Fault::ControlFault => write!(f, "control station safe state"),
@@ -253,6 +258,11 @@ impl Safety {
             self.fault = Some((fault, now_us));
         }
         self.power_down(Some(fault));
+    }
+
+    /// Whether the partner's latest state frame said its amplifiers were on.
+    pub fn partner_amplifiers(&self) -> bool {
+        self.partner_amplifiers
     }
 
     /// What the partner reports of itself in its state frames.

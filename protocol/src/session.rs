@@ -419,8 +419,9 @@ impl Connection {
                 self.counters.rejected += 1;
                 self.rejected_streak += 1;
                 self.events.push_back(Event::Rejected(e));
-                if self.state != State::Session {
-                    // Nothing may go wrong in the handshake.
+                if self.state != State::Session || matches!(e, ProtocolError::Gap { .. }) {
+                    // Nothing may go wrong in the handshake, and frames
+                    // removed from the stream are never tolerated.
                     self.close(CloseCode::ProtocolViolation);
                 } else if self.rejected_streak >= self.cfg.max_rejected_streak {
                     self.close(CloseCode::TooManyRejected);

@@ -209,3 +209,43 @@ fn a_recorded_session_replayed_into_a_new_connection_is_refused() {
     );
     assert!(evs.contains(&Event::Rejected(teleop_protocol::ProtocolError::BadMac)));
 }
+
+/// An on-path relay removes the one sealed `SwitchOff` frame (picked out by
+/// its length) and forwards the rest: the follower sees the sequence gap and
+/// closes, and the next state's `amplifiers = false` is never used.
+#[test]
+fn a_man_in_the_middle_removing_a_frame_closes_the_session() {
+    let (mut l, mut f) = pair();
+    assert!(l.is_authorised() && f.is_authorised());
+    events(&mut l);
+    events(&mut f);
+    l.send(&Message::SwitchOff).unwrap();
+    let mut st = leader_state(0.5);
+    st.amplifiers = false;
+    l.send(&Message::LeaderState(st)).unwrap();
+    let mut removed = 0;
+    while let Some(b) = l.poll_transmit() {
+        if b.len() == 4 + 8 + 1 + 16 {
+            removed += 1;
+            continue;
+        }
+        f.handle_bytes(&b, 1000);
+    }
+    assert_eq!(
+        removed, 1,
+        "the SwitchOff frame is the only one of its length"
+    );
+    let evs = events(&mut f);
+    assert!(
+        evs.iter().any(|e| matches!(
+            e,
+            Event::Closed {
+                code: CloseCode::ProtocolViolation,
+                ..
+            }
+        )),
+        "the gap closes: {evs:?}"
+    );
+    assert!(!evs.iter().any(|e| matches!(e, Event::Leader(_))));
+    assert!(!f.is_authorised());
+}

@@ -410,9 +410,15 @@ impl<S: Side> Node<S> {
                 Inbound::LinkDown(f) => self.link_down(f, now_us),
                 Inbound::Remote(r) => {
                     let (a, read) = S::partner_flags(&r);
+                    // The partner powered down: follow it even if its
+                    // `SwitchOff` frame never arrived (PROTOCOL.md §5).
+                    let dropped = self.safety.partner_amplifiers() && !a;
                     self.remote = Some(r);
                     self.last_remote_us = now_us;
                     self.safety.partner(a, read);
+                    if dropped && self.safety.amplifiers() {
+                        self.raise(Fault::PartnerPoweredDown, now_us);
+                    }
                 }
                 Inbound::PartnerSwitchOff => self.raise(Fault::PartnerSwitchOff, now_us),
                 Inbound::PartnerShutdown => self.raise(Fault::PartnerShutdown, now_us),

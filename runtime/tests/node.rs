@@ -356,3 +356,16 @@ fn link_loss_powers_down_and_switching_on_again_needs_the_link() {
     assert_eq!(h.command(OperatorCommand::SwitchOn), None);
     assert!(h.status.read().fault.is_none());
 }
+
+#[test]
+fn a_partner_that_powers_down_powers_us_down_even_without_its_switch_off() {
+    let mut h = start(None, Duration::ZERO, 64);
+    h.teleoperate();
+    // Its state says amplifiers off; the SwitchOff frame itself never came.
+    h.inbound.push(Inbound::Remote((false, true))).unwrap();
+    let s = h.step();
+    assert!(!s.amplifiers && !s.teleoperating);
+    assert_eq!(s.fault.map(|f| f.0), Some(Fault::PartnerPoweredDown));
+    assert!(h.off());
+    println!("partner's amplifiers off in its state: ours off in the same tick");
+}
