@@ -88,6 +88,8 @@ pub struct FollowerController<const N: usize> {
     last_leader_velocity: Option<JointVector<N>>,
     /// Filtered rate of `ẋ_m` (rad/s²).
     leader_acceleration: JointVector<N>,
+    /// In a controlled stop: the reference is a pose at rest.
+    holding: bool,
 }
 
 impl<const N: usize> FollowerController<N> {
@@ -122,6 +124,7 @@ impl<const N: usize> FollowerController<N> {
             },
             last_leader_velocity: None,
             leader_acceleration: JointVector::zeros(),
+            holding: false,
         })
     }
 
@@ -159,6 +162,17 @@ impl<const N: usize> FollowerController<N> {
         self.spo.reset();
         self.last_leader_velocity = None;
         self.leader_acceleration = JointVector::zeros();
+        self.holding = false;
+    }
+
+    /// Enter or leave a controlled (category-1) stop: while holding, the
+    /// reference is the pose given as the leader's, at rest, with no
+    /// feed-forward acceleration. The target impedance of eq 41 with the
+    /// operator's torque gone would still command `−k_f τ̂_e / J_d`: pressed
+    /// on a wall, or carrying a model error, that drove the end effector
+    /// 12-45° within the 300 ms stop.
+    pub fn set_holding(&mut self, on: bool) {
+        self.holding = on;
     }
 
     /// One tick.
@@ -197,7 +211,9 @@ impl<const N: usize> FollowerController<N> {
             EstimatorKind::Spo => reaction_torque(inertia, &est.perturbation),
             EstimatorKind::Pressure => actuator - gravity,
         };
-        let acceleration = if self.feedforward == ImpedanceFeedforward::LeaderRate {
+        let acceleration = if self.holding {
+            JointVector::zeros()
+        } else if self.feedforward == ImpedanceFeedforward::LeaderRate {
             if let Some(last) = self.last_leader_velocity {
                 let raw = (leader.velocity - last) / dt;
                 let k = dt / (LEADER_RATE_TIME_CONSTANT + dt);

@@ -132,6 +132,11 @@ impl FollowerStation {
         &self.controller
     }
 
+    /// Enter or leave a controlled stop ([`FollowerController::set_holding`]).
+    pub fn set_holding(&mut self, on: bool) {
+        self.controller.set_holding(on);
+    }
+
     /// One control period `dt` (s), as [`tick_timed`](Self::tick_timed) with
     /// the true time since the previous tick equal to `dt` (lockstep simulation).
     pub fn tick(

@@ -273,6 +273,7 @@ impl Side for FollowerSim {
         if t.mode != Mode::Hold {
             self.hold = None;
         }
+        self.station.set_holding(t.mode == Mode::Hold);
         let mut state = FollowerState {
             time_us: now_us,
             echo_time_us: remote.map_or(0, |r| r.time_us),

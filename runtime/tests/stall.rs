@@ -9,6 +9,7 @@
 //! velocity check within 5-14 s.
 
 use std::sync::OnceLock;
+use teleop_control::impedance::ImpedanceFeedforward;
 use teleop_runtime::config::SimConfig;
 use teleop_runtime::node::{controller_step, Mode, Side, TickInput};
 use teleop_runtime::scenario;
@@ -179,4 +180,63 @@ fn a_50_ms_freeze_of_the_leader_moves_neither_arm_away() {
 #[test]
 fn a_50_ms_freeze_of_the_follower_moves_neither_arm_away() {
     check(Frozen::Follower);
+}
+
+/// The follower's category-1 stop (hold the pose under control, partner
+/// gone) at points of the script: at start, in free motion, and pressed
+/// against the wall, under both feed-forwards. Before the hold dropped the
+/// feed-forward, the target impedance of eq 41 (`corrected`) kept
+/// −k_f τ̂_e / J_d in the reference with τ_h gone: from 30 s of free motion the
+/// end effector went to −12.15° within 300 ms, past its travel (the soak's
+/// "−12.17°" failure), and in contact it was flung 45° off the wall.
+#[test]
+fn the_controlled_stop_holds_the_pose_in_free_motion_and_in_contact() {
+    for feedforward in [
+        ImpedanceFeedforward::LeaderRate,
+        ImpedanceFeedforward::Corrected,
+    ] {
+        let mut cfg = SimConfig::default();
+        cfg.follower.feedforward = feedforward;
+        hold_at(&cfg, &[0.6, 30.0, 100.0]);
+    }
+}
+
+fn hold_at(cfg: &SimConfig, times: &[f64]) {
+    let sc = scenario::find("ee-contact").unwrap();
+    for &t_hold in times {
+        let mut leader = LeaderSim::new(cfg, &sc, "<test>").unwrap();
+        let mut follower = FollowerSim::new(cfg, &sc, "<test>").unwrap();
+        leader.set_amplifiers(true);
+        follower.set_amplifiers(true);
+        leader.set_teleoperation(true);
+        follower.set_teleoperation(true);
+        let mut f_state = None;
+        let (mut now, mut held, mut moved) = (0.0, None, [0.0f64; 3]);
+        while now < t_hold + 0.3 {
+            now += PERIOD;
+            let mut i = input(now, PERIOD);
+            if now < t_hold {
+                let l = leader.tick(f_state.as_ref(), i).unwrap();
+                f_state = Some(follower.tick(Some(&l), i).unwrap());
+                continue;
+            }
+            i.mode = Mode::Hold;
+            let h = *held.get_or_insert(follower.joints().positions);
+            if let Err(f) = follower.tick(None, i) {
+                panic!("hold from {t_hold} s faulted: {f}");
+            }
+            let p = follower.joints().positions;
+            for j in 0..3 {
+                moved[j] = moved[j].max((p[j] - h[j]).to_degrees().abs());
+            }
+        }
+        println!(
+            "{:?}: controlled stop from script time {t_hold} s moved {moved:.3?} deg in 300 ms",
+            cfg.follower.feedforward
+        );
+        assert!(
+            moved.iter().all(|&m| m < 0.5),
+            "the hold from {t_hold} s moved {moved:?} deg"
+        );
+    }
 }
