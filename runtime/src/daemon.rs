@@ -109,7 +109,7 @@ pub struct Running {
 impl Running {
     /// Ask for a graceful stop.
     pub fn stop(&self) {
-        let _ = self.stop_tx.send(true);
+        self.stop_tx.send_replace(true);
     }
 
     /// Wait for a stop (operator `/stop`, [`Running::stop`], or Ctrl-C), then
@@ -118,7 +118,7 @@ impl Running {
         let mut rx = self.stop_tx.subscribe();
         tokio::select! {
             _ = rx.wait_for(|s| *s) => {}
-            _ = tokio::signal::ctrl_c() => { let _ = self.stop_tx.send(true); }
+            _ = tokio::signal::ctrl_c() => { self.stop_tx.send_replace(true); }
         }
         if let Some(h) = self.control.take() {
             let _ = tokio::task::spawn_blocking(move || h.join()).await;
@@ -470,6 +470,13 @@ pub async fn start_leader(cfg: &SimConfig, file: &str) -> Result<Running, Daemon
     let (pcfg, link_auth) = protocol_config(cfg, file, Role::Leader)?;
     let r = rings::<LeaderSim>()?;
     let stats = SharedLinkStats::default();
+    // The link listens before the operator endpoint answers: whoever takes
+    // a `/status` reply as "started" can connect at once.
+    let listener = tokio::net::TcpListener::bind(&cfg.leader_daemon.listen)
+        .await
+        .map_err(io(format!("listening on {}", cfg.leader_daemon.listen)))?;
+    let link_addr = listener.local_addr().map_err(io("listener"))?;
+    info!(side = "leader", event = "start", listen = %link_addr, "waiting for the follower");
     let ld = &cfg.leader_daemon;
     let access = Access::configure(
         "leader",
@@ -488,11 +495,6 @@ pub async fn start_leader(cfg: &SimConfig, file: &str) -> Result<Running, Daemon
     )
     .await?;
     c.operator.set_link_auth(link_auth);
-    let listener = tokio::net::TcpListener::bind(&cfg.leader_daemon.listen)
-        .await
-        .map_err(io(format!("listening on {}", cfg.leader_daemon.listen)))?;
-    let link_addr = listener.local_addr().map_err(io("listener"))?;
-    info!(side = "leader", event = "start", listen = %link_addr, "waiting for the follower");
     let (control, rt) = spawn_control("leader", side, r.control, cfg, epoch, c.stop_flag.clone())?;
     c.operator.set_realtime(rt);
     c.tasks.push(tokio::spawn(link::serve(

@@ -145,7 +145,7 @@ impl Operator {
 
     /// Start a graceful stop.
     pub fn stop(&self) {
-        let _ = self.stop.send(true);
+        self.stop.send_replace(true);
     }
 }
 

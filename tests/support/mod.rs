@@ -437,14 +437,17 @@ impl Peer {
                     while let Ok(Some(p)) = self.frames.next_payload() {
                         self.frames_in += 1;
                         if self.wrong_answer && self.frames_in == 4 {
+                            // A wrong answer goes out first; the frame is
+                            // still handled (so no sequence number is
+                            // skipped), and the right answer it provokes
+                            // comes second, after the leader has judged.
                             self.conn
                                 .send_unchecked(&teleop_protocol::Message::PuzzleAnswer {
                                     answer: 12345,
                                 });
-                        } else {
-                            self.conn
-                                .handle_bytes(&teleop_protocol::frame::encode(&p), now);
                         }
+                        self.conn
+                            .handle_bytes(&teleop_protocol::frame::encode(&p), now);
                     }
                 }
                 Err(e)

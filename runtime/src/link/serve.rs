@@ -120,8 +120,16 @@ pub async fn serve(
             a = listener.accept() => a,
             _ = stop.changed() => break,
         };
-        let Ok((stream, addr)) = accepted else {
-            continue;
+        let (stream, addr) = match accepted {
+            Ok(a) => a,
+            Err(e) => {
+                // Out of file descriptors (EMFILE) and the like: the error
+                // repeats at once, so back off rather than spin on a
+                // real-time thread (at most 10 log lines a second).
+                warn!(event = "link", error = %e, "accept failed; retrying in 100 ms");
+                tokio::time::sleep(Duration::from_millis(100)).await;
+                continue;
+            }
         };
         let (id, evict, evicted) = pending(&queue).admit(admission.max_pending.max(1));
         if let Some(old) = evicted {
@@ -171,7 +179,11 @@ async fn serve_one(
         w.finish();
         return;
     }
-    let Ok(mut net) = slot.try_lock_owned() else {
+    // The idle task takes the slot for a few microseconds every 5 ms to
+    // drain the rings; only a live session holds it longer. Wait out the
+    // former, so an honest follower is never told Busy with no session.
+    let Ok(mut net) = tokio::time::timeout(Duration::from_millis(20), slot.lock_owned()).await
+    else {
         lock(&stats).refused_connections += 1;
         warn!(event = "link", peer = %w.peer, "authenticated follower refused: a session is live");
         conn.close(CloseCode::Busy);
