@@ -1,12 +1,13 @@
-//! Host stalls below the watchdog, in simulated time: the daemons' two sides
-//! (the same `LeaderSim` / `FollowerSim` the daemons run) play the demo's
-//! script over a zero-delay link, and now and then both control loops freeze
-//! at once, as a hypervisor descheduling the VM does. The plants move on in
-//! real time during the freeze; the controllers integrate the clamped step
-//! ([`controller_step`]). Issue 7 asks that the leader's torque stay bounded
-//! across a 50 ms stall: with the measured step unclamped, these runs drive
-//! link 2's leader motor into its 20 N·m limit and fault on the follower's
-//! velocity check within 5-14 s.
+//! Host stalls below the watchdog, and the controlled stop, in simulated
+//! time: the daemons' two sides (the same `LeaderSim` / `FollowerSim` the
+//! daemons run) play the demo's script over a zero-delay link, and now and
+//! then the leader's loop, the follower's or both freeze, as a hypervisor
+//! descheduling the VM does. The plants move on in real time during the
+//! freeze; the controllers integrate the clamped step ([`controller_step`]).
+//! Issue 7 asks that the leader's torque stay bounded across a 50 ms stall:
+//! with the measured step unclamped, these runs drove link 2's leader motor
+//! into its 20 N·m limit and faulted on the follower's velocity check within
+//! 5-14 s (on the plant before issue 6).
 
 use std::sync::OnceLock;
 use teleop_control::impedance::ImpedanceFeedforward;
