@@ -147,17 +147,8 @@ fn tagged_but_not_allowed_frames_close_within_the_streak() {
     for t in [5_000, 10_000, 15_000] {
         f.send_unchecked(&Message::LeaderState(leader_state(0.1)));
         drive(&mut l, &mut f, t);
-        f.send(&Message::FollowerState(FollowerState {
-            time_us: 0,
-            echo_delay_us: 0,
-            echo_time_us: 0,
-            positions: [0.0; 3],
-            perturbation: [0.0; 3],
-            reaction_torque: [0.0; 3],
-            amplifiers: false,
-            read: false,
-        }))
-        .unwrap();
+        f.send(&Message::FollowerState(idle_follower_state()))
+            .unwrap();
         drive(&mut l, &mut f, t);
     }
     assert!(
@@ -176,17 +167,8 @@ fn watchdog_closes_after_silence_and_not_before() {
     events(&mut l);
     l.handle_timeout(20_000);
     assert!(l.is_authorised());
-    f.send(&Message::FollowerState(FollowerState {
-        time_us: 0,
-        echo_delay_us: 0,
-        echo_time_us: 0,
-        positions: [0.0; 3],
-        perturbation: [0.0; 3],
-        reaction_torque: [0.0; 3],
-        amplifiers: false,
-        read: false,
-    }))
-    .unwrap();
+    f.send(&Message::FollowerState(idle_follower_state()))
+        .unwrap();
     drive(&mut l, &mut f, 15_000);
     l.handle_timeout(35_000);
     assert!(

@@ -9,7 +9,7 @@ use teleop_protocol::keys::PrivateKey;
 use teleop_protocol::message::{AuthMode, Role};
 use teleop_protocol::session::{Config, Connection, Event};
 use teleop_protocol::validity::Limits;
-use teleop_protocol::{CloseCode, LeaderState};
+use teleop_protocol::{CloseCode, FollowerState, LeaderState};
 
 /// The leader's static private key of the tests and examples.
 pub const LEADER_KEY: [u8; 32] = [0x4C; 32];
@@ -124,6 +124,21 @@ pub fn pair() -> (Connection, Connection) {
         cfg(Role::Leader, AuthMode::Keyed),
         cfg(Role::Follower, AuthMode::Keyed),
     )
+}
+
+/// A follower state at rest, amplifiers off: valid, and enough to feed the
+/// leader's watchdog.
+pub fn idle_follower_state() -> FollowerState {
+    FollowerState {
+        time_us: 0,
+        echo_delay_us: 0,
+        echo_time_us: 0,
+        positions: [0.0; 3],
+        perturbation: [0.0; 3],
+        reaction_torque: [0.0; 3],
+        amplifiers: false,
+        read: false,
+    }
 }
 
 pub fn leader_state(x: f64) -> LeaderState {
