@@ -3,93 +3,31 @@
 //! structures. Used by the `leader` and `follower` executables and by
 //! `teleop demo`, which hosts both in one process.
 
-use crate::assemble::joint_limits;
-use crate::bridge::LinkAuth;
+mod cli;
+mod error;
+mod security;
+
+pub use cli::{main, Options, Which};
+use error::io;
+pub use error::DaemonError;
+use security::protocol_config;
+pub use security::session_parameters;
+
 use crate::bridge::{Status, Truth};
-use crate::config::{AuthConfig, ConfigError, SimConfig};
-use crate::keyfile::{self, KeyFileError};
+use crate::config::{ConfigError, SimConfig};
 use crate::link::{self, NetPorts, SharedLinkStats};
 use crate::node::{Node, Ports, Side, Timing};
 use crate::operator::{self, Access, Operator};
-use crate::realtime::{self, RealtimeError, RealtimeReport};
+use crate::realtime::{self, RealtimeReport};
 use crate::scenario;
 use crate::sides::{FollowerSim, LeaderSim};
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use teleop_protocol::auth::{Follower, Followers};
-use teleop_protocol::keys::{PrivateKey, PublicKey};
-use teleop_protocol::message::{AuthMode, Role};
-use teleop_protocol::session::Config;
-use teleop_protocol::validity::Limits;
+use teleop_protocol::message::Role;
 use tokio::sync::watch;
-use tracing::{info, warn};
-
-/// Why a daemon could not start.
-#[derive(Debug, thiserror::Error)]
-pub enum DaemonError {
-    /// Bad configuration.
-    #[error(transparent)]
-    Config(#[from] ConfigError),
-    /// Bad key file.
-    #[error(transparent)]
-    Key(#[from] KeyFileError),
-    /// Keyed authentication without this side's private key file.
-    #[error("{file}: `{key}` is required with link.auth = \"keyed\": create a key pair on this host with `teleop keygen --identity {identity} {identity}.key` and name the file there")]
-    NoKey {
-        /// Configuration file.
-        file: String,
-        /// The missing key.
-        key: &'static str,
-        /// The identity to suggest.
-        identity: String,
-    },
-    /// The follower has no pinned leader key.
-    #[error("{file}: `follower_daemon.leader_public_key` is required with link.auth = \"keyed\": paste the public key that `teleop keygen --identity leader` printed on the leader's host (also in its .pub file)")]
-    NoLeaderKey {
-        /// Configuration file.
-        file: String,
-    },
-    /// The leader allows no follower.
-    #[error("{file}: no follower is allowed: add `[leader_daemon.followers]` with a line `NAME = \"x25519:…\"` per follower, its public key as `teleop keygen --identity NAME` printed it on the follower's host")]
-    NoFollowers {
-        /// Configuration file.
-        file: String,
-    },
-    /// Puzzle-only mode on a non-loopback address without the explicit flag.
-    #[error("{file}: link.auth = \"puzzle-only\" leaves the link unauthenticated and unencrypted, and {addr} (`{key}`) is not a loopback address; use auth = \"keyed\", or, on an isolated bench network only, also set link.allow_unauthenticated = true")]
-    Unauthenticated {
-        /// Configuration file.
-        file: String,
-        /// The configuration key of the address.
-        key: &'static str,
-        /// The address.
-        addr: String,
-    },
-    /// The operator endpoint cannot be served as configured.
-    #[error(transparent)]
-    Endpoint(#[from] operator::EndpointError),
-    /// A real-time step refused under `realtime.mode = "require"`.
-    #[error(transparent)]
-    Realtime(#[from] RealtimeError),
-    /// The tokio runtime could not be built or set up.
-    #[error(transparent)]
-    Runtime(#[from] realtime::RuntimeError),
-    /// Socket or thread error.
-    #[error("{what}: {source}")]
-    Io {
-        /// What failed.
-        what: String,
-        /// Cause.
-        source: std::io::Error,
-    },
-}
-
-fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> DaemonError {
-    let what = what.into();
-    move |source| DaemonError::Io { what, source }
-}
+use tracing::info;
 
 /// A running daemon.
 pub struct Running {
@@ -131,162 +69,6 @@ impl Running {
     /// The latest status snapshot.
     pub fn status(&self) -> Status {
         self.operator.snapshot()
-    }
-}
-
-fn is_loopback(addr: &str) -> bool {
-    addr.parse::<SocketAddr>()
-        .is_ok_and(|a| a.ip().is_loopback())
-}
-
-/// The link's keys and admission table from the configuration, with the
-/// downgrade rules of puzzle-only mode; logs the mode at every start and
-/// returns what `/status` shows of it.
-fn link_security(
-    cfg: &SimConfig,
-    file: &str,
-    role: Role,
-) -> Result<(Option<PrivateKey>, Option<PublicKey>, Followers, LinkAuth), DaemonError> {
-    let side = if role == Role::Leader {
-        "leader"
-    } else {
-        "follower"
-    };
-    let (ld, fd) = (&cfg.leader_daemon, &cfg.follower_daemon);
-    let names = |with_keys: bool| Followers {
-        allowed: ld
-            .followers
-            .iter()
-            .map(|(name, k)| Follower {
-                name: name.clone(),
-                key: if with_keys { PublicKey::parse(k) } else { None },
-            })
-            .collect(),
-        revoked: ld
-            .revoked_keys
-            .iter()
-            .filter_map(|k| PublicKey::parse(k))
-            .collect(),
-    };
-    if role == Role::Leader && ld.followers.is_empty() {
-        return Err(DaemonError::NoFollowers { file: file.into() });
-    }
-    if cfg.link.auth == AuthConfig::PuzzleOnly {
-        let (key, addr) = match role {
-            Role::Leader => ("leader_daemon.listen", &ld.listen),
-            Role::Follower => ("follower_daemon.connect", &fd.connect),
-        };
-        if !is_loopback(addr) && !cfg.link.allow_unauthenticated {
-            return Err(DaemonError::Unauthenticated {
-                file: file.into(),
-                key,
-                addr: addr.clone(),
-            });
-        }
-        let warning = "link.auth = \"puzzle-only\": the link is NOT authenticated and NOT encrypted; anyone who can reach it and knows the bit-reversal rule can connect, read and inject states";
-        warn!(
-            side,
-            event = "auth",
-            allow_unauthenticated = cfg.link.allow_unauthenticated,
-            "{warning}"
-        );
-        let status = LinkAuth {
-            mode: "puzzle-only",
-            authenticated: false,
-            public_key: None,
-            warning: Some(warning.into()),
-        };
-        return Ok((None, None, names(false), status));
-    }
-    let (key_name, path, identity) = match role {
-        Role::Leader => (
-            "leader_daemon.private_key_file",
-            &ld.private_key_file,
-            "leader",
-        ),
-        Role::Follower => (
-            "follower_daemon.private_key_file",
-            &fd.private_key_file,
-            fd.identity.as_str(),
-        ),
-    };
-    let Some(path) = path else {
-        return Err(DaemonError::NoKey {
-            file: file.into(),
-            key: key_name,
-            identity: identity.into(),
-        });
-    };
-    let key = keyfile::load(path)?;
-    let pinned = match role {
-        Role::Leader => None,
-        Role::Follower => Some(
-            fd.leader_public_key
-                .as_deref()
-                .and_then(PublicKey::parse)
-                .ok_or_else(|| DaemonError::NoLeaderKey { file: file.into() })?,
-        ),
-    };
-    info!(side, event = "auth", mode = "keyed", noise = teleop_protocol::noise::PARAMS, public_key = %key.public(), leader_key = ?pinned, "link: Noise channel, this host's public key {}", key.public());
-    let status = LinkAuth {
-        mode: "keyed",
-        authenticated: true,
-        public_key: Some(key.public().to_string()),
-        warning: None,
-    };
-    Ok((Some(key), pinned, names(true), status))
-}
-
-fn protocol_config(
-    cfg: &SimConfig,
-    file: &str,
-    role: Role,
-) -> Result<(Config, LinkAuth), DaemonError> {
-    let (static_key, leader_key, followers, status) = link_security(cfg, file, role)?;
-    let jl = joint_limits(cfg, 0.0);
-    let max_torque = cfg
-        .follower
-        .torque_limit
-        .iter()
-        .fold(0.0f64, |a, &b| a.max(b));
-    let config = Config {
-        role,
-        auth: match cfg.link.auth {
-            AuthConfig::Keyed => AuthMode::Keyed,
-            AuthConfig::PuzzleOnly => AuthMode::PuzzleOnly,
-        },
-        static_key,
-        leader_key,
-        identity: cfg.follower_daemon.identity.clone(),
-        followers,
-        watchdog_us: (cfg.watchdog_ms() * 1e3) as u64,
-        handshake_timeout_us: (cfg.link.handshake_timeout_ms * 1e3) as u64,
-        max_rejected_streak: cfg.link.max_rejected_streak,
-        max_invalid_streak: cfg.link.max_invalid_streak,
-        limits: Limits {
-            position_min: jl.position_min.into(),
-            position_max: jl.position_max.into(),
-            velocity_max: jl.velocity_max[0],
-            operator_torque_max: 500.0,
-            reaction_torque_max: 2.0 * max_torque,
-            perturbation_max: 1e6,
-        },
-        parameters: session_parameters(cfg),
-    };
-    Ok((config, status))
-}
-
-/// What both sides must share, from the configuration (compared in the handshake).
-pub fn session_parameters(cfg: &SimConfig) -> teleop_protocol::params::SessionParameters {
-    let l = &cfg.leader;
-    teleop_protocol::params::SessionParameters {
-        period_us: (cfg.period() * 1e6).round() as u32,
-        joints: 3,
-        watchdog_ms: cfg.watchdog_ms().round() as u32,
-        force_gain: l.force_gain,
-        target_inertia: l.target_inertia,
-        target_damping: l.target_damping,
-        target_stiffness: l.target_stiffness,
     }
 }
 
@@ -578,71 +360,4 @@ pub async fn start_follower(cfg: &SimConfig, file: &str) -> Result<Running, Daem
         control: Some(control),
         tasks: c.tasks,
     })
-}
-
-/// Which daemon an executable is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Which {
-    /// The `leader` executable.
-    Leader,
-    /// The `follower` executable.
-    Follower,
-}
-
-/// Command-line options common to both executables.
-#[derive(Debug, Clone)]
-pub struct Options {
-    /// TOML configuration file.
-    pub config: Option<std::path::PathBuf>,
-    /// Leader: listen address; follower: leader address.
-    pub link: Option<String>,
-    /// Operator endpoint address.
-    pub operator: Option<String>,
-    /// Log format.
-    pub log_format: crate::logging::LogFormat,
-    /// Print the default configuration and exit.
-    pub show_default_config: bool,
-}
-
-/// The whole of a daemon executable: configuration, logging, runtime, run until stopped.
-///
-/// # Errors
-/// Configuration, key, socket or runtime errors, for the caller to print.
-pub fn main(which: Which, opts: Options) -> Result<(), Box<dyn std::error::Error>> {
-    if opts.show_default_config {
-        print!("{}", toml::to_string(&SimConfig::default())?);
-        return Ok(());
-    }
-    let (mut cfg, file) = match &opts.config {
-        Some(p) => (SimConfig::load(p)?, p.display().to_string()),
-        None => (SimConfig::default(), "<defaults>".into()),
-    };
-    let (link, operator) = match which {
-        Which::Leader => (
-            &mut cfg.leader_daemon.listen,
-            &mut cfg.leader_daemon.operator,
-        ),
-        Which::Follower => (
-            &mut cfg.follower_daemon.connect,
-            &mut cfg.follower_daemon.operator,
-        ),
-    };
-    if let Some(a) = opts.link {
-        *link = a;
-    }
-    if let Some(a) = opts.operator {
-        *operator = a;
-    }
-    cfg.validate(&file)?;
-    crate::logging::init(opts.log_format);
-    let rt = realtime::runtime(&cfg.realtime, 2)?;
-    rt.block_on(async {
-        let running = match which {
-            Which::Leader => start_leader(&cfg, &file).await?,
-            Which::Follower => start_follower(&cfg, &file).await?,
-        };
-        running.wait().await;
-        Ok::<(), DaemonError>(())
-    })?;
-    Ok(())
 }

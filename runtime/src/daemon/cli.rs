@@ -1,0 +1,73 @@
+//! The whole of the `leader` and `follower` executables: options,
+//! configuration, logging, runtime, run until stopped.
+
+use super::{start_follower, start_leader, DaemonError};
+use crate::config::SimConfig;
+use crate::realtime;
+
+/// Which daemon an executable is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Which {
+    /// The `leader` executable.
+    Leader,
+    /// The `follower` executable.
+    Follower,
+}
+
+/// Command-line options common to both executables.
+#[derive(Debug, Clone)]
+pub struct Options {
+    /// TOML configuration file.
+    pub config: Option<std::path::PathBuf>,
+    /// Leader: listen address; follower: leader address.
+    pub link: Option<String>,
+    /// Operator endpoint address.
+    pub operator: Option<String>,
+    /// Log format.
+    pub log_format: crate::logging::LogFormat,
+    /// Print the default configuration and exit.
+    pub show_default_config: bool,
+}
+
+/// The whole of a daemon executable: configuration, logging, runtime, run until stopped.
+///
+/// # Errors
+/// Configuration, key, socket or runtime errors, for the caller to print.
+pub fn main(which: Which, opts: Options) -> Result<(), Box<dyn std::error::Error>> {
+    if opts.show_default_config {
+        print!("{}", toml::to_string(&SimConfig::default())?);
+        return Ok(());
+    }
+    let (mut cfg, file) = match &opts.config {
+        Some(p) => (SimConfig::load(p)?, p.display().to_string()),
+        None => (SimConfig::default(), "<defaults>".into()),
+    };
+    let (link, operator) = match which {
+        Which::Leader => (
+            &mut cfg.leader_daemon.listen,
+            &mut cfg.leader_daemon.operator,
+        ),
+        Which::Follower => (
+            &mut cfg.follower_daemon.connect,
+            &mut cfg.follower_daemon.operator,
+        ),
+    };
+    if let Some(a) = opts.link {
+        *link = a;
+    }
+    if let Some(a) = opts.operator {
+        *operator = a;
+    }
+    cfg.validate(&file)?;
+    crate::logging::init(opts.log_format);
+    let rt = realtime::runtime(&cfg.realtime, 2)?;
+    rt.block_on(async {
+        let running = match which {
+            Which::Leader => start_leader(&cfg, &file).await?,
+            Which::Follower => start_follower(&cfg, &file).await?,
+        };
+        running.wait().await;
+        Ok::<(), DaemonError>(())
+    })?;
+    Ok(())
+}

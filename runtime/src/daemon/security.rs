@@ -1,0 +1,172 @@
+//! The link's protocol configuration from the daemon configuration: keys,
+//! the admission table, the downgrade rules of puzzle-only mode, the range
+//! limits and the parameters compared in the handshake.
+
+use super::DaemonError;
+use crate::assemble::joint_limits;
+use crate::bridge::LinkAuth;
+use crate::config::{AuthConfig, SimConfig};
+use crate::keyfile;
+use std::net::SocketAddr;
+use teleop_protocol::auth::{Follower, Followers};
+use teleop_protocol::keys::{PrivateKey, PublicKey};
+use teleop_protocol::message::{AuthMode, Role};
+use teleop_protocol::session::Config;
+use teleop_protocol::validity::Limits;
+use tracing::{info, warn};
+
+fn is_loopback(addr: &str) -> bool {
+    addr.parse::<SocketAddr>()
+        .is_ok_and(|a| a.ip().is_loopback())
+}
+
+/// The link's keys and admission table from the configuration, with the
+/// downgrade rules of puzzle-only mode; logs the mode at every start and
+/// returns what `/status` shows of it.
+fn link_security(
+    cfg: &SimConfig,
+    file: &str,
+    role: Role,
+) -> Result<(Option<PrivateKey>, Option<PublicKey>, Followers, LinkAuth), DaemonError> {
+    let side = if role == Role::Leader {
+        "leader"
+    } else {
+        "follower"
+    };
+    let (ld, fd) = (&cfg.leader_daemon, &cfg.follower_daemon);
+    let names = |with_keys: bool| Followers {
+        allowed: ld
+            .followers
+            .iter()
+            .map(|(name, k)| Follower {
+                name: name.clone(),
+                key: if with_keys { PublicKey::parse(k) } else { None },
+            })
+            .collect(),
+        revoked: ld
+            .revoked_keys
+            .iter()
+            .filter_map(|k| PublicKey::parse(k))
+            .collect(),
+    };
+    if role == Role::Leader && ld.followers.is_empty() {
+        return Err(DaemonError::NoFollowers { file: file.into() });
+    }
+    if cfg.link.auth == AuthConfig::PuzzleOnly {
+        let (key, addr) = match role {
+            Role::Leader => ("leader_daemon.listen", &ld.listen),
+            Role::Follower => ("follower_daemon.connect", &fd.connect),
+        };
+        if !is_loopback(addr) && !cfg.link.allow_unauthenticated {
+            return Err(DaemonError::Unauthenticated {
+                file: file.into(),
+                key,
+                addr: addr.clone(),
+            });
+        }
+        let warning = "link.auth = \"puzzle-only\": the link is NOT authenticated and NOT encrypted; anyone who can reach it and knows the bit-reversal rule can connect, read and inject states";
+        warn!(
+            side,
+            event = "auth",
+            allow_unauthenticated = cfg.link.allow_unauthenticated,
+            "{warning}"
+        );
+        let status = LinkAuth {
+            mode: "puzzle-only",
+            authenticated: false,
+            public_key: None,
+            warning: Some(warning.into()),
+        };
+        return Ok((None, None, names(false), status));
+    }
+    let (key_name, path, identity) = match role {
+        Role::Leader => (
+            "leader_daemon.private_key_file",
+            &ld.private_key_file,
+            "leader",
+        ),
+        Role::Follower => (
+            "follower_daemon.private_key_file",
+            &fd.private_key_file,
+            fd.identity.as_str(),
+        ),
+    };
+    let Some(path) = path else {
+        return Err(DaemonError::NoKey {
+            file: file.into(),
+            key: key_name,
+            identity: identity.into(),
+        });
+    };
+    let key = keyfile::load(path)?;
+    let pinned = match role {
+        Role::Leader => None,
+        Role::Follower => Some(
+            fd.leader_public_key
+                .as_deref()
+                .and_then(PublicKey::parse)
+                .ok_or_else(|| DaemonError::NoLeaderKey { file: file.into() })?,
+        ),
+    };
+    info!(side, event = "auth", mode = "keyed", noise = teleop_protocol::noise::PARAMS, public_key = %key.public(), leader_key = ?pinned, "link: Noise channel, this host's public key {}", key.public());
+    let status = LinkAuth {
+        mode: "keyed",
+        authenticated: true,
+        public_key: Some(key.public().to_string()),
+        warning: None,
+    };
+    Ok((Some(key), pinned, names(true), status))
+}
+
+pub(super) fn protocol_config(
+    cfg: &SimConfig,
+    file: &str,
+    role: Role,
+) -> Result<(Config, LinkAuth), DaemonError> {
+    let (static_key, leader_key, followers, status) = link_security(cfg, file, role)?;
+    let jl = joint_limits(cfg, 0.0);
+    let max_torque = cfg
+        .follower
+        .torque_limit
+        .iter()
+        .fold(0.0f64, |a, &b| a.max(b));
+    let config = Config {
+        role,
+        auth: match cfg.link.auth {
+            AuthConfig::Keyed => AuthMode::Keyed,
+            AuthConfig::PuzzleOnly => AuthMode::PuzzleOnly,
+        },
+        static_key,
+        leader_key,
+        identity: cfg.follower_daemon.identity.clone(),
+        followers,
+        watchdog_us: (cfg.watchdog_ms() * 1e3) as u64,
+        handshake_timeout_us: (cfg.link.handshake_timeout_ms * 1e3) as u64,
+        max_rejected_streak: cfg.link.max_rejected_streak,
+        max_invalid_streak: cfg.link.max_invalid_streak,
+        limits: Limits {
+            position_min: jl.position_min.into(),
+            position_max: jl.position_max.into(),
+            velocity_max: jl.velocity_max[0],
+            operator_torque_max: 500.0,
+            reaction_torque_max: 2.0 * max_torque,
+            perturbation_max: 1e6,
+        },
+        parameters: session_parameters(cfg),
+    };
+    Ok((config, status))
+}
+
+/// What both sides must share, from the configuration (compared in the handshake).
+pub fn session_parameters(cfg: &SimConfig) -> teleop_protocol::params::SessionParameters {
+    let l = &cfg.leader;
+    teleop_protocol::params::SessionParameters {
+        period_us: (cfg.period() * 1e6).round() as u32,
+        joints: 3,
+        watchdog_ms: cfg.watchdog_ms().round() as u32,
+        force_gain: l.force_gain,
+        target_inertia: l.target_inertia,
+        target_damping: l.target_damping,
+        target_stiffness: l.target_stiffness,
+    }
+}
