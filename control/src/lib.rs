@@ -20,6 +20,7 @@ pub mod math;
 pub mod normalise;
 pub mod presets;
 pub mod reaction;
+pub mod scheme;
 pub mod spo;
 pub mod station;
 pub mod supervision;
