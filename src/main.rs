@@ -25,6 +25,8 @@ enum Command {
     Sim(SimArgs),
     /// Time the daemons' control loops and link against a bare-thread reference, back to back.
     Bench(BenchArgs),
+    /// A proxy that adds delay, jitter, loss (random or bursty), reordering, duplication and a bandwidth cap between two processes, over TCP or UDP.
+    Netem(teleop::netem::NetemArgs),
     /// Write this host's link key pair for an identity (private key mode 0600, public key printed and in FILE.pub), or with --operator a bearer token for the operator endpoint.
     Keygen {
         /// Identity of the key pair: `leader` on the leader's host, the follower's `follower_daemon.identity` on a follower's.
@@ -144,6 +146,7 @@ fn main() -> Result<()> {
         Command::Sim(args) => run_sim(args),
         Command::Demo(args) => run_demo(args),
         Command::Bench(args) => run_bench(args),
+        Command::Netem(args) => tokio::runtime::Runtime::new()?.block_on(teleop::netem::run(args)),
         Command::Keygen {
             identity: Some(identity),
             file,

@@ -11,6 +11,7 @@ pub mod encoder;
 pub mod environment;
 pub mod friction;
 pub mod hydraulic_arm;
+pub mod impairment;
 pub mod integrate;
 pub mod leader_device;
 pub mod network;
