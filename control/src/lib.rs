@@ -14,6 +14,7 @@ pub mod error;
 pub mod follower;
 pub mod hydraulic;
 pub mod impedance;
+pub mod kinematics;
 pub mod law;
 pub mod leader;
 pub mod math;

@@ -1,0 +1,11 @@
+//! Kinematics of 001's robots, pure and on fixed-size types.
+//!
+//! * [`dh`]: serial chains in standard DH form, forward kinematics and the
+//!   geometric Jacobian (001 §2.2-2.3, eqs 2.1-2.5);
+//! * [`crs_a465`]: the CRS A465 slave (Table 2.1) with its eight
+//!   inverse-kinematics solutions (§2.4) and the least-motion selection (§4.2.1);
+//! * [`dls`]: damped least squares for `J⁻¹` and `J^{−T}` near singularities.
+
+pub mod crs_a465;
+pub mod dh;
+pub mod dls;
