@@ -25,6 +25,8 @@ enum Command {
     Sim(SimArgs),
     /// Time the daemons' control loops and link against a bare-thread reference, back to back.
     Bench(BenchArgs),
+    /// Forward kinematics, all eight inverse solutions and the Jacobian of the CRS A465 (001 chapter 2).
+    Kinematics(teleop::kinematics::KinematicsArgs),
     /// A proxy that adds delay, jitter, loss (random or bursty), reordering, duplication and a bandwidth cap between two processes, over TCP or UDP.
     Netem(teleop::netem::NetemArgs),
     /// Write this host's link key pair for an identity (private key mode 0600, public key printed and in FILE.pub), or with --operator a bearer token for the operator endpoint.
@@ -146,6 +148,10 @@ fn main() -> Result<()> {
         Command::Sim(args) => run_sim(args),
         Command::Demo(args) => run_demo(args),
         Command::Bench(args) => run_bench(args),
+        Command::Kinematics(args) => {
+            print!("{}", teleop::kinematics::run(&args)?);
+            Ok(())
+        }
         Command::Netem(args) => tokio::runtime::Runtime::new()?.block_on(teleop::netem::run(args)),
         Command::Keygen {
             identity: Some(identity),

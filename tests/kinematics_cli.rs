@@ -1,0 +1,96 @@
+//! `teleop kinematics` as a user runs it: fk, ik and jacobian agree with each
+//! other through the command's own JSON, and bad input is named.
+
+use std::process::Command;
+
+fn teleop(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_teleop"))
+        .args(args)
+        .output()
+        .expect("run teleop");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn json(args: &[&str]) -> serde_json::Value {
+    let (ok, out, err) = teleop(args);
+    assert!(ok, "{err}");
+    serde_json::from_str(&out).unwrap()
+}
+
+#[test]
+fn ik_of_an_fk_pose_finds_and_selects_the_joint_vector() {
+    let q = "10,20,30,40,50,60";
+    let fk = json(&["kinematics", "fk", "--deg", "--q", q, "--json"]);
+    let p = &fk["pose"];
+    assert_eq!(p["matrix"].as_array().unwrap().len(), 4);
+    let pose: Vec<String> = p["position"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .chain(p["quaternion"].as_array().unwrap())
+        .map(|v| v.as_f64().unwrap().to_string())
+        .collect();
+    let ik = json(&[
+        "kinematics",
+        "ik",
+        "--deg",
+        "--pose",
+        &pose.join(","),
+        "--from",
+        "9,19,29,39,49,59",
+        "--json",
+    ]);
+    let sols = ik["solutions"].as_array().unwrap();
+    assert_eq!(sols.len(), 8);
+    let i = ik["selected"].as_u64().expect("a feasible solution") as usize;
+    let got: Vec<f64> = sols[i]["q"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    for (g, w) in got.iter().zip([10.0, 20.0, 30.0, 40.0, 50.0, 60.0]) {
+        assert!((g - w).abs() < 1e-6, "{got:?}");
+    }
+    assert_eq!(sols[i]["arm"], "front-elbow-up");
+    assert!(sols.iter().any(|s| s["feasible"] == false));
+}
+
+#[test]
+fn jacobian_is_six_by_six_in_the_base_frame() {
+    let j = json(&[
+        "kinematics",
+        "jacobian",
+        "--q",
+        "0.1,0.2,0.3,0.4,0.5,0.6",
+        "--json",
+    ]);
+    assert_eq!(j["frame"], "base");
+    let rows = j["jacobian"].as_array().unwrap();
+    assert!(rows.len() == 6 && rows.iter().all(|r| r.as_array().unwrap().len() == 6));
+}
+
+#[test]
+fn an_unreachable_pose_selects_nothing() {
+    let ik = json(&["kinematics", "ik", "--pose", "3,0,0,1,0,0,0", "--json"]);
+    assert!(ik["selected"].is_null());
+    let (ok, out, _) = teleop(&["kinematics", "ik", "--pose", "3,0,0,1,0,0,0"]);
+    assert!(ok && out.contains("must not move"), "{out}");
+}
+
+#[test]
+fn bad_vectors_are_named() {
+    let (ok, _, err) = teleop(&["kinematics", "fk", "--q", "1,2,3"]);
+    assert!(
+        !ok && err.contains("--q") && err.contains("3 values, expected 6"),
+        "{err}"
+    );
+    let (ok, _, err) = teleop(&["kinematics", "ik", "--pose", "0.4,0,0.5,2,0,0,0"]);
+    assert!(!ok && err.contains("unit quaternion"), "{err}");
+    let (ok, _, err) = teleop(&["kinematics", "fk", "--q", "1,2,x,4,5,6"]);
+    assert!(!ok && err.contains("not a comma-separated list"), "{err}");
+}
