@@ -4,8 +4,10 @@
 //!   geometric Jacobian (001 §2.2-2.3, eqs 2.1-2.5);
 //! * [`crs_a465`]: the CRS A465 slave (Table 2.1) with its eight
 //!   inverse-kinematics solutions (§2.4) and the least-motion selection (§4.2.1);
-//! * [`dls`]: damped least squares for `J⁻¹` and `J^{−T}` near singularities.
+//! * [`dls`]: damped least squares for `J⁻¹` and `J^{−T}` near singularities;
+//! * [`rnea`]: rigid-body dynamics of a chain (recursive Newton-Euler).
 
 pub mod crs_a465;
 pub mod dh;
 pub mod dls;
+pub mod rnea;
