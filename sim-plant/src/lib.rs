@@ -6,6 +6,8 @@
 //! exposed for evaluation only; the controllers never see it.
 
 pub mod arm_params;
+pub mod cartesian_env;
+pub mod crs_a465;
 pub mod dynamics;
 pub mod encoder;
 pub mod environment;
