@@ -1,0 +1,310 @@
+//! The laws of `control::scheme` closed around one-degree-of-freedom master
+//! and slave masses, an operator's hand and a wall, with a constant delay
+//! each way: the qualitative findings of 001 chapter 5 and §1.5 at the level
+//! of the pure laws (the full arms come with `teleop compare`).
+//!
+//! * KFB reflects the sensed force and is stable on a compliant object but
+//!   not on a stiff one (001 §1.5.3, §5.2);
+//! * PEB is stable without delay and loses stability as the delay grows
+//!   (§1.5.2);
+//! * wave variables stay passive, hence bounded, at the same delay (§1.5.5).
+//!
+//! All in simulated time; nothing here measures the host.
+
+use nalgebra::Vector1;
+use std::collections::VecDeque;
+use teleop_control::scheme::filter::FilteredDerivative;
+use teleop_control::scheme::kfb::{reflect, KfbSlave};
+use teleop_control::scheme::passivity::{PassivityLimits, PassivityObserver};
+use teleop_control::scheme::peb::{PdCoupling, PebForm, VelocityPi};
+use teleop_control::scheme::wave::{WaveMaster, WaveSlave, WaveTransform};
+
+type V = Vector1<f64>;
+const DT: f64 = 1e-3;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Scheme {
+    Peb,
+    Kfb,
+    Wave,
+}
+
+/// What crosses the link in either direction (a superset; each scheme uses its part).
+#[derive(Clone, Copy, Default)]
+struct Msg {
+    x: f64,
+    v: f64,
+    force: f64,
+    wave: f64,
+    energy_in: f64,
+}
+
+struct Outcome {
+    /// Largest |x_s| (m).
+    max_slave: f64,
+    /// Peak-to-peak of the contact force over the last second (N).
+    force_swing: f64,
+    /// Lowest energy the two sides' split passivity observers saw (J).
+    lowest_observed: f64,
+    /// Lowest total energy the channel (laws and link) ever held,
+    /// `−Σ (τ_m v_m + τ_s v_s) dt` from both sides' full histories (J).
+    energy_min: f64,
+    finite: bool,
+}
+
+/// Run 6 s: the hand moves the master to 0.35 m in 1 s and holds it there;
+/// the wall is at 0.3 m with stiffness `wall` (N/m).
+fn run(scheme: Scheme, wall: f64, delay_ms: usize) -> Outcome {
+    let (mm, bm, ms, bs) = (0.5, 2.0, 2.0, 5.0);
+    let (kh, bh) = (300.0, 20.0);
+    let coupling = PdCoupling {
+        kp: V::new(2000.0),
+        kd: V::new(60.0),
+    };
+    let mut kfb = KfbSlave::new(V::new(2000.0), V::new(60.0), V::new(0.002));
+    let b = 60.0;
+    let t = WaveTransform::impedance(&V::new(b)).unwrap();
+    let mut wm = WaveMaster::new(t, V::new(200.0));
+    let mut ws = WaveSlave::new(t, V::new(200.0));
+    let mut pi = VelocityPi::new(V::new(2000.0), V::new(60.0), PebForm::VelocityPi);
+    let mut dm = FilteredDerivative::new(V::new(0.002));
+    let mut ds = FilteredDerivative::new(V::new(0.002));
+    let limits = PassivityLimits {
+        tolerance: 1e-9,
+        max_streak: 0,
+    };
+    let mut po_m = PassivityObserver::new(limits);
+    let mut po_s = PassivityObserver::new(limits);
+    let (mut xm, mut vm, mut xs, mut vs) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    let mut down: VecDeque<Msg> = VecDeque::from(vec![Msg::default(); delay_ms.max(1)]);
+    let mut up: VecDeque<Msg> = VecDeque::from(vec![Msg::default(); delay_ms.max(1)]);
+    let (mut max_slave, mut fmin, mut fmax) = (0.0f64, f64::INFINITY, f64::NEG_INFINITY);
+    let (mut energy, mut energy_min) = (0.0f64, 0.0f64);
+    let ticks = 6000;
+    for k in 0..ticks {
+        let time = k as f64 * DT;
+        let target = 0.35 * (time / 1.0).min(1.0);
+        let f_hand = kh * (target - xm) - bh * vm;
+        let f_env = if xs > 0.3 {
+            (wall * (xs - 0.3) + 10.0 * vs).max(0.0)
+        } else {
+            0.0
+        };
+        let vm_f = dm.step(&V::new(xm), DT)[0];
+        let vs_f = ds.step(&V::new(xs), DT)[0];
+        // What arrives this tick, sent `delay_ms` ticks ago.
+        let (from_master, from_slave) = if delay_ms == 0 {
+            (
+                down.back().copied().unwrap_or_default(),
+                up.back().copied().unwrap_or_default(),
+            )
+        } else {
+            (
+                down.pop_front().unwrap_or_default(),
+                up.pop_front().unwrap_or_default(),
+            )
+        };
+        po_m.receive(from_slave.energy_in);
+        po_s.receive(from_master.energy_in);
+        let (tau_m, tau_s, to_slave, to_master) = match scheme {
+            Scheme::Peb => {
+                let ts = coupling.torque(
+                    (&V::new(xs), &V::new(vs_f)),
+                    (&V::new(from_master.x), &V::new(from_master.v)),
+                )[0];
+                let tm = coupling.torque(
+                    (&V::new(xm), &V::new(vm_f)),
+                    (&V::new(from_slave.x), &V::new(from_slave.v)),
+                )[0];
+                (
+                    tm,
+                    ts,
+                    Msg {
+                        x: xm,
+                        v: vm_f,
+                        ..Msg::default()
+                    },
+                    Msg {
+                        x: xs,
+                        v: vs_f,
+                        ..Msg::default()
+                    },
+                )
+            }
+            Scheme::Kfb => {
+                let ts = kfb.step(&V::new(from_master.x), &V::new(xs), DT)[0];
+                let tm = reflect(&V::new(1.0), &V::new(from_slave.force))[0];
+                (
+                    tm,
+                    ts,
+                    Msg {
+                        x: xm,
+                        ..Msg::default()
+                    },
+                    Msg {
+                        force: f_env,
+                        ..Msg::default()
+                    },
+                )
+            }
+            Scheme::Wave => {
+                let mo = wm.step(&V::new(vm_f), &V::new(from_slave.wave), DT);
+                let (gain, offset) = pi.affine(&V::new(vs_f), DT);
+                let so = ws.step_affine(&gain, &offset, &V::new(from_master.wave), DT);
+                pi.commit(&so.velocity, &V::new(vs_f), DT);
+                (
+                    -mo.force[0],
+                    so.force[0],
+                    Msg {
+                        wave: mo.wave[0],
+                        ..Msg::default()
+                    },
+                    Msg {
+                        wave: so.wave[0],
+                        ..Msg::default()
+                    },
+                )
+            }
+        };
+        // Passivity observers on the torques each side's scheme applies.
+        po_m.observe(tau_m * vm_f, DT);
+        po_s.observe(tau_s * vs_f, DT);
+        energy -= (tau_m * vm_f + tau_s * vs_f) * DT;
+        energy_min = energy_min.min(energy);
+        let to_slave = Msg {
+            energy_in: po_m.local().input,
+            ..to_slave
+        };
+        let to_master = Msg {
+            energy_in: po_s.local().input,
+            ..to_master
+        };
+        down.push_back(to_slave);
+        up.push_back(to_master);
+        if delay_ms == 0 {
+            down.pop_front();
+            up.pop_front();
+        }
+        // The two masses, semi-implicit Euler in 10 substeps.
+        for _ in 0..10 {
+            let h = DT / 10.0;
+            let f_env = if xs > 0.3 {
+                (wall * (xs - 0.3) + 10.0 * vs).max(0.0)
+            } else {
+                0.0
+            };
+            vm += (f_hand + tau_m - bm * vm) / mm * h;
+            xm += vm * h;
+            vs += (tau_s - bs * vs - f_env) / ms * h;
+            xs += vs * h;
+        }
+        if !(xs.is_finite() && xm.is_finite()) || xs.abs() > 100.0 {
+            return Outcome {
+                max_slave: f64::INFINITY,
+                force_swing: f64::INFINITY,
+                lowest_observed: po_m.lowest(),
+                energy_min,
+                finite: false,
+            };
+        }
+        max_slave = max_slave.max(xs.abs());
+        if k >= ticks - 1000 {
+            fmin = fmin.min(f_env);
+            fmax = fmax.max(f_env);
+        }
+    }
+    Outcome {
+        max_slave,
+        force_swing: fmax - fmin,
+        lowest_observed: po_m.lowest().min(po_s.lowest()),
+        energy_min,
+        finite: true,
+    }
+}
+
+fn describe(s: Scheme, wall: f64, d: usize) -> String {
+    let o = run(s, wall, d);
+    format!("{s:?} wall {wall} N/m delay {d} ms: max |x_s| {:.3} m, force swing {:.2} N, split observers' lowest {:.3} J, channel energy min {:.3} J, finite {}", o.max_slave, o.force_swing, o.lowest_observed, o.energy_min, o.finite)
+}
+
+#[test]
+fn print_the_table() {
+    // `cargo test -p teleop-control --test schemes_1dof -- --nocapture` shows it.
+    for s in [Scheme::Peb, Scheme::Kfb, Scheme::Wave] {
+        for (wall, d) in [(500.0, 0), (5e4, 0), (500.0, 50), (5e4, 50), (5e4, 200)] {
+            println!("{}", describe(s, wall, d));
+        }
+    }
+}
+
+const COMPLIANT: f64 = 500.0;
+const STIFF: f64 = 5e4;
+
+#[test]
+fn kfb_is_stable_on_a_compliant_object_and_oscillates_on_a_stiff_one() {
+    let soft = run(Scheme::Kfb, COMPLIANT, 0);
+    assert!(
+        soft.finite && soft.force_swing < 0.5,
+        "{}",
+        describe(Scheme::Kfb, COMPLIANT, 0)
+    );
+    let hard = run(Scheme::Kfb, STIFF, 0);
+    assert!(
+        hard.force_swing > 50.0,
+        "{}",
+        describe(Scheme::Kfb, STIFF, 0)
+    );
+    assert!(
+        hard.energy_min < -1.0,
+        "the force channel generates energy: {}",
+        describe(Scheme::Kfb, STIFF, 0)
+    );
+}
+
+#[test]
+fn peb_loses_stability_as_the_delay_grows() {
+    for d in [0, 50] {
+        let o = run(Scheme::Peb, STIFF, d);
+        assert!(
+            o.finite && o.force_swing < 0.5,
+            "{}",
+            describe(Scheme::Peb, STIFF, d)
+        );
+    }
+    let o = run(Scheme::Peb, STIFF, 200);
+    assert!(o.force_swing > 5.0, "{}", describe(Scheme::Peb, STIFF, 200));
+}
+
+#[test]
+fn wave_variables_stay_passive_and_bounded_under_delay() {
+    for (wall, d) in [
+        (COMPLIANT, 0),
+        (STIFF, 0),
+        (COMPLIANT, 50),
+        (STIFF, 50),
+        (STIFF, 200),
+    ] {
+        let o = run(Scheme::Wave, wall, d);
+        assert!(
+            o.finite && o.force_swing < 1.0,
+            "{}",
+            describe(Scheme::Wave, wall, d)
+        );
+        assert!(o.energy_min > -1e-9, "{}", describe(Scheme::Wave, wall, d));
+    }
+}
+
+#[test]
+fn the_split_observer_is_conservative() {
+    // Each side checks E_in,remote(t − T) − E_out,local: wave variables keep
+    // the whole channel passive at 200 ms, yet the split observer goes
+    // negative, because energy the slave side itself stored (in its PI and
+    // the wall) and got back is not credited to it. A passivity controller
+    // driven by it damps more than passivity needs.
+    let o = run(Scheme::Wave, STIFF, 200);
+    assert!(
+        o.energy_min > -1e-9 && o.lowest_observed < -0.01,
+        "{}",
+        describe(Scheme::Wave, STIFF, 200)
+    );
+}
