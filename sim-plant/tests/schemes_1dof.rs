@@ -9,15 +9,25 @@
 //!   (§1.5.2);
 //! * wave variables stay passive, hence bounded, at the same delay (§1.5.5).
 //!
-//! All in simulated time; nothing here measures the host.
+//! * over a lossy link (10 % random loss), wave integral transmission
+//!   (eq 1.11) and communication signal management (eqs 1.12-1.16) keep the
+//!   channel passive (§1.5.7). Plain waves held at their last value across a
+//!   loss are not guaranteed passive (a held wave repeats energy already
+//!   delivered); in this scenario they happened to stay passive too, so no
+//!   test claims otherwise.
+//!
+//! The link is [`teleop_sim::impairment`], the model `teleop sim` and
+//! `teleop netem` use. All in simulated time; nothing here measures the host.
 
 use nalgebra::Vector1;
-use std::collections::VecDeque;
+use teleop_control::scheme::csm::{CsmPacket, CsmReceiver, CsmSender};
 use teleop_control::scheme::filter::FilteredDerivative;
 use teleop_control::scheme::kfb::{reflect, KfbSlave};
 use teleop_control::scheme::passivity::{PassivityLimits, PassivityObserver};
 use teleop_control::scheme::peb::{PdCoupling, PebForm, VelocityPi};
 use teleop_control::scheme::wave::{WaveMaster, WaveSlave, WaveTransform};
+use teleop_control::scheme::wave_integral::{EnergyConservingFilter, WaveIntegral, WaveIntegrator};
+use teleop_sim::impairment::{Fate, Impairment, ImpairmentParams};
 
 type V = Vector1<f64>;
 const DT: f64 = 1e-3;
@@ -27,16 +37,83 @@ enum Scheme {
     Peb,
     Kfb,
     Wave,
+    WaveIntegral,
+    Csm,
 }
 
 /// What crosses the link in either direction (a superset; each scheme uses its part).
-#[derive(Clone, Copy, Default)]
+#[derive(Clone, Copy)]
 struct Msg {
     x: f64,
     v: f64,
     force: f64,
     wave: f64,
     energy_in: f64,
+    integral: WaveIntegral<1>,
+    csm: CsmPacket<1>,
+}
+
+impl Default for Msg {
+    fn default() -> Self {
+        Self {
+            x: 0.0,
+            v: 0.0,
+            force: 0.0,
+            wave: 0.0,
+            energy_in: 0.0,
+            integral: WaveIntegral::zero(),
+            csm: CsmPacket {
+                sum: V::zeros(),
+                index: 0,
+            },
+        }
+    }
+}
+
+/// One direction: the impairment model, and the packets in flight.
+struct Link {
+    model: Impairment,
+    in_flight: Vec<(f64, Msg)>,
+    /// The newest message that has arrived (what a latest-value receiver holds).
+    held: Msg,
+}
+
+impl Link {
+    fn new(delay_ms: usize, loss: f64, seed: u64) -> Self {
+        let params = ImpairmentParams {
+            delay: delay_ms as f64 * 1e-3,
+            loss,
+            ..ImpairmentParams::NONE
+        };
+        Self {
+            model: Impairment::new(params, seed).unwrap(),
+            in_flight: Vec::new(),
+            held: Msg::default(),
+        }
+    }
+
+    fn send(&mut self, t: f64, m: Msg) {
+        if let Fate::Delivered(arrivals) = self.model.send(t, 64) {
+            for a in arrivals.into_iter().flatten() {
+                self.in_flight.push((a, m));
+            }
+        }
+    }
+
+    /// The packets that have arrived by `t`, in arrival order.
+    fn arrived(&mut self, t: f64) -> Vec<Msg> {
+        self.in_flight.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let n = self
+            .in_flight
+            .iter()
+            .take_while(|(a, _)| *a <= t + 1e-9)
+            .count();
+        let got: Vec<Msg> = self.in_flight.drain(..n).map(|(_, m)| m).collect();
+        if let Some(last) = got.last() {
+            self.held = *last;
+        }
+        got
+    }
 }
 
 struct Outcome {
@@ -55,6 +132,11 @@ struct Outcome {
 /// Run 6 s: the hand moves the master to 0.35 m in 1 s and holds it there;
 /// the wall is at 0.3 m with stiffness `wall` (N/m).
 fn run(scheme: Scheme, wall: f64, delay_ms: usize) -> Outcome {
+    run_lossy(scheme, wall, delay_ms, 0.0)
+}
+
+/// As [`run`], with a fraction `loss` of the packets lost each way.
+fn run_lossy(scheme: Scheme, wall: f64, delay_ms: usize, loss: f64) -> Outcome {
     let (mm, bm, ms, bs) = (0.5, 2.0, 2.0, 5.0);
     let (kh, bh) = (300.0, 20.0);
     let coupling = PdCoupling {
@@ -76,8 +158,21 @@ fn run(scheme: Scheme, wall: f64, delay_ms: usize) -> Outcome {
     let mut po_m = PassivityObserver::new(limits);
     let mut po_s = PassivityObserver::new(limits);
     let (mut xm, mut vm, mut xs, mut vs) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
-    let mut down: VecDeque<Msg> = VecDeque::from(vec![Msg::default(); delay_ms.max(1)]);
-    let mut up: VecDeque<Msg> = VecDeque::from(vec![Msg::default(); delay_ms.max(1)]);
+    let mut down = Link::new(delay_ms, loss, 11);
+    let mut up = Link::new(delay_ms, loss, 12);
+    let (mut int_m, mut int_s) = (
+        WaveIntegrator::<1>::default(),
+        WaveIntegrator::<1>::default(),
+    );
+    let (mut ecf_m, mut ecf_s) = (
+        EnergyConservingFilter::<1>::new(0.005),
+        EnergyConservingFilter::<1>::new(0.005),
+    );
+    let (mut csm_tx_m, mut csm_tx_s) = (CsmSender::<1>::default(), CsmSender::<1>::default());
+    let (mut csm_rx_m, mut csm_rx_s) = (
+        CsmReceiver::<1, 64>::default(),
+        CsmReceiver::<1, 64>::default(),
+    );
     let (mut max_slave, mut fmin, mut fmax) = (0.0f64, f64::INFINITY, f64::NEG_INFINITY);
     let (mut energy, mut energy_min) = (0.0f64, 0.0f64);
     let ticks = 6000;
@@ -92,18 +187,17 @@ fn run(scheme: Scheme, wall: f64, delay_ms: usize) -> Outcome {
         };
         let vm_f = dm.step(&V::new(xm), DT)[0];
         let vs_f = ds.step(&V::new(xs), DT)[0];
-        // What arrives this tick, sent `delay_ms` ticks ago.
-        let (from_master, from_slave) = if delay_ms == 0 {
-            (
-                down.back().copied().unwrap_or_default(),
-                up.back().copied().unwrap_or_default(),
-            )
-        } else {
-            (
-                down.pop_front().unwrap_or_default(),
-                up.pop_front().unwrap_or_default(),
-            )
-        };
+        // What has arrived by this tick; the lossy-network variants take
+        // every packet, the others the newest (held across losses).
+        for m in down.arrived(time) {
+            ecf_s.receive(&m.integral);
+            csm_rx_s.receive(&m.csm);
+        }
+        for m in up.arrived(time) {
+            ecf_m.receive(&m.integral);
+            csm_rx_m.receive(&m.csm);
+        }
+        let (from_master, from_slave) = (down.held, up.held);
         po_m.receive(from_slave.energy_in);
         po_s.receive(from_master.energy_in);
         let (tau_m, tau_s, to_slave, to_master) = match scheme {
@@ -165,6 +259,28 @@ fn run(scheme: Scheme, wall: f64, delay_ms: usize) -> Outcome {
                     },
                 )
             }
+            Scheme::WaveIntegral | Scheme::Csm => {
+                let (v_m, v_s) = if scheme == Scheme::Csm {
+                    (csm_rx_m.step(), csm_rx_s.step())
+                } else {
+                    (ecf_m.step(DT), ecf_s.step(DT))
+                };
+                let mo = wm.step(&V::new(vm_f), &v_m, DT);
+                let (gain, offset) = pi.affine(&V::new(vs_f), DT);
+                let so = ws.step_affine(&gain, &offset, &v_s, DT);
+                pi.commit(&so.velocity, &V::new(vs_f), DT);
+                let to_slave = Msg {
+                    integral: int_m.step(&mo.wave, DT),
+                    csm: csm_tx_m.step(&mo.wave),
+                    ..Msg::default()
+                };
+                let to_master = Msg {
+                    integral: int_s.step(&so.wave, DT),
+                    csm: csm_tx_s.step(&so.wave),
+                    ..Msg::default()
+                };
+                (-mo.force[0], so.force[0], to_slave, to_master)
+            }
         };
         // Passivity observers on the torques each side's scheme applies.
         po_m.observe(tau_m * vm_f, DT);
@@ -179,12 +295,9 @@ fn run(scheme: Scheme, wall: f64, delay_ms: usize) -> Outcome {
             energy_in: po_s.local().input,
             ..to_master
         };
-        down.push_back(to_slave);
-        up.push_back(to_master);
-        if delay_ms == 0 {
-            down.pop_front();
-            up.pop_front();
-        }
+        // Sent now, at the earliest received next tick.
+        down.send(time + DT, to_slave);
+        up.send(time + DT, to_master);
         // The two masses, semi-implicit Euler in 10 substeps.
         for _ in 0..10 {
             let h = DT / 10.0;
@@ -223,17 +336,28 @@ fn run(scheme: Scheme, wall: f64, delay_ms: usize) -> Outcome {
 }
 
 fn describe(s: Scheme, wall: f64, d: usize) -> String {
-    let o = run(s, wall, d);
-    format!("{s:?} wall {wall} N/m delay {d} ms: max |x_s| {:.3} m, force swing {:.2} N, split observers' lowest {:.3} J, channel energy min {:.3} J, finite {}", o.max_slave, o.force_swing, o.lowest_observed, o.energy_min, o.finite)
+    describe_lossy(s, wall, d, 0.0)
+}
+
+fn describe_lossy(s: Scheme, wall: f64, d: usize, loss: f64) -> String {
+    let o = run_lossy(s, wall, d, loss);
+    format!("{s:?} wall {wall} N/m delay {d} ms loss {loss}: max |x_s| {:.3} m, force swing {:.2} N, split observers' lowest {:.3} J, channel energy min {:.3} J, finite {}", o.max_slave, o.force_swing, o.lowest_observed, o.energy_min, o.finite)
 }
 
 #[test]
 fn print_the_table() {
     // `cargo test -p teleop-control --test schemes_1dof -- --nocapture` shows it.
-    for s in [Scheme::Peb, Scheme::Kfb, Scheme::Wave] {
+    for s in [
+        Scheme::Peb,
+        Scheme::Kfb,
+        Scheme::Wave,
+        Scheme::WaveIntegral,
+        Scheme::Csm,
+    ] {
         for (wall, d) in [(500.0, 0), (5e4, 0), (500.0, 50), (5e4, 50), (5e4, 200)] {
             println!("{}", describe(s, wall, d));
         }
+        println!("{}", describe_lossy(s, 5e4, 50, 0.1));
     }
 }
 
@@ -307,4 +431,16 @@ fn the_split_observer_is_conservative() {
         "{}",
         describe(Scheme::Wave, STIFF, 200)
     );
+}
+
+#[test]
+fn wave_integral_and_csm_stay_passive_with_ten_percent_loss() {
+    for scheme in [Scheme::WaveIntegral, Scheme::Csm] {
+        for wall in [COMPLIANT, STIFF] {
+            let o = run_lossy(scheme, wall, 50, 0.1);
+            let d = describe_lossy(scheme, wall, 50, 0.1);
+            assert!(o.finite && o.max_slave < 0.4 && o.force_swing < 5.0, "{d}");
+            assert!(o.energy_min > -1e-9, "{d}");
+        }
+    }
 }
