@@ -5,9 +5,12 @@
 //! * [`crs_a465`]: the CRS A465 slave (Table 2.1) with its eight
 //!   inverse-kinematics solutions (§2.4) and the least-motion selection (§4.2.1);
 //! * [`dls`]: damped least squares for `J⁻¹` and `J^{−T}` near singularities;
-//! * [`rnea`]: rigid-body dynamics of a chain (recursive Newton-Euler).
+//! * [`rnea`]: rigid-body dynamics of a chain (recursive Newton-Euler);
+//! * [`pantograph`]: the twin-pantograph master (chapter 3), its tip check,
+//!   pose and Jacobian with `τ = Jᵀ F`.
 
 pub mod crs_a465;
 pub mod dh;
 pub mod dls;
+pub mod pantograph;
 pub mod rnea;
