@@ -7,10 +7,12 @@
 //! * [`dls`]: damped least squares for `J⁻¹` and `J^{−T}` near singularities;
 //! * [`rnea`]: rigid-body dynamics of a chain (recursive Newton-Euler);
 //! * [`pantograph`]: the twin-pantograph master (chapter 3), its tip check,
-//!   pose and Jacobian with `τ = Jᵀ F`.
+//!   pose and Jacobian with `τ = Jᵀ F`;
+//! * [`limit_safety`]: the joint-limit torque safety of Table 4.3.
 
 pub mod crs_a465;
 pub mod dh;
 pub mod dls;
+pub mod limit_safety;
 pub mod pantograph;
 pub mod rnea;
