@@ -8,11 +8,13 @@
 //! * [`rnea`]: rigid-body dynamics of a chain (recursive Newton-Euler);
 //! * [`pantograph`]: the twin-pantograph master (chapter 3), its tip check,
 //!   pose and Jacobian with `τ = Jᵀ F`;
-//! * [`limit_safety`]: the joint-limit torque safety of Table 4.3.
+//! * [`limit_safety`]: the joint-limit torque safety of Table 4.3;
+//! * [`multirate`]: the slow-loop Jacobian held for the fast loop (§4.1.1).
 
 pub mod crs_a465;
 pub mod dh;
 pub mod dls;
 pub mod limit_safety;
+pub mod multirate;
 pub mod pantograph;
 pub mod rnea;
