@@ -1,12 +1,18 @@
 //! `teleop kinematics fk|ik|jacobian`: the kinematics of 001's robots on the
-//! command line (issue 10). Joint variables are the `θ1..θ6` of Table 2.1
-//! (its offsets such as `θ2 − π/2` are applied inside), in radians or with
-//! `--deg` in degrees; poses are in metres with a unit quaternion `w, x, y, z`.
+//! command line (issue 10). For `--robot crs-a465` the joint variables are
+//! the `θ1..θ6` of Table 2.1 (its offsets such as `θ2 − π/2` are applied
+//! inside); for `--robot twin-pantograph` the seven active joints
+//! `q1 q2 q3` (top five-bar), `q1 q2 q3` (bottom) and the roll `q4`. Radians,
+//! or degrees with `--deg`; poses are in metres with a unit quaternion
+//! `w, x, y, z`.
 
 use anyhow::{bail, Context, Result};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use serde_json::json;
 use teleop_control::kinematics::crs_a465::{self, Elbow, Joints, Waist, Wrist};
+use teleop_control::kinematics::pantograph::{
+    self, jacobian::PantographJacobian, PantographParams,
+};
 
 /// `teleop kinematics` options.
 #[derive(Debug, clap::Args)]
@@ -21,11 +27,11 @@ enum Query {
     Fk {
         #[command(flatten)]
         common: Common,
-        /// Joint variables Q1,..,Q6.
+        /// Joint variables Q1,..,Q6 (crs-a465) or Q1,..,Q7 (twin-pantograph).
         #[arg(long, allow_hyphen_values = true)]
         q: String,
     },
-    /// All eight inverse-kinematics solutions of a tool pose, their feasibility and the one selected.
+    /// All eight inverse-kinematics solutions of a tool pose (crs-a465; the twin pantograph has one), their feasibility and the one selected.
     Ik {
         #[command(flatten)]
         common: Common,
@@ -36,11 +42,11 @@ enum Query {
         #[arg(long, allow_hyphen_values = true)]
         from: Option<String>,
     },
-    /// The 6×6 geometric Jacobian (rows v, ω; base frame) at a joint vector.
+    /// The geometric Jacobian (rows v, ω; base frame; 6×6, or 6×7 for the twin pantograph) at a joint vector.
     Jacobian {
         #[command(flatten)]
         common: Common,
-        /// Joint variables Q1,..,Q6.
+        /// Joint variables Q1,..,Q6 (crs-a465) or Q1,..,Q7 (twin-pantograph).
         #[arg(long, allow_hyphen_values = true)]
         q: String,
     },
@@ -48,8 +54,8 @@ enum Query {
 
 #[derive(Debug, clap::Args)]
 struct Common {
-    /// Robot: crs-a465.
-    #[arg(long, default_value = "crs-a465", value_parser = ["crs-a465"])]
+    /// Robot: crs-a465 (the slave) or twin-pantograph (the master, default link lengths).
+    #[arg(long, default_value = "crs-a465", value_parser = ["crs-a465", "twin-pantograph"])]
     robot: String,
     /// Joint values in degrees instead of radians.
     #[arg(long)]
@@ -118,6 +124,14 @@ fn wrist_name(w: Wrist) -> &'static str {
 /// # Errors
 /// A malformed vector or pose, named with its option.
 pub fn run(args: &KinematicsArgs) -> Result<String> {
+    let common = match &args.query {
+        Query::Fk { common, .. } | Query::Ik { common, .. } | Query::Jacobian { common, .. } => {
+            common
+        }
+    };
+    if common.robot == "twin-pantograph" {
+        return run_pantograph(&args.query);
+    }
     let chain = crs_a465::chain();
     let deg = |common: &Common, v: f64| if common.deg { v.to_degrees() } else { v };
     match &args.query {
@@ -237,6 +251,103 @@ pub fn run(args: &KinematicsArgs) -> Result<String> {
                 }
             };
             Ok(s)
+        }
+    }
+}
+
+fn pantograph_joints(what: &str, text: &str, deg: bool) -> Result<pantograph::Joints> {
+    let v = numbers(what, text, 7)?;
+    let scale = if deg {
+        std::f64::consts::PI / 180.0
+    } else {
+        1.0
+    };
+    Ok(pantograph::Joints::from_fn(|i, _| v[i] * scale))
+}
+
+/// The twin pantograph of 001 chapter 3 with its default link lengths.
+fn run_pantograph(query: &Query) -> Result<String> {
+    let params = PantographParams::default();
+    match query {
+        Query::Fk { common, q } => {
+            let state = pantograph::forward(&params, &pantograph_joints("--q", q, common.deg)?)
+                .map_err(|e| anyhow::anyhow!("--q {q:?}: {e}"))?;
+            if common.json {
+                return Ok(serde_json::to_string_pretty(
+                    &json!({ "pose": pose_json(&state.pose) }),
+                )?);
+            }
+            let t = state.pose.translation.vector;
+            let r = state.pose.rotation.quaternion();
+            Ok(format!(
+                "position (m)      {:.6} {:.6} {:.6}\nquaternion w,x,y,z {:.6} {:.6} {:.6} {:.6}\npassive wrist q5, q6 (rad) {:.6} {:.6}\n",
+                t.x, t.y, t.z, r.w, r.i, r.j, r.k, state.q5, state.q6
+            ))
+        }
+        Query::Jacobian { common, q } => {
+            let j = PantographJacobian::at(&params, &pantograph_joints("--q", q, common.deg)?)
+                .map_err(|e| anyhow::anyhow!("--q {q:?}: {e}"))?;
+            let rows: Vec<Vec<f64>> = (0..6)
+                .map(|r| (0..7).map(|c| j.jacobian[(r, c)]).collect())
+                .collect();
+            if common.json {
+                return Ok(serde_json::to_string_pretty(
+                    &json!({ "jacobian": rows, "frame": "base" }),
+                )?);
+            }
+            let mut s = String::from("Jacobian J = H⁺ (eqs 3.39-3.41), base frame, 6×7\n");
+            for (name, row) in ["vx", "vy", "vz", "wx", "wy", "wz"].iter().zip(&rows) {
+                s += &format!(
+                    "{name} {}\n",
+                    row.iter()
+                        .map(|v| format!("{v:>10.6}"))
+                        .collect::<Vec<_>>()
+                        .join(" ")
+                );
+            }
+            Ok(s)
+        }
+        Query::Ik { common, pose, .. } => {
+            let v = numbers("--pose", pose, 7)?;
+            let quat = Quaternion::new(v[3], v[4], v[5], v[6]);
+            if (quat.norm() - 1.0).abs() > 1e-6 {
+                bail!(
+                    "--pose {pose:?}: the quaternion has norm {}, expected a unit quaternion",
+                    quat.norm()
+                );
+            }
+            let target = Isometry3::from_parts(
+                Translation3::new(v[0], v[1], v[2]),
+                UnitQuaternion::from_quaternion(quat),
+            );
+            let scale = |x: f64| if common.deg { x.to_degrees() } else { x };
+            match pantograph::inverse(&params, &target) {
+                Ok(q) => {
+                    let q: Vec<f64> = q.iter().map(|&x| scale(x)).collect();
+                    if common.json {
+                        return Ok(serde_json::to_string_pretty(&json!({
+                            "solutions": [{ "q": q, "feasible": true, "arm": "elbows-out", "wrist": "cos-q6-positive" }],
+                            "selected": 0
+                        }))?);
+                    }
+                    Ok(format!(
+                        "q1..q7 ({}): {}\n",
+                        if common.deg { "deg" } else { "rad" },
+                        q.iter()
+                            .map(|x| format!("{x:.6}"))
+                            .collect::<Vec<_>>()
+                            .join(" ")
+                    ))
+                }
+                Err(e) => {
+                    if common.json {
+                        return Ok(serde_json::to_string_pretty(
+                            &json!({ "solutions": [], "selected": null, "reason": e.to_string() }),
+                        )?);
+                    }
+                    Ok(format!("no solution: {e}\n"))
+                }
+            }
         }
     }
 }

@@ -94,3 +94,66 @@ fn bad_vectors_are_named() {
     let (ok, _, err) = teleop(&["kinematics", "fk", "--q", "1,2,x,4,5,6"]);
     assert!(!ok && err.contains("not a comma-separated list"), "{err}");
 }
+
+#[test]
+fn the_twin_pantograph_round_trips_its_home_pose() {
+    // Handle vertical, 25 cm in front of the base, midway between the planes.
+    let pose = "0.25,0,0.2275,0.7071067811865476,-0.7071067811865476,0,0";
+    let ik = json(&[
+        "kinematics",
+        "ik",
+        "--robot",
+        "twin-pantograph",
+        "--pose",
+        pose,
+        "--json",
+    ]);
+    assert_eq!(ik["selected"], 0);
+    let q: Vec<String> = ik["solutions"][0]["q"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap().to_string())
+        .collect();
+    assert_eq!(q.len(), 7);
+    let fk = json(&[
+        "kinematics",
+        "fk",
+        "--robot",
+        "twin-pantograph",
+        "--q",
+        &q.join(","),
+        "--json",
+    ]);
+    let p: Vec<f64> = fk["pose"]["position"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert!(
+        (p[0] - 0.25).abs() < 1e-9 && p[1].abs() < 1e-9 && (p[2] - 0.2275).abs() < 1e-9,
+        "{p:?}"
+    );
+    let j = json(&[
+        "kinematics",
+        "jacobian",
+        "--robot",
+        "twin-pantograph",
+        "--q",
+        &q.join(","),
+        "--json",
+    ]);
+    let rows = j["jacobian"].as_array().unwrap();
+    assert!(rows.len() == 6 && rows.iter().all(|r| r.as_array().unwrap().len() == 7));
+    // Encoder readings that tear the handle apart are a named error.
+    let (ok, _, err) = teleop(&[
+        "kinematics",
+        "fk",
+        "--robot",
+        "twin-pantograph",
+        "--q",
+        "0,0.5,-0.5,1.2,0.5,-0.5,0",
+    ]);
+    assert!(!ok && err.contains("--q"), "{err}");
+}
