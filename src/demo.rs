@@ -98,11 +98,11 @@ pub async fn run(opts: DemoOptions) -> Result<DemoReport> {
     cfg.follower_daemon.connect = leader.link_addr.context("leader address")?.to_string();
     let mut follower = daemon::start_follower(&cfg, "<demo>").await?;
     eprintln!(
-        "  leader   operator endpoint http://{}/status",
+        "  leader   operator console http://{}/ (JSON: /status)",
         leader.operator_addr
     );
     eprintln!(
-        "  follower operator endpoint http://{}/status",
+        "  follower operator console http://{}/ (JSON: /status)",
         follower.operator_addr
     );
     wait_for("the link", 10.0, || {

@@ -157,6 +157,21 @@ pub struct Joints {
     pub estimated_torque: [f64; 3],
     /// This side's encoder positions minus the partner's latest (rad); 0 without a partner.
     pub following_error: [f64; 3],
+    /// The partner's latest valid state, `None` while the link is down or stale.
+    pub partner: Option<Partner>,
+}
+
+/// What this side last received from its partner (SI).
+#[derive(Debug, Clone, Copy, Default, Serialize, PartialEq)]
+pub struct Partner {
+    /// The partner's encoder positions (rad).
+    pub positions: [f64; 3],
+    /// The partner's estimate: τ̂_h from the leader, τ̂_e from the follower (N·m).
+    pub estimated_torque: [f64; 3],
+    /// The partner's amplifiers are on.
+    pub amplifiers: bool,
+    /// The partner has Read pressed.
+    pub read: bool,
 }
 
 /// Simulator ground truth, for the demo's report (not available on hardware).
@@ -275,6 +290,21 @@ pub struct JointsReport {
     pub estimated_torque_nm: [f64; 3],
     /// This side's positions minus the partner's latest received (deg).
     pub following_error_deg: [f64; 3],
+    /// The partner's latest state as received, `None` without one.
+    pub partner: Option<PartnerReport>,
+}
+
+/// [`Partner`] for display.
+#[derive(Debug, Clone, Serialize)]
+pub struct PartnerReport {
+    /// The partner's positions (deg).
+    pub positions_deg: [f64; 3],
+    /// τ̂_h (from the leader) or τ̂_e (from the follower) (N·m).
+    pub estimated_torque_nm: [f64; 3],
+    /// The partner's amplifiers are on.
+    pub amplifiers: bool,
+    /// The partner has Read pressed.
+    pub read: bool,
 }
 
 impl StatusReport {
@@ -300,6 +330,12 @@ impl StatusReport {
                 command_nm: s.joints.command,
                 estimated_torque_nm: s.joints.estimated_torque,
                 following_error_deg: s.joints.following_error.map(f64::to_degrees),
+                partner: s.joints.partner.map(|p| PartnerReport {
+                    positions_deg: p.positions.map(f64::to_degrees),
+                    estimated_torque_nm: p.estimated_torque,
+                    amplifiers: p.amplifiers,
+                    read: p.read,
+                }),
             },
             realtime: None,
             link_auth: None,

@@ -277,6 +277,8 @@ pub async fn start_leader(cfg: &SimConfig, file: &str) -> Result<Running, Daemon
     )
     .await?;
     c.operator.set_link_auth(link_auth);
+    c.operator
+        .set_kinematics(operator::console::kinematics(cfg));
     let (control, rt) = spawn_control("leader", side, r.control, cfg, epoch, c.stop_flag.clone())?;
     c.operator.set_realtime(rt);
     c.tasks.push(tokio::spawn(link::serve(
@@ -335,6 +337,8 @@ pub async fn start_follower(cfg: &SimConfig, file: &str) -> Result<Running, Daem
     )
     .await?;
     c.operator.set_link_auth(link_auth);
+    c.operator
+        .set_kinematics(operator::console::kinematics(cfg));
     let (control, rt) =
         spawn_control("follower", side, r.control, cfg, epoch, c.stop_flag.clone())?;
     c.operator.set_realtime(rt);

@@ -5,7 +5,7 @@
 //! (`LeaderHardware` / `FollowerHardware`) instead of the simulated plant.
 
 use crate::assemble::{follower_plant, follower_station, leader_plant, leader_station, v3};
-use crate::bridge::{Joints, Truth};
+use crate::bridge::{Joints, Partner, Truth};
 use crate::config::{ConfigError, SimConfig};
 use crate::node::{Mode, Side, TickInput};
 use crate::scenario::Scenario;
@@ -143,6 +143,12 @@ impl Side for LeaderSim {
             Some(r) => [0, 1, 2].map(|j| state.positions[j] - r.positions[j]),
             None => [0.0; 3],
         };
+        self.joints.partner = remote.map(|r| Partner {
+            positions: r.positions,
+            estimated_torque: r.reaction_torque,
+            amplifiers: r.amplifiers,
+            read: r.read,
+        });
         self.truth.time_us = now_us;
         self.truth.teleoperating = teleoperating;
         self.truth.positions = self.device.position().into();
@@ -317,6 +323,12 @@ impl Side for FollowerSim {
             Some(r) => [0, 1, 2].map(|j| state.positions[j] - r.positions[j]),
             None => [0.0; 3],
         };
+        self.joints.partner = remote.map(|r| Partner {
+            positions: r.positions,
+            estimated_torque: r.operator_torque,
+            amplifiers: r.amplifiers,
+            read: r.read,
+        });
         self.truth.time_us = now_us;
         self.truth.teleoperating = teleoperating;
         self.truth.positions = self.arm.position().into();

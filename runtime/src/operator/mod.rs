@@ -1,0 +1,236 @@
+//! The local operator endpoint (HTTP + JSON, axum): `GET /status`,
+//! `POST /switch-on`, `/switch-off`, `/read`, `/stop`; the browser console at
+//! `GET /` with its live stream `GET /events` ([`console`]); `GET /access`,
+//! which answers 200 only to a request that may operate.
+//!
+//! With an operator token ([`crate::token`]) every control request needs
+//! `Authorization: Bearer <token>`, and off loopback status does too
+//! ([`access`] has the rules); without it, or with a wrong one, the answer is
+//! 401 with a JSON error, and the request never reaches its handler, so
+//! nothing is sent to the control thread.
+//!
+//! Commands reach the control thread through a wait-free ring; the reply waits
+//! (asynchronously, up to 1 s) for the control thread to acknowledge the
+//! command's sequence number in its status snapshot.
+
+mod access;
+pub mod console;
+
+pub use access::{Access, EndpointError};
+
+use crate::bridge::{CommandRequest, OperatorCommand, Status, StatusReport};
+use crate::link::SharedLinkStats;
+use crate::realtime::RealtimeReport;
+use axum::extract::State;
+use axum::http::StatusCode;
+use axum::routing::{get, post};
+use axum::{Json, Router};
+use serde::Serialize;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, OnceLock};
+use std::time::Duration;
+use teleop_protocol::safety::Refused;
+use teleop_sim::ToolKinematics;
+use tokio::sync::watch;
+
+/// Shared by the endpoint's handlers (and by in-process callers such as `teleop demo`).
+pub struct Operator {
+    side: &'static str,
+    commands: tokio::sync::Mutex<rtrb::Producer<CommandRequest>>,
+    seq: AtomicU64,
+    status: Mutex<triple_buffer::Output<Status>>,
+    link: SharedLinkStats,
+    stop: watch::Sender<bool>,
+    realtime: OnceLock<RealtimeReport>,
+    link_auth: OnceLock<crate::bridge::LinkAuth>,
+    kinematics: OnceLock<ToolKinematics>,
+}
+
+/// Outcome of an operator command.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Reply {
+    /// Carried out.
+    pub ok: bool,
+    /// Why not.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+}
+
+impl Operator {
+    /// The endpoint state for one daemon.
+    pub fn new(
+        side: &'static str,
+        commands: rtrb::Producer<CommandRequest>,
+        status: triple_buffer::Output<Status>,
+        link: SharedLinkStats,
+        stop: watch::Sender<bool>,
+    ) -> Self {
+        Self {
+            side,
+            commands: tokio::sync::Mutex::new(commands),
+            seq: AtomicU64::new(1),
+            status: Mutex::new(status),
+            link,
+            stop,
+            realtime: OnceLock::new(),
+            link_auth: OnceLock::new(),
+            kinematics: OnceLock::new(),
+        }
+    }
+
+    /// Record the real-time set-up in effect, shown in `/status` (set once, at start).
+    pub fn set_realtime(&self, r: RealtimeReport) {
+        let _ = self.realtime.set(r);
+    }
+
+    /// Record how the link is secured, shown in `/status` (set once, at start).
+    pub fn set_link_auth(&self, a: crate::bridge::LinkAuth) {
+        let _ = self.link_auth.set(a);
+    }
+
+    /// Record the arm's geometry, for the console's stick view (set once, at
+    /// start; [`console::kinematics`] reads it from the configuration).
+    pub fn set_kinematics(&self, k: ToolKinematics) {
+        let _ = self.kinematics.set(k);
+    }
+
+    /// The latest status snapshot.
+    pub fn snapshot(&self) -> Status {
+        *self.status.lock().unwrap_or_else(|p| p.into_inner()).read()
+    }
+
+    /// The status as `GET /status` shows it.
+    pub fn report(&self) -> StatusReport {
+        let link = self
+            .link
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .summary();
+        let mut r = StatusReport::new(self.side, &self.snapshot(), link);
+        r.realtime = self.realtime.get().cloned();
+        r.link_auth = self.link_auth.get().cloned();
+        r
+    }
+
+    /// Hand a command to the control thread and wait for its verdict.
+    pub async fn command(&self, command: OperatorCommand) -> Reply {
+        let seq = self.seq.fetch_add(1, Ordering::Relaxed);
+        if self
+            .commands
+            .lock()
+            .await
+            .push(CommandRequest { seq, command })
+            .is_err()
+        {
+            return Reply {
+                ok: false,
+                error: Some("control thread is not taking commands".into()),
+            };
+        }
+        for _ in 0..1000 {
+            let s = self.snapshot();
+            if s.ack.0 >= seq {
+                return match s.ack {
+                    (n, Some(r)) if n == seq => Reply {
+                        ok: false,
+                        error: Some(r.to_string()),
+                    },
+                    _ => Reply {
+                        ok: true,
+                        error: None,
+                    },
+                };
+            }
+            if s.finished {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(1)).await;
+        }
+        Reply {
+            ok: false,
+            error: Some("control thread did not answer".into()),
+        }
+    }
+
+    /// Start a graceful stop.
+    pub fn stop(&self) {
+        self.stop.send_replace(true);
+    }
+}
+
+fn reply(r: Reply) -> (StatusCode, Json<Reply>) {
+    (
+        if r.ok {
+            StatusCode::OK
+        } else {
+            StatusCode::CONFLICT
+        },
+        Json(r),
+    )
+}
+
+async fn status(State(op): State<Arc<Operator>>) -> Json<StatusReport> {
+    Json(op.report())
+}
+
+async fn switch_on(State(op): State<Arc<Operator>>) -> (StatusCode, Json<Reply>) {
+    reply(op.command(OperatorCommand::SwitchOn).await)
+}
+
+async fn switch_off(State(op): State<Arc<Operator>>) -> (StatusCode, Json<Reply>) {
+    reply(op.command(OperatorCommand::SwitchOff).await)
+}
+
+async fn read(State(op): State<Arc<Operator>>) -> (StatusCode, Json<Reply>) {
+    reply(op.command(OperatorCommand::Read).await)
+}
+
+/// What `GET /access` answers to a request the middleware let through.
+#[derive(Debug, Serialize)]
+struct AccessReply {
+    side: &'static str,
+    control: bool,
+    /// Whether the endpoint checks a token (false: open to anyone on this host).
+    protected: bool,
+}
+
+async fn access_reply(State((op, protected)): State<(Arc<Operator>, bool)>) -> Json<AccessReply> {
+    Json(AccessReply {
+        side: op.side,
+        control: true,
+        protected,
+    })
+}
+
+async fn stop(State(op): State<Arc<Operator>>) -> (StatusCode, Json<Reply>) {
+    op.stop();
+    reply(Reply {
+        ok: true,
+        error: None,
+    })
+}
+
+/// The router, behind `access`.
+pub fn router(op: Arc<Operator>, access: Access) -> Router {
+    let protected = access.protected();
+    Router::new()
+        .route("/access", get(access_reply))
+        .with_state((op.clone(), protected))
+        .merge(console::routes())
+        .route("/status", get(status))
+        .route("/switch-on", post(switch_on))
+        .route("/switch-off", post(switch_off))
+        .route("/read", post(read))
+        .route("/stop", post(stop))
+        .layer(axum::middleware::from_fn_with_state(
+            Arc::new(access),
+            access::authorize,
+        ))
+        .layer(axum::middleware::map_response(console::security_headers))
+        .with_state(op)
+}
+
+/// `Refused` rendered for logs.
+pub fn refused(r: Refused) -> String {
+    r.to_string()
+}
