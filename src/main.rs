@@ -172,8 +172,11 @@ fn main() -> Result<()> {
 
 /// `teleop keygen --identity NAME [FILE]`: the key pair, and where its public key goes.
 fn keygen(identity: &str, file: Option<PathBuf>) -> Result<()> {
-    if identity.is_empty() || identity.len() > teleop_protocol::message::MAX_IDENTITY {
-        bail!("--identity {identity:?} must be 1 to 64 bytes");
+    if !teleop_protocol::message::valid_identity(identity) {
+        bail!(
+            "--identity {identity:?} is refused: {} (it names the key pair in configurations and on the wire)",
+            teleop_protocol::message::IDENTITY_RULE
+        );
     }
     let file = file.unwrap_or_else(|| PathBuf::from(format!("{identity}.key")));
     let public = teleop_runtime::keyfile::generate(&file, identity)?;

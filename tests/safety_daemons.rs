@@ -14,15 +14,11 @@ use support::*;
 const LEADER: &str = env!("CARGO_BIN_EXE_leader");
 const FOLLOWER: &str = env!("CARGO_BIN_EXE_follower");
 
-fn key(dir: &Dir) -> Keys {
-    dir.keys()
-}
-
 #[test]
 fn a_parameter_mismatch_is_refused_naming_the_key_and_both_values() {
     let _g = serial();
     let (dir, net) = (Dir::new("mismatch"), Net::new());
-    let k = key(&dir);
+    let k = dir.keys();
     let leader_cfg = config(
         &net,
         &k,
@@ -56,22 +52,11 @@ fn a_parameter_mismatch_is_refused_naming_the_key_and_both_values() {
     let l = status(net.leader_op).unwrap();
     assert_eq!(l["link"], "red", "the leader never goes green either");
     assert!(
-        wait_for_log(&leader, "force_gain", 5.0),
+        leader.wait_for_log("force_gain", 5.0),
         "leader log: {}",
         leader.log_text()
     );
     assert_eq!(post(net.leader_op, "/switch-on").0, 409);
-}
-
-fn wait_for_log(p: &Proc, what: &str, secs: f64) -> bool {
-    let t = Instant::now();
-    while t.elapsed().as_secs_f64() < secs {
-        if p.log_text().contains(what) {
-            return true;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    false
 }
 
 fn signal(p: &Proc, sig: &str) {
@@ -88,7 +73,7 @@ fn signal(p: &Proc, sig: &str) {
 fn a_one_second_freeze_powers_down_both_sides() {
     let _g = serial();
     let (dir, net) = (Dir::new("freeze"), Net::new());
-    let k = key(&dir);
+    let k = dir.keys();
     let cfg = config(&net, &k, net.link, "");
     let _leader = Proc::spawn(LEADER, &dir, "leader", &cfg);
     let follower = Proc::spawn(FOLLOWER, &dir, "follower", &cfg);
@@ -123,62 +108,103 @@ fn a_one_second_freeze_powers_down_both_sides() {
     assert_eq!(status(net.follower_op).unwrap()["amplifiers"], false);
 }
 
+/// An attacker on the follower's own address (loopback) that never stops:
+/// two threads open connections as fast as the leader accepts them, half
+/// idle, half sending a Hello (so they are one step in), each keeping 32 open.
+struct Flood {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    threads: Vec<std::thread::JoinHandle<u64>>,
+}
+
+impl Flood {
+    fn start(port: u16) -> Flood {
+        use std::io::Write;
+        use std::sync::atomic::Ordering;
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let threads = (0..2)
+            .map(|_| {
+                let stop = stop.clone();
+                std::thread::spawn(move || {
+                    let mut open = std::collections::VecDeque::new();
+                    let mut n = 0u64;
+                    while !stop.load(Ordering::SeqCst) {
+                        if let Ok(mut s) = std::net::TcpStream::connect(("127.0.0.1", port)) {
+                            if n % 2 == 1 {
+                                // Hello{3, Follower, Keyed}
+                                let _ = s.write_all(&[4, 0, 0, 0, 0, 3, 1, 0]);
+                            }
+                            open.push_back(s);
+                            n += 1;
+                        }
+                        if open.len() > 32 {
+                            open.pop_front();
+                        }
+                    }
+                    n
+                })
+            })
+            .collect();
+        Flood { stop, threads }
+    }
+
+    fn stop(self) -> u64 {
+        self.stop.store(true, std::sync::atomic::Ordering::SeqCst);
+        self.threads.into_iter().map(|t| t.join().unwrap()).sum()
+    }
+}
+
 #[test]
-fn idle_connections_cannot_keep_the_follower_out() {
-    use std::net::TcpStream;
+fn a_flood_of_connections_from_the_followers_own_address_cannot_keep_it_out() {
     let _g = serial();
     let (dir, net) = (Dir::new("lockout"), Net::new());
-    let k = key(&dir);
-    let cfg = config(&net, &k, net.link, "max_pending_handshakes = 4\n");
+    let k = dir.keys();
+    // the default limits: 16 pending, 8 per source
+    let cfg = config(&net, &k, net.link, "");
     let leader = Proc::spawn(LEADER, &dir, "leader", &cfg);
     assert!(wait_status(net.leader_op, 10.0, |_| true).is_some());
-    // The attacker keeps reopening idle connections, more than the leader
-    // admits at once, for the whole test (bounded: 3000 connections, 15 s).
-    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let attacker = {
-        let stop = stop.clone();
-        let port = net.link;
-        std::thread::spawn(move || {
-            let mut open: std::collections::VecDeque<TcpStream> = Default::default();
-            let t = Instant::now();
-            let mut n = 0u32;
-            while !stop.load(std::sync::atomic::Ordering::SeqCst)
-                && n < 3000
-                && t.elapsed() < Duration::from_secs(15)
-            {
-                if let Ok(s) = TcpStream::connect(("127.0.0.1", port)) {
-                    open.push_back(s);
-                    n += 1;
-                }
-                if open.len() > 8 {
-                    open.pop_front();
-                }
-                std::thread::sleep(Duration::from_millis(5));
-            }
-            n
-        })
-    };
+    let flood = Flood::start(net.link);
     std::thread::sleep(Duration::from_millis(300));
+    // The honest follower, played by the test: its one connection must get
+    // in (no retry), within the 1 s, while the flood goes on.
     let t = Instant::now();
-    let _follower = Proc::spawn(FOLLOWER, &dir, "follower", &cfg);
-    let green = wait_status(net.follower_op, 10.0, |s| s["link"] == "green");
+    let mut p = Peer::connect(
+        net.link,
+        peer_config(&k, k.follower_key(), "follower-1"),
+    );
+    let mut events = Vec::new();
+    while !p.conn.is_authorised() && !p.conn.is_closed() && t.elapsed() < Duration::from_secs(5)
+    {
+        events.extend(p.pump(0.05));
+    }
     let took = t.elapsed();
-    stop.store(true, std::sync::atomic::Ordering::SeqCst);
-    let opened = attacker.join().unwrap();
+    let evicted = status(net.leader_op).unwrap()["link_stats"]["refused_connections"].clone();
     println!(
-        "follower green {:.0} ms after its start (process start-up included) while the attacker opened {opened} idle connections",
+        "honest handshake done in {:.0} ms on its first connection under the flood; leader evicted or refused {evicted} connections",
         took.as_secs_f64() * 1e3
     );
+    assert!(p.conn.is_authorised(), "evicted or refused: {events:?}\n{}", leader.log_text());
+    assert!(took < Duration::from_secs(1), "{took:?}");
+    assert!(evicted.as_u64().unwrap_or(0) > 16, "the flood did not press: {evicted}");
+    drop(p);
+    // and the real follower daemon gets in too, the flood still running
+    assert!(wait_status(net.leader_op, 5.0, |s| s["link"] == "red").is_some());
+    let _follower = Proc::spawn(FOLLOWER, &dir, "follower", &cfg);
+    let green = wait_status(net.follower_op, 10.0, |s| s["link"] == "green");
+    let opened = flood.stop();
+    println!("the attacker opened {opened} connections");
     assert!(green.is_some(), "follower kept out\n{}", leader.log_text());
-    assert!(opened > 20, "the attacker did not run");
-    assert!(took < Duration::from_secs(5), "{took:?}");
+    assert!(
+        leader.wait_for_log("a flood of unauthenticated connections", 1.0),
+        "the leader summarises the flood: {}",
+        leader.log_text()
+    );
 }
 
 #[test]
 fn a_peer_that_stops_reading_is_closed_and_the_leader_powers_down() {
     let _g = serial();
     let (dir, net) = (Dir::new("noread"), Net::new());
-    let k = key(&dir);
+    let k = dir.keys();
     // A watchdog longer than the test, so only the send queue can end it.
     let cfg =
         config(&net, &k, net.link, "").replace("watchdog_ms = 200.0", "watchdog_ms = 10000.0");

@@ -1,8 +1,10 @@
 # Independent check of PROTOCOL.md §8 with another Noise implementation:
 #   pip install noiseprotocol && python3 protocol/interop/check_examples.py
 # Uses only what PROTOCOL.md states (fixed keys, prologue, framing, seq as nonce).
+import hashlib
 import os
 import re
+import struct
 from noise.connection import NoiseConnection, Keypair
 doc = open(os.path.join(os.path.dirname(__file__), '..', 'PROTOCOL.md')).read()
 def ex(name):
@@ -40,4 +42,17 @@ def seal(conn, seq, plain):
     return len(p).to_bytes(4, 'little') + p
 assert ex('identity-request') == seal(r, 1, bytes([2])), "identity-request"
 assert ex('identity') == seal(i, 1, bytes([3, 5]) + b'arm-1'), "identity"
-print("PROTOCOL.md §8 reproduced by python noiseprotocol: public keys, prologue, noise-1, noise-2, identity-request, identity")
+# §3.5: the canonical encoding of the example's parameters, from the values
+# §8 states and the encoding rules of §2, and its SHA-256.
+def varint(n):
+    out = b''
+    while True:
+        b, n = n & 0x7F, n >> 7
+        out += bytes([b | (0x80 if n else 0)])
+        if not n:
+            return out
+canonical = varint(1000) + bytes([3]) + varint(20) + b''.join(
+    struct.pack('<d', v) for v in [0.02] * 3 + [0.06] * 3 + [0.8] * 3 + [0.5] * 3)
+assert ex('parameters-canonical') == canonical, "parameters-canonical"
+assert ex('parameters-digest') == hashlib.sha256(canonical).digest(), "parameters-digest"
+print("PROTOCOL.md §8 reproduced by python noiseprotocol: public keys, prologue, noise-1, noise-2, identity-request, identity, parameters-canonical, parameters-digest")

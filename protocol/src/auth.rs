@@ -16,7 +16,7 @@ pub fn puzzle_answer(challenge: u64) -> u64 {
 /// A follower the leader accepts.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Follower {
-    /// Its identity (≤ [`crate::message::MAX_IDENTITY`] bytes).
+    /// Its identity ([`crate::message::valid_identity`]).
     pub name: String,
     /// Its static public key; `None` in puzzle-only mode, which has no keys.
     pub key: Option<PublicKey>,
@@ -46,6 +46,12 @@ pub enum Refusal {
         /// Identity claimed.
         name: String,
     },
+    /// Keyed mode, but no static key was proved (never from a completed
+    /// Noise handshake; refused rather than judged without a key).
+    NoKey {
+        /// Identity claimed.
+        name: String,
+    },
     /// The name is allowed, but with another key.
     WrongKey {
         /// Identity claimed.
@@ -67,6 +73,7 @@ impl core::fmt::Display for Refusal {
                 write!(f, "revoked key {key} presented as {name:?}")
             }
             Refusal::UnknownIdentity { name } => write!(f, "unknown identity {name:?}"),
+            Refusal::NoKey { name } => write!(f, "{name:?} proved no static key in keyed mode"),
             Refusal::WrongKey { name, key } => write!(
                 f,
                 "identity {name:?} presented key {key}, which is not the key configured for it"
@@ -79,7 +86,9 @@ impl core::fmt::Display for Refusal {
 impl Followers {
     /// The verdict on a follower that claimed `name`, proved `key` in the
     /// Noise handshake (`None` in puzzle-only mode) and answered `answer` to
-    /// `challenge`. All checks are made, in this order, whatever fails first.
+    /// `challenge`: checked in this order, the first failure is the verdict.
+    /// The key must be exactly the entry's (`None` only against a keyless
+    /// puzzle-only entry).
     ///
     /// # Errors
     /// The [`Refusal`], for the log.
@@ -102,13 +111,16 @@ impl Followers {
         let Some(entry) = self.allowed.iter().find(|f| f.name == name) else {
             return Err(Refusal::UnknownIdentity { name: name_s() });
         };
-        if let Some(k) = key {
-            if entry.key != Some(k) {
-                return Err(Refusal::WrongKey {
+        // Exactly the configured key: in puzzle-only mode both are `None`;
+        // in keyed mode a missing proof is refused, never waved through.
+        if entry.key != key {
+            return Err(match key {
+                Some(k) => Refusal::WrongKey {
                     name: name_s(),
                     key: k,
-                });
-            }
+                },
+                None => Refusal::NoKey { name: name_s() },
+            });
         }
         if answer != puzzle_answer(challenge) {
             return Err(Refusal::BadPuzzle { name: name_s() });
@@ -165,6 +177,10 @@ mod tests {
             t.judge("arm-1", Some(a), 7, 7),
             Err(Refusal::BadPuzzle { .. })
         ));
+        assert!(
+            matches!(t.judge("arm-1", None, 7, ok), Err(Refusal::NoKey { .. })),
+            "keyed entry, no key proved"
+        );
         // revoking arm-2's key does not touch arm-1
         let mut t2 = t.clone();
         t2.revoked.push(b);

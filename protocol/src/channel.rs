@@ -16,6 +16,10 @@ use snow::StatelessTransportState;
 /// Bytes of the AEAD tag on encrypted frames.
 pub const TAG_LEN: usize = 16;
 
+/// The last sequence number a direction may use: Noise reserves the nonce
+/// 2⁶⁴ − 1 (`PROTOCOL.md` §4). At 1 kHz it is 5.8·10⁸ years away.
+pub const LAST_SEQ: u64 = u64::MAX - 1;
+
 /// One connection's sealing and opening, both directions.
 pub struct Channel {
     noise: Option<StatelessTransportState>,
@@ -57,6 +61,11 @@ impl Channel {
         self.noise.is_some()
     }
 
+    /// Whether a sealed frame from the peer has been accepted yet.
+    pub fn received_any(&self) -> bool {
+        self.last > 0
+    }
+
     /// Seal `msg` into `out` (sequence numbers start at 1); returns the bytes used.
     ///
     /// # Errors
@@ -68,6 +77,9 @@ impl Channel {
         let n = 8 + body.len() + tag;
         if n > out.len().min(MAX_PAYLOAD) {
             return Err(ProtocolError::Decode);
+        }
+        if self.sent >= LAST_SEQ {
+            return Err(ProtocolError::SequenceExhausted);
         }
         self.sent += 1;
         out[..8].copy_from_slice(&self.sent.to_le_bytes());
@@ -95,6 +107,7 @@ impl Channel {
     /// peer holding the keys would. Only with the `test-peer` feature.
     #[cfg(feature = "test-peer")]
     pub fn seal_raw(&mut self, plaintext: &[u8]) -> Vec<u8> {
+        self.sent = self.sent.min(LAST_SEQ - 1);
         let tag = if self.noise.is_some() { TAG_LEN } else { 0 };
         let mut out = vec![0u8; 8 + plaintext.len() + tag];
         self.sent += 1;
@@ -134,6 +147,9 @@ impl Channel {
                 body.len()
             }
         };
+        if seq > LAST_SEQ {
+            return Err(ProtocolError::Decode);
+        }
         if seq <= self.last {
             return Err(ProtocolError::Replay {
                 got: seq,
@@ -149,5 +165,26 @@ impl Channel {
         let msg = Message::decode(&plain[..n])?;
         self.last = seq;
         Ok(msg)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_last_sequence_number_is_used_once_then_sealing_refuses() {
+        let (mut a, mut b) = (Channel::clear(), Channel::clear());
+        a.sent = LAST_SEQ - 1;
+        b.last = LAST_SEQ - 1;
+        let p = a.seal(&Message::SwitchOff).unwrap();
+        assert_eq!(b.open(&p), Ok(Message::SwitchOff));
+        assert_eq!(
+            a.seal(&Message::SwitchOff),
+            Err(ProtocolError::SequenceExhausted)
+        );
+        let mut reserved = p.clone();
+        reserved[..8].copy_from_slice(&u64::MAX.to_le_bytes());
+        assert_eq!(b.open(&reserved), Err(ProtocolError::Decode));
     }
 }

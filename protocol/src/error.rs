@@ -55,6 +55,29 @@ impl CloseCode {
     pub fn from_u8(n: u8) -> Option<Self> {
         Self::ALL.get(usize::from(n)).copied()
     }
+
+    /// What the code means, in one sentence, for either side.
+    pub fn meaning(self) -> &'static str {
+        match self {
+            CloseCode::Normal => "the session ended normally",
+            CloseCode::VersionMismatch => "the two sides speak different protocol versions",
+            CloseCode::ConfigMismatch => {
+                "the two sides are configured differently (role, link.auth or a session parameter)"
+            }
+            CloseCode::Refused => {
+                "the leader did not admit the follower (identity, key or puzzle answer)"
+            }
+            CloseCode::HandshakeFailed => "the Noise handshake failed (a message did not verify)",
+            CloseCode::ProtocolViolation => {
+                "a message was unexpected or undecodable, or the handshake timed out"
+            }
+            CloseCode::TooManyRejected => "too many frames in a row failed their checks",
+            CloseCode::Watchdog => "no valid frame arrived within the watchdog period",
+            CloseCode::InvalidData => "the partner's states were out of range too often",
+            CloseCode::ControlFailure => "the sender's control loop failed",
+            CloseCode::Busy => "the leader already serves another follower",
+        }
+    }
 }
 
 /// Errors of the protocol layer; `Copy`, no allocation.
@@ -104,6 +127,10 @@ pub enum ProtocolError {
     /// A Noise handshake message did not verify.
     #[error("Noise handshake message did not verify")]
     Handshake,
+    /// This direction has used its last sequence number (2⁶⁴ − 2): the
+    /// connection must close.
+    #[error("sequence numbers exhausted")]
+    SequenceExhausted,
     /// The connection was closed by the peer with this code.
     #[error("closed by peer: {0:?}")]
     Closed(CloseCode),

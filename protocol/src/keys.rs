@@ -1,5 +1,5 @@
 //! Static keys of the Noise channel: X25519 key pairs and their text forms
-//! (`PROTOCOL.md` §7).
+//! (`PROTOCOL.md` §6).
 //!
 //! A public key is written `x25519:` followed by its 32 bytes as 64 hex
 //! digits; a private key `x25519-private:` and 64 hex digits. The public key
@@ -19,7 +19,8 @@ pub const PRIVATE_PREFIX: &str = "x25519-private:";
 pub struct PublicKey(pub [u8; 32]);
 
 impl PublicKey {
-    /// Parse `x25519:` and 64 hex digits (either case; surrounding whitespace ignored).
+    /// Parse `x25519:` and 64 hex digits (either case; surrounding white
+    /// space ignored, none allowed after the colon).
     pub fn parse(text: &str) -> Option<Self> {
         hex32(text.trim().strip_prefix(PUBLIC_PREFIX)?).map(Self)
     }
@@ -64,7 +65,8 @@ impl PrivateKey {
         Self { secret, public }
     }
 
-    /// Parse `x25519-private:` and 64 hex digits.
+    /// Parse `x25519-private:` and 64 hex digits (either case; surrounding
+    /// white space ignored, none allowed after the colon).
     pub fn parse(text: &str) -> Option<Self> {
         hex32(text.trim().strip_prefix(PRIVATE_PREFIX)?).map(Self::from_bytes)
     }

@@ -24,8 +24,23 @@ pub enum AuthMode {
     PuzzleOnly,
 }
 
-/// Maximum identity length (bytes of UTF-8).
+/// Maximum identity length (bytes).
 pub const MAX_IDENTITY: usize = 64;
+
+/// Whether `name` is a valid identity (`PROTOCOL.md` §2): 1 to
+/// [`MAX_IDENTITY`] bytes, each an ASCII letter, digit, `-`, `_` or `.`.
+/// The decoder refuses any other `Identity`, and the configuration and
+/// `teleop keygen` any other name.
+pub fn valid_identity(name: &str) -> bool {
+    (1..=MAX_IDENTITY).contains(&name.len())
+        && name
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'-' | b'_' | b'.'))
+}
+
+/// Why a name is not an identity, for error messages.
+pub const IDENTITY_RULE: &str =
+    "an identity is 1 to 64 characters, each an ASCII letter, digit, '-', '_' or '.'";
 
 /// What the leader sends each tick (SI units).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -118,7 +133,7 @@ pub enum Message {
     },
     /// 2: leader asks for the follower's identity.
     IdentityRequest,
-    /// 3: follower's identity (≤ [`MAX_IDENTITY`] bytes).
+    /// 3: follower's identity ([`valid_identity`]).
     Identity {
         /// Name.
         name: String,
@@ -180,7 +195,7 @@ impl Message {
         match postcard::take_from_bytes::<Message>(bytes) {
             Ok((m, [])) => {
                 if let Message::Identity { name } = &m {
-                    if name.len() > MAX_IDENTITY {
+                    if !valid_identity(name) {
                         return Err(crate::ProtocolError::Decode);
                     }
                 }

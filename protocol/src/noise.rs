@@ -1,4 +1,4 @@
-//! The Noise handshake of keyed mode (`PROTOCOL.md` §3): pattern IK, the
+//! The Noise handshake of keyed mode (`PROTOCOL.md` §3.2): pattern IK, the
 //! follower the initiator that knows the leader's pinned static key, both
 //! Hello messages bound in the prologue.
 //!

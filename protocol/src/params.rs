@@ -1,5 +1,5 @@
 //! The session parameters both sides must share, exchanged in the first
-//! sealed frame of each direction and compared key by key (`PROTOCOL.md` §3.1).
+//! sealed frame of each direction and compared key by key (`PROTOCOL.md` §3.5).
 //!
 //! The follower's feed-forward uses the leader's target impedance and force
 //! gain (eq 41 of 000), both integrate with the same control period, and both
@@ -56,7 +56,9 @@ impl core::fmt::Display for Mismatch {
 }
 
 impl SessionParameters {
-    /// SHA-256 of the postcard encoding: the digest the handshake binds.
+    /// SHA-256 of the canonical postcard encoding (minimal varints), the
+    /// digest the handshake binds (`PROTOCOL.md` §3.5): a receiver computes
+    /// it from the values it decoded, never from the bytes it received.
     pub fn digest(&self) -> [u8; 32] {
         let mut buf = [0u8; 128];
         // 4 + 1 + 4 + 12 × 8 bytes at most: always fits.

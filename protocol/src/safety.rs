@@ -78,7 +78,7 @@ impl core::fmt::Display for Fault {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
             Fault::ConnectionLost => write!(f, "connection closed or reset"),
-            Fault::Closed(c) => write!(f, "connection closed: {c:?}"),
+            Fault::Closed(c) => write!(f, "connection closed: {c:?}: {}", c.meaning()),
             Fault::PartnerShutdown => write!(f, "partner shut down"),
             Fault::PartnerSwitchOff => write!(f, "partner switched off"),
             Fault::PartnerPoweredDown => write!(f, "partner's amplifiers went off"),

@@ -211,6 +211,31 @@ impl Connection {
         self.state == State::Closed
     }
 
+    /// Handshake messages received and accepted so far: 0 before the peer's
+    /// Hello (and once closed), then one more per step of `PROTOCOL.md` §3
+    /// (Hello, Noise message, identity or its request, puzzle or its answer,
+    /// parameters, `Authorised`). The leader evicts the least advanced
+    /// pending handshake first (§3.7): an idle socket is at 0, an honest
+    /// follower that has sent its Noise message at 2 or more.
+    pub fn handshake_step(&self) -> u8 {
+        match self.state {
+            State::AwaitHello | State::Closed => 0,
+            State::AwaitNoise => 1,
+            State::AwaitIdentityRequest | State::AwaitIdentity => 2,
+            State::AwaitPuzzle | State::AwaitPuzzleAnswer => 3,
+            State::AwaitParameters => 4,
+            State::AwaitAuthorised => 5,
+            State::Session => 6,
+        }
+    }
+
+    /// Leader, keyed mode: the next frame is the follower's Noise message 1,
+    /// whose processing costs five X25519 operations. The daemon charges its
+    /// per-address handshake rate here, before it hands the frame over.
+    pub fn awaits_noise_message(&self) -> bool {
+        self.cfg.role == Role::Leader && self.state == State::AwaitNoise
+    }
+
     /// Whether frames are encrypted (a Noise channel is up).
     pub fn is_encrypted(&self) -> bool {
         self.channel.as_ref().is_some_and(Channel::is_encrypted)
@@ -251,9 +276,20 @@ impl Connection {
 
     fn send_sealed(&mut self, msg: &Message) {
         if let Some(c) = self.channel.as_mut() {
-            if let Ok(p) = c.seal(msg) {
-                self.transmit.push_back(frame::encode(&p));
-                self.counters.sent += 1;
+            match c.seal(msg) {
+                Ok(p) => {
+                    self.transmit.push_back(frame::encode(&p));
+                    self.counters.sent += 1;
+                }
+                // Nothing more can be sealed, not even a Close: end here.
+                Err(ProtocolError::SequenceExhausted) if self.state != State::Closed => {
+                    self.state = State::Closed;
+                    self.events.push_back(Event::Closed {
+                        code: CloseCode::ProtocolViolation,
+                        by_peer: false,
+                    });
+                }
+                Err(_) => {}
             }
         }
     }
@@ -416,6 +452,17 @@ impl Connection {
                 }
             }
             Err(e) => {
+                if !channel.received_any() {
+                    // At the edge of the channel the peer may not have it
+                    // yet: a follower whose Noise message 2 failed closes in
+                    // the clear. Only a clear `Close`, and only before the
+                    // peer's first sealed frame (`PROTOCOL.md` §3.7).
+                    if let Ok(Message::Close { code }) = Message::decode(payload) {
+                        self.counters.received += 1;
+                        self.peer_closed(code);
+                        return;
+                    }
+                }
                 self.counters.rejected += 1;
                 self.rejected_streak += 1;
                 self.events.push_back(Event::Rejected(e));

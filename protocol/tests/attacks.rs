@@ -249,3 +249,95 @@ fn a_man_in_the_middle_removing_a_frame_closes_the_session() {
     assert!(!evs.iter().any(|e| matches!(e, Event::Leader(_))));
     assert!(!f.is_authorised());
 }
+
+#[test]
+fn a_follower_with_no_pinned_leader_key_refuses_before_any_noise_message() {
+    let mut fc = cfg(Role::Follower, AuthMode::Keyed);
+    fc.leader_key = None;
+    let mut l = Connection::server(cfg(Role::Leader, AuthMode::Keyed), EL, PUZZLE, 0);
+    let mut f = Connection::client(fc, EF, 0);
+    let hello = f.poll_transmit().unwrap();
+    l.handle_bytes(&hello, 0);
+    f.handle_bytes(&l.poll_transmit().unwrap(), 0); // the leader's Hello
+    let sent: Vec<Vec<u8>> = std::iter::from_fn(|| f.poll_transmit()).collect();
+    assert_eq!(
+        sent.iter()
+            .map(|b| Message::decode(&b[4..]).unwrap())
+            .collect::<Vec<_>>(),
+        vec![Message::Close {
+            code: CloseCode::HandshakeFailed
+        }],
+        "a clear Close and no Noise message"
+    );
+    assert!(f.is_closed() && !f.is_authorised());
+}
+
+#[test]
+fn a_follower_whose_noise_answer_fails_closes_in_the_clear_and_the_leader_reads_it() {
+    let mut l = Connection::server(cfg(Role::Leader, AuthMode::Keyed), EL, PUZZLE, 0);
+    let mut f = Connection::client(cfg(Role::Follower, AuthMode::Keyed), EF, 0);
+    l.handle_bytes(&f.poll_transmit().unwrap(), 0); // Hello
+    f.handle_bytes(&l.poll_transmit().unwrap(), 0); // Hello
+    l.handle_bytes(&f.poll_transmit().unwrap(), 0); // Noise message 1
+    let mut m2 = l.poll_transmit().unwrap();
+    let last = m2.len() - 1;
+    m2[last] ^= 1; // the tag of message 2 no longer verifies
+    f.handle_bytes(&m2, 0);
+    f.handle_bytes(&l.poll_transmit().unwrap(), 0); // sealed IdentityRequest
+    let close = f.poll_transmit().unwrap();
+    assert_eq!(
+        Message::decode(&close[4..]),
+        Ok(Message::Close {
+            code: CloseCode::HandshakeFailed
+        })
+    );
+    l.handle_bytes(&close, 0);
+    assert_eq!(
+        events(&mut l).last(),
+        Some(&Event::Closed {
+            code: CloseCode::HandshakeFailed,
+            by_peer: true
+        }),
+        "the leader, channel up, still takes the clear Close at the edge"
+    );
+}
+
+#[test]
+fn a_clear_close_in_the_session_is_a_rejected_frame() {
+    let (mut l, _f) = pair();
+    events(&mut l);
+    let mut b = [0u8; 8];
+    let clear = frame::encode(
+        Message::Close {
+            code: CloseCode::Normal,
+        }
+        .encode(&mut b)
+        .unwrap(),
+    );
+    l.handle_bytes(&clear, 1);
+    let evs = events(&mut l);
+    assert!(
+        matches!(evs.as_slice(), [Event::Rejected(_)]),
+        "not a close: {evs:?}"
+    );
+    assert!(l.is_authorised());
+}
+
+#[test]
+fn identities_outside_the_character_set_are_undecodable() {
+    use teleop_protocol::message::valid_identity;
+    let long = "a".repeat(65);
+    for bad in ["", "a b", "arm/1", "ärm", "arm\n", long.as_str()] {
+        assert!(!valid_identity(bad), "{bad:?}");
+        let mut buf = [0u8; 128];
+        let m = Message::Identity { name: bad.into() };
+        let bytes = m.encode(&mut buf).unwrap();
+        assert!(Message::decode(bytes).is_err(), "{bad:?} decoded");
+    }
+    for good in ["follower-1", "arm_2.lab", "A", &"z".repeat(64)] {
+        assert!(valid_identity(good), "{good:?}");
+        let mut buf = [0u8; 128];
+        let m = Message::Identity { name: good.into() };
+        assert_eq!(Message::decode(m.encode(&mut buf).unwrap()), Ok(m.clone()));
+    }
+}

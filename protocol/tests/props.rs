@@ -26,7 +26,7 @@ fn message() -> impl Strategy<Value = Message> {
         prop::collection::vec(any::<u8>(), 0..200).prop_map(|b| Message::Handshake {
             noise: NoiseBytes(b)
         }),
-        "[a-z0-9-]{0,64}".prop_map(|name| Message::Identity { name }),
+        "[A-Za-z0-9._-]{1,64}".prop_map(|name| Message::Identity { name }),
         any::<u64>().prop_map(|challenge| Message::Puzzle { challenge }),
         any::<u64>().prop_map(|answer| Message::PuzzleAnswer { answer }),
         (0u8..11).prop_map(|c| Message::Close {

@@ -88,6 +88,9 @@ fn document_examples_match_the_implementation() {
     ]
     .concat();
     let prologue = noise::prologue(&f[0][4..], &l[0][4..]);
+    let params = cfg(Role::Follower, AuthMode::Keyed).parameters;
+    let mut buf = [0u8; 128];
+    let canonical = postcard::to_slice(&params, &mut buf).unwrap().to_vec();
     let mut failed = Vec::new();
     for (name, bytes) in [
         ("public-keys", keys),
@@ -100,6 +103,8 @@ fn document_examples_match_the_implementation() {
         ("identity", f[2].clone()),
         ("puzzle", l[3].clone()),
         ("puzzle-answer", f[3].clone()),
+        ("parameters-canonical", canonical),
+        ("parameters-digest", params.digest().to_vec()),
         ("authorised", l[5].clone()),
         ("sealed-leader-state", l[6].clone()),
     ] {

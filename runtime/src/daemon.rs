@@ -288,7 +288,10 @@ pub async fn start_leader(cfg: &SimConfig, file: &str) -> Result<Running, Daemon
         stats,
         epoch,
         link::Handshakes {
-            max_pending: cfg.leader_daemon.max_pending_handshakes as usize,
+            max_pending: ld.max_pending_handshakes as usize,
+            max_pending_per_source: ld.max_pending_per_source as usize,
+            rate_per_s: ld.handshake_rate_per_source,
+            burst: ld.handshake_burst_per_source,
         },
         c.stop_tx.subscribe(),
     )));

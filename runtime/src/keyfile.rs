@@ -1,4 +1,4 @@
-//! Static key files of the Noise channel, managed like SSH's (`PROTOCOL.md` §7).
+//! Static key files of the Noise channel, managed like SSH's (`PROTOCOL.md` §6).
 //!
 //! `teleop keygen --identity NAME FILE` writes `FILE` (mode 0600, never
 //! overwritten) holding comment lines (`#`) and one line
@@ -153,17 +153,24 @@ pub fn generate(path: &Path, identity: &str) -> Result<PublicKey, KeyFileError> 
     Ok(public)
 }
 
+/// The lines of a key file that are not comments (`PROTOCOL.md` §6): lines
+/// end in LF or CR LF; spaces and tabs at either end of a line are ignored;
+/// a line that is then empty or starts with `#` is a comment.
+fn key_lines(text: &str) -> Vec<&str> {
+    text.split('\n')
+        .map(|l| l.strip_suffix('\r').unwrap_or(l))
+        .map(|l| l.trim_matches([' ', '\t']))
+        .filter(|l| !l.is_empty() && !l.starts_with('#'))
+        .collect()
+}
+
 /// Read a private key, refusing files that group or others can access.
 ///
 /// # Errors
 /// [`KeyFileError`] naming the file and how to fix it.
 pub fn load(path: &Path) -> Result<PrivateKey, KeyFileError> {
     let text = read_private(path)?;
-    let lines: Vec<&str> = text
-        .lines()
-        .map(str::trim)
-        .filter(|l| !l.is_empty() && !l.starts_with('#'))
-        .collect();
+    let lines = key_lines(&text);
     let p = || path.display().to_string();
     match lines[..] {
         [line] if line.starts_with(PRIVATE_PREFIX) => {
@@ -206,6 +213,17 @@ pub fn throwaway_pair(cfg: &mut crate::config::SimConfig, dir: &Path) -> Result<
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn key_lines_follow_the_documented_format() {
+        let k = format!("x25519-private:{}", "ab".repeat(32));
+        let crlf = format!("# comment\r\n\r\n \t{k}\t \r\n  # indented comment\r\n");
+        assert_eq!(key_lines(&crlf), vec![k.as_str()]);
+        assert_eq!(key_lines(&format!("{k}")), vec![k.as_str()], "no final LF");
+        // a lone CR is not a line end: it stays in the line, which is then no key
+        assert_eq!(key_lines(&format!("{k}\r# x")).len(), 1);
+        assert!(PrivateKey::parse(key_lines(&format!("{k}\r# x"))[0]).is_none());
+    }
 
     #[test]
     fn generate_load_and_refuse_open_permissions_and_old_keys() {

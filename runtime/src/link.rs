@@ -9,18 +9,24 @@ use crate::stats::LinkStats;
 use rtrb::{Consumer, Producer};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
-use teleop_protocol::message::{FollowerState, LeaderState, Message};
+use teleop_protocol::message::{FollowerState, LeaderState, Message, Role};
+use teleop_protocol::CloseCode;
 use teleop_protocol::session::Event;
 use tracing::warn;
 
+mod admission;
+mod handshakes;
 mod serve;
 mod session;
 mod wire;
 
+pub use handshakes::THREAD as HANDSHAKE_THREAD;
 pub use serve::{connect, serve, Handshakes};
 
 /// A state type that travels in session frames.
 pub trait WireState: Copy + Send + 'static {
+    /// The side that sends this state.
+    const ROLE: Role;
     /// As a message.
     fn into_message(self) -> Message;
     /// From a received event.
@@ -54,6 +60,7 @@ macro_rules! wire_state_times {
 }
 
 impl WireState for LeaderState {
+    const ROLE: Role = Role::Leader;
     fn into_message(self) -> Message {
         Message::LeaderState(self)
     }
@@ -67,6 +74,7 @@ impl WireState for LeaderState {
 }
 
 impl WireState for FollowerState {
+    const ROLE: Role = Role::Follower;
     fn into_message(self) -> Message {
         Message::FollowerState(self)
     }
@@ -153,4 +161,48 @@ impl<L, R> Net<L, R> {
         let mut b = [0u8; 64];
         while self.wake.try_recv(&mut b).is_ok() {}
     }
+}
+
+/// A close code as a sentence and a hint of what to check, as the side
+/// `role` sees it (`by_peer`: the partner sent the code, rather than we).
+pub fn explain(code: CloseCode, by_peer: bool, role: Role) -> String {
+    let follower = role == Role::Follower;
+    let hint = match code {
+        CloseCode::Normal => "an operator stopped a daemon",
+        CloseCode::VersionMismatch => "install the same teleop version on both hosts",
+        CloseCode::ConfigMismatch => {
+            "compare the [link] sections and the shared keys of both configurations; the line before names the key that differs, if a session parameter"
+        }
+        CloseCode::Refused if follower => {
+            "the leader's [leader_daemon.followers] must list follower_daemon.identity with this host's public key (its .pub file); the leader's log says which check failed"
+        }
+        CloseCode::Refused => "the line before says which check failed",
+        CloseCode::HandshakeFailed if follower => {
+            "the leader does not hold the private key of follower_daemon.leader_public_key: compare it with leader.key.pub on the leader's host; or a Hello was altered in transit"
+        }
+        CloseCode::HandshakeFailed => {
+            "the follower pins another leader key: its follower_daemon.leader_public_key must be this host's public key; or a Hello was altered in transit"
+        }
+        CloseCode::ProtocolViolation if by_peer => {
+            "check that both hosts run the same teleop version and that the address is the partner's link port, not another service"
+        }
+        CloseCode::ProtocolViolation => {
+            "the partner sent what the protocol does not allow at this step, or took longer than link.handshake_timeout_ms"
+        }
+        CloseCode::TooManyRejected => {
+            "frames were altered or injected in transit (link.max_rejected_streak)"
+        }
+        CloseCode::Watchdog => {
+            "the network or the partner stalled; on a loaded host raise link.watchdog_ms on both sides"
+        }
+        CloseCode::InvalidData => {
+            "a sensor, or the partner's joint limits, are wrong (link.max_invalid_streak)"
+        }
+        CloseCode::ControlFailure => "the log and /status of the side that failed say why",
+        CloseCode::Busy if follower => {
+            "stop or switch off the follower that holds the session; this one keeps retrying"
+        }
+        CloseCode::Busy => "an authenticated follower was turned away while a session is live",
+    };
+    format!("{}: {hint}", code.meaning())
 }

@@ -196,6 +196,18 @@ impl Proc {
         std::fs::read_to_string(&self.log).unwrap_or_default()
     }
 
+    /// Wait up to `secs` for `what` to appear in the log.
+    pub fn wait_for_log(&self, what: &str, secs: f64) -> bool {
+        let t = Instant::now();
+        while t.elapsed().as_secs_f64() < secs {
+            if self.log_text().contains(what) {
+                return true;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        false
+    }
+
     pub fn kill9(&mut self) {
         let _ = Command::new("kill")
             .arg("-9")

@@ -228,12 +228,24 @@ impl Connection {
                 self.state = State::AwaitParameters;
             }
             (State::AwaitPuzzleAnswer, Role::Leader, M::PuzzleAnswer { answer }) => {
-                let key = if self.keyed() { self.peer_key } else { None };
-                if let Err(r) =
-                    self.cfg
-                        .followers
-                        .judge(&self.peer_identity, key, self.puzzle, answer)
-                {
+                let verdict = match (self.keyed(), self.peer_key) {
+                    // No key out of a finished IK handshake cannot happen;
+                    // if it ever did, refuse rather than judge without one.
+                    (true, None) => Err(crate::auth::Refusal::NoKey {
+                        name: self.peer_identity.clone(),
+                    }),
+                    (true, key) => {
+                        self.cfg
+                            .followers
+                            .judge(&self.peer_identity, key, self.puzzle, answer)
+                    }
+                    (false, _) => {
+                        self.cfg
+                            .followers
+                            .judge(&self.peer_identity, None, self.puzzle, answer)
+                    }
+                };
+                if let Err(r) = verdict {
                     self.events.push_back(Event::Refused(r));
                     self.close(CloseCode::Refused);
                     return false;

@@ -87,10 +87,22 @@ pub struct LeaderDaemonConfig {
     pub script_rate: f64,
     /// Script time (s) the sim operator starts from, 0 ..= the scenario's duration.
     pub script_start_s: f64,
-    /// Handshakes that may run side by side, 1 ..= 1024; a connection beyond
-    /// this evicts the oldest pending one, so idle connections cannot keep the
-    /// follower out.
+    /// Handshakes that may run side by side, 1 ..= 1024, counting sockets
+    /// that linger after a refusal; a connection beyond this evicts the least
+    /// advanced one (a lingering socket, else an idle connection, else the one
+    /// with the fewest handshake steps done), so idle connections cannot keep
+    /// the follower out (`PROTOCOL.md` §3.7).
     pub max_pending_handshakes: u32,
+    /// The same per source address (IPv4 address or IPv6 /64), 1 ..=
+    /// `max_pending_handshakes`: one host cannot take every slot.
+    pub max_pending_per_source: u32,
+    /// Noise handshakes a source may start per second, 0.1 ..= 10000 (each
+    /// costs five X25519 operations); a connection over the rate is closed
+    /// before its Noise message is read. A follower retries at most every
+    /// `follower_daemon.reconnect_min_ms`.
+    pub handshake_rate_per_source: f64,
+    /// ... and at once, 1 ..= 10000 (the token bucket's size).
+    pub handshake_burst_per_source: u32,
 }
 
 impl Default for LeaderDaemonConfig {
@@ -107,6 +119,9 @@ impl Default for LeaderDaemonConfig {
             script_rate: 1.0,
             script_start_s: 0.0,
             max_pending_handshakes: 16,
+            max_pending_per_source: 8,
+            handshake_rate_per_source: 20.0,
+            handshake_burst_per_source: 20,
         }
     }
 }
@@ -227,8 +242,14 @@ impl super::SimConfig {
             }
         }
         let identity = |key: &str, name: &str| {
-            if name.is_empty() || name.len() > teleop_protocol::message::MAX_IDENTITY {
-                return Err(c.invalid(key, format!("identity {name:?} must be 1 to 64 bytes")));
+            if !teleop_protocol::message::valid_identity(name) {
+                return Err(c.invalid(
+                    key,
+                    format!(
+                        "{name:?} is not an identity: {}",
+                        teleop_protocol::message::IDENTITY_RULE
+                    ),
+                ));
             }
             Ok(())
         };
@@ -284,6 +305,24 @@ impl super::SimConfig {
             f64::from(self.leader_daemon.max_pending_handshakes),
             1.0,
             1024.0,
+        )?;
+        c.range(
+            "leader_daemon.max_pending_per_source",
+            f64::from(ld.max_pending_per_source),
+            1.0,
+            f64::from(ld.max_pending_handshakes),
+        )?;
+        c.range(
+            "leader_daemon.handshake_rate_per_source",
+            ld.handshake_rate_per_source,
+            0.1,
+            10_000.0,
+        )?;
+        c.range(
+            "leader_daemon.handshake_burst_per_source",
+            f64::from(ld.handshake_burst_per_source),
+            1.0,
+            10_000.0,
         )?;
         c.range(
             "follower_daemon.controlled_stop_ms",

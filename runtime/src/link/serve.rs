@@ -1,23 +1,24 @@
-//! The leader's accept loop and the follower's connect loop.
+//! The leader's session side and the follower's connect loop.
 //!
-//! The leader runs every handshake in its own task, without touching the
-//! control thread, up to [`Handshakes::max_pending`] at once; when the limit
-//! is reached the oldest pending handshake is evicted, so idle or slow
-//! connections can never keep an honest follower out. Only an authenticated
-//! handshake competes for the single session slot; if a session is live it
-//! is answered with `Close{Busy}` and the live session is untouched.
+//! The leader accepts and runs every handshake on its handshake thread
+//! ([`super::handshakes`], `SCHED_OTHER`), without touching the control
+//! thread, admitting them as [`Handshakes`] says; only an authenticated
+//! connection reaches this runtime and competes for the single session
+//! slot. If a session is live it is answered with `Close{Busy}` and the live
+//! session is untouched.
 
+use super::admission::Limits;
+use super::handshakes::{self, Authenticated};
 use super::session::{link_loss_taken, session};
 use super::wire::{handshake, Wire};
 use super::{lock, now_us, Ended, Net, NetPorts, SharedLinkStats};
-use std::collections::VecDeque;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use teleop_protocol::message::{FollowerState, LeaderState};
-use teleop_protocol::session::{Config, Connection, Event};
+use teleop_protocol::session::{Config, Connection};
 use teleop_protocol::CloseCode;
 use tokio::net::{TcpListener, TcpStream};
-use tokio::sync::{oneshot, watch};
+use tokio::sync::{mpsc, watch};
 use tracing::{error, info, warn};
 
 /// Fresh random bytes: a connection's Noise ephemeral key.
@@ -25,65 +26,22 @@ fn ephemeral() -> [u8; 32] {
     rand::random()
 }
 
-/// How the leader admits handshakes.
+/// How the leader admits handshakes (`[leader_daemon]`, `PROTOCOL.md` §3.7).
 #[derive(Debug, Clone, Copy)]
 pub struct Handshakes {
-    /// Handshakes allowed to run side by side; a new connection beyond this
-    /// evicts the oldest pending one.
+    /// Pending handshakes and lingering sockets in all; a new connection
+    /// beyond this evicts the least advanced one.
     pub max_pending: usize,
+    /// The same, per source address (an IPv4 address or an IPv6 /64).
+    pub max_pending_per_source: usize,
+    /// Noise handshakes a source may start per second; beyond, a connection
+    /// is closed before its Noise message is read.
+    pub rate_per_s: f64,
+    /// ... and in a burst.
+    pub burst: u32,
 }
 
-/// The pending handshakes, oldest first; dropping a sender evicts its task.
-#[derive(Default)]
-struct Pending {
-    next: u64,
-    queue: VecDeque<(u64, oneshot::Sender<()>)>,
-}
-
-impl Pending {
-    fn admit(&mut self, max: usize) -> (u64, oneshot::Receiver<()>, Option<u64>) {
-        let evicted = (self.queue.len() >= max)
-            .then(|| self.queue.pop_front().map(|(id, _)| id))
-            .flatten();
-        let (tx, rx) = oneshot::channel();
-        self.next += 1;
-        self.queue.push_back((self.next, tx));
-        (self.next, rx, evicted)
-    }
-
-    fn done(&mut self, id: u64) {
-        self.queue.retain(|(i, _)| *i != id);
-    }
-}
-
-fn pending(p: &Mutex<Pending>) -> std::sync::MutexGuard<'_, Pending> {
-    p.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-/// Log why a handshake did not authenticate (the leader's log is the only
-/// place that says which of the refusals it was).
-fn log_refusal(conn: &mut Connection, peer: &str) {
-    while let Some(e) = conn.poll_event() {
-        match e {
-            Event::Closed { code, by_peer } => {
-                warn!(event = "link", peer, code = ?code, by_peer, "handshake refused")
-            }
-            Event::ParameterMismatch(m) => {
-                error!(event = "link", peer, mismatch = %m, "refused: the two sides are configured differently: {m}")
-            }
-            Event::Rejected(err) => {
-                warn!(event = "rejected", peer, error = %err, "handshake frame rejected")
-            }
-            Event::Refused(r) => {
-                // The wire said only `Refused`; this is the one place that says which.
-                warn!(event = "link", peer, refusal = %r, "follower refused: {r}")
-            }
-            _ => {}
-        }
-    }
-}
-
-/// The leader's accept loop.
+/// The leader: handshakes on their own thread, sessions here.
 pub async fn serve(
     listener: TcpListener,
     cfg: Config,
@@ -97,6 +55,22 @@ pub async fn serve(
         Ok(n) => n,
         Err(e) => {
             error!(event = "link", error = %e, "wake-up socket unusable: not serving");
+            return;
+        }
+    };
+    let (tx, mut rx) = mpsc::channel::<Authenticated>(4);
+    let limits = Limits {
+        max_pending: admission.max_pending,
+        max_pending_per_source: admission.max_pending_per_source,
+        rate_per_s: admission.rate_per_s,
+        burst: f64::from(admission.burst),
+    };
+    let thread = match listener.into_std().and_then(|l| {
+        handshakes::start(l, cfg, limits, stats.clone(), epoch, stop.clone(), tx)
+    }) {
+        Ok(t) => t,
+        Err(e) => {
+            error!(event = "link", error = %e, "handshake thread not started: not serving");
             return;
         }
     };
@@ -114,71 +88,34 @@ pub async fn serve(
             }
         })
     };
-    let queue = Arc::new(Mutex::new(Pending::default()));
     loop {
-        let accepted = tokio::select! {
-            a = listener.accept() => a,
+        let a = tokio::select! {
+            a = rx.recv() => a,
             _ = stop.changed() => break,
         };
-        let (stream, addr) = match accepted {
-            Ok(a) => a,
-            Err(e) => {
-                // Out of file descriptors (EMFILE) and the like: the error
-                // repeats at once, so back off rather than spin on a
-                // real-time thread (at most 10 log lines a second).
-                warn!(event = "link", error = %e, "accept failed; retrying in 100 ms");
-                tokio::time::sleep(Duration::from_millis(100)).await;
-                continue;
-            }
-        };
-        let (id, evict, evicted) = pending(&queue).admit(admission.max_pending.max(1));
-        if let Some(old) = evicted {
-            lock(&stats).refused_connections += 1;
-            warn!(
-                event = "link",
-                evicted = old,
-                limit = admission.max_pending,
-                "too many pending handshakes: the oldest is dropped"
-            );
-        }
-        info!(event = "link", peer = %addr, "connection; handshake");
-        let (stats, stop, cfg, slot, queue) = (
-            stats.clone(),
-            stop.clone(),
-            cfg.clone(),
-            slot.clone(),
-            queue.clone(),
-        );
-        tokio::spawn(async move {
-            serve_one(stream, cfg, slot, stats, epoch, stop, evict).await;
-            pending(&queue).done(id);
-        });
+        let Some(a) = a else { break };
+        let (stats, stop, slot) = (stats.clone(), stop.clone(), slot.clone());
+        tokio::spawn(async move { serve_one(a, slot, stats, epoch, stop).await });
     }
     idle.abort();
+    drop(rx);
+    let _ = tokio::task::spawn_blocking(move || thread.join()).await;
     // Let a live session finish its graceful close.
     let _ = tokio::time::timeout(Duration::from_secs(2), slot.lock()).await;
 }
 
 async fn serve_one(
-    stream: TcpStream,
-    cfg: Config,
+    a: Authenticated,
     slot: Arc<tokio::sync::Mutex<Net<LeaderState, FollowerState>>>,
     stats: SharedLinkStats,
     epoch: Instant,
     mut stop: watch::Receiver<bool>,
-    evict: oneshot::Receiver<()>,
 ) {
-    let mut w = Wire::new(stream);
-    let mut conn = Connection::server(cfg, ephemeral(), rand::random(), now_us(epoch));
-    let evicted = async {
-        let _ = evict.await;
-    };
-    if !handshake(&mut w, &mut conn, epoch, evicted).await {
-        log_refusal(&mut conn, &w.peer);
-        let _ = w.flush(&mut conn);
-        w.finish();
+    let Authenticated { stream, mut conn } = a;
+    let Ok(stream) = TcpStream::from_std(stream) else {
         return;
-    }
+    };
+    let mut w = Wire::new(stream);
     // The idle task takes the slot for a few microseconds every 5 ms to
     // drain the rings; only a live session holds it longer. Wait out the
     // former, so an honest follower is never told Busy with no session.
@@ -235,7 +172,7 @@ pub async fn connect(
                     let _ = hs_stop.wait_for(|s| *s).await;
                 };
                 // Authorised or not, the session loop reports the outcome.
-                handshake(&mut w, &mut conn, epoch, stopped).await;
+                handshake(&mut w, &mut conn, epoch, stopped, &mut ()).await;
                 if session(w, conn, &mut net, &stats, epoch, &mut stop).await == Ended::Stopped {
                     break;
                 }

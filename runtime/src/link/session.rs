@@ -43,6 +43,7 @@ pub(super) async fn session<L: WireState, R: WireState>(
     stop: &mut watch::Receiver<bool>,
 ) -> Ended {
     let peer = w.peer.clone();
+    let role = L::ROLE;
     // Requests left from before this session do not apply to it.
     net.ports.signals.take_close();
     net.ports.signals.take_switch_off();
@@ -145,19 +146,11 @@ pub(super) async fn session<L: WireState, R: WireState>(
                 }
                 Event::Closed { code, by_peer } => {
                     let who = if *by_peer { "peer" } else { "us" };
-                    match code {
-                        CloseCode::Refused if *by_peer => {
-                            warn!(event = "link", peer = %peer, "the leader refused this follower: identity, key or puzzle answer not accepted (the leader's log says which)")
-                        }
-                        CloseCode::HandshakeFailed => {
-                            warn!(event = "link", peer = %peer, by = who, "Noise handshake failed: the leader does not hold the private key of follower_daemon.leader_public_key, or a Hello was altered in transit")
-                        }
-                        _ => {}
-                    }
+                    let why = super::explain(*code, *by_peer, role);
                     if *code == CloseCode::Normal {
-                        info!(event = "link", status = "red", code = ?code, by = who, "session closed");
+                        info!(event = "link", status = "red", peer = %peer, code = ?code, by = who, "session closed ({code:?}): {why}");
                     } else {
-                        warn!(event = "link", status = "red", code = ?code, by = who, "session closed");
+                        warn!(event = "link", status = "red", peer = %peer, code = ?code, by = who, "session closed ({code:?}): {why}");
                     }
                     let kind = if stopping {
                         Ended::Stopped

@@ -4,12 +4,9 @@
 //! lingering close.
 
 use super::{now_us, SEND_QUEUE, TIMER};
-
-/// Kernel send buffer of a link socket (bytes; Linux doubles it): about 0.1 s
-/// of state frames at 1 kHz.
-const SEND_BUFFER: usize = 16 * 1024;
 use std::future::Future;
 use std::time::{Duration, Instant};
+use teleop_protocol::frame::MAX_PAYLOAD;
 use teleop_protocol::safety::Fault;
 use teleop_protocol::session::Connection;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
@@ -18,6 +15,13 @@ use tokio::net::TcpStream;
 use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
 use tracing::warn;
+
+/// Kernel send buffer of a link socket (bytes; Linux doubles it): about 0.1 s
+/// of state frames at 1 kHz.
+const SEND_BUFFER: usize = 16 * 1024;
+
+/// Longest lingering close: our last frames flushed, then the peer's FIN awaited.
+pub(super) const LINGER: Duration = Duration::from_millis(700);
 
 /// A connection split for the link tasks.
 pub(super) struct Wire {
@@ -94,6 +98,11 @@ impl Wire {
     /// unread data makes the kernel send RST, which can destroy our last
     /// frames before the peer has read them. Runs detached.
     pub fn finish(self) {
+        tokio::spawn(self.linger());
+    }
+
+    /// [`Wire::finish`], awaited: at most [`LINGER`] in all.
+    pub async fn linger(self) {
         let Self {
             mut rd,
             tx,
@@ -102,48 +111,117 @@ impl Wire {
             ..
         } = self;
         drop(tx);
-        tokio::spawn(async move {
-            if let Ok(Ok(mut wr)) = tokio::time::timeout(Duration::from_millis(200), writer).await {
-                let _ = wr.shutdown().await;
-                let _ = tokio::time::timeout(Duration::from_millis(500), async {
-                    while matches!(rd.read(&mut buf).await, Ok(n) if n > 0) {}
-                })
-                .await;
-            }
-        });
+        if let Ok(Ok(mut wr)) = tokio::time::timeout(Duration::from_millis(200), writer).await {
+            let _ = wr.shutdown().await;
+            let _ = tokio::time::timeout(LINGER - Duration::from_millis(200), async {
+                while matches!(rd.read(&mut buf).await, Ok(n) if n > 0) {}
+            })
+            .await;
+        }
+    }
+
+    /// The socket back, once the writer has sent what was queued (within
+    /// 200 ms), to be carried to another runtime; `None` if that failed.
+    pub async fn into_std(self) -> Option<std::net::TcpStream> {
+        let Self { rd, tx, writer, .. } = self;
+        drop(tx);
+        let wr = tokio::time::timeout(Duration::from_millis(200), writer)
+            .await
+            .ok()?
+            .ok()?;
+        rd.reunite(wr).ok()?.into_std().ok()
     }
 }
 
-/// Drive the handshake until the connection is authorised (`true`) or closed
-/// (`false`; the connection's events say why). The connection's own deadline
-/// bounds it; `cancel` (an eviction, or a stop) closes it early. Needs no
-/// access to the control thread, so any number can run side by side.
+/// What the leader's admission learns of a handshake as it runs, and where
+/// it may stop one (the per-source rate of Noise handshakes). The follower
+/// passes `()`: no gate, nothing to report.
+pub(super) trait Steps {
+    /// Before `conn` is handed its next frame: `false` closes the
+    /// connection without reading that frame.
+    fn may_continue(&mut self, _conn: &Connection) -> bool {
+        true
+    }
+    /// After a frame was handled.
+    fn stepped(&mut self, _conn: &Connection) {}
+}
+
+impl Steps for () {}
+
+/// Where the first complete frame of `pending` ends; a length prefix out of
+/// range ends "everything", so the connection sees and rejects it.
+fn frame_end(pending: &[u8]) -> Option<usize> {
+    let len = u32::from_le_bytes(pending.get(..4)?.try_into().ok()?) as usize;
+    if len == 0 || len > MAX_PAYLOAD {
+        return Some(pending.len());
+    }
+    (pending.len() >= 4 + len).then_some(4 + len)
+}
+
+/// How a handshake ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Outcome {
+    /// Authorised: session frames flow.
+    Authorised,
+    /// Closed by the protocol (its events say why): flush the `Close`, linger.
+    Closed,
+    /// Cancelled by a stop or an eviction, or refused by [`Steps::may_continue`]:
+    /// drop the socket without a message.
+    Dropped,
+}
+
+/// Drive the handshake until the connection is authorised or closed. The
+/// connection's own deadline bounds it; `cancel` (an eviction, or a stop)
+/// ends it early. Frames are handed to the connection one at a time, so
+/// `steps` sees every step. Needs no access to the control thread, so any
+/// number can run side by side.
 pub(super) async fn handshake(
     w: &mut Wire,
     conn: &mut Connection,
     epoch: Instant,
     cancel: impl Future<Output = ()>,
-) -> bool {
+    steps: &mut impl Steps,
+) -> Outcome {
     let mut timer = tokio::time::interval(TIMER);
     timer.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     tokio::pin!(cancel);
+    let mut pending = Vec::new();
     loop {
         if w.flush(conn).is_err() {
             conn.close(teleop_protocol::CloseCode::ProtocolViolation);
         }
         if conn.is_authorised() {
-            return true;
+            return Outcome::Authorised;
         }
         if conn.is_closed() {
-            return false;
+            return Outcome::Closed;
         }
         tokio::select! {
             r = w.rd.read(&mut w.buf) => match r {
-                Ok(0) | Err(_) => return false,
-                Ok(n) => conn.handle_bytes(&w.buf[..n], now_us(epoch)),
+                Ok(0) | Err(_) => return Outcome::Closed,
+                Ok(n) => {
+                    let now = now_us(epoch);
+                    pending.extend_from_slice(&w.buf[..n]);
+                    while let Some(end) = frame_end(&pending) {
+                        if !steps.may_continue(conn) {
+                            return Outcome::Dropped;
+                        }
+                        conn.handle_bytes(&pending[..end], now);
+                        pending.drain(..end);
+                        steps.stepped(conn);
+                        if conn.is_authorised() {
+                            // The partner's first session frames, if any.
+                            conn.handle_bytes(&pending, now);
+                            pending.clear();
+                        }
+                        if conn.is_authorised() || conn.is_closed() {
+                            break;
+                        }
+                    }
+                }
             },
             _ = timer.tick() => conn.handle_timeout(now_us(epoch)),
-            () = &mut cancel => conn.close(teleop_protocol::CloseCode::ProtocolViolation),
+            () = &mut cancel => return Outcome::Dropped,
         }
     }
 }
