@@ -143,7 +143,19 @@ struct SimArgs {
     show_default_config: bool,
 }
 
-fn main() -> Result<()> {
+fn main() -> std::process::ExitCode {
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            // Each cause once (anyhow's own printing repeats the causes that
+            // our errors already name).
+            eprintln!("teleop: {}", teleop_runtime::daemon::report(e.as_ref()));
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> Result<()> {
     match Cli::parse().command {
         Command::Sim(args) => run_sim(args),
         Command::Demo(args) => run_demo(args),

@@ -301,10 +301,13 @@ fn replayed_noise_messages_are_rate_limited_on_a_thread_below_the_session() {
     let leader = Proc::spawn(LEADER, &dir, "leader", &config(&net, &keys, net.link, ""));
     assert!(wait_status(net.leader_op, 10.0, |_| true).is_some());
     let pid = leader.child.id();
-    let (hs, net_policy) = (
-        thread_policy(pid, teleop_runtime::link::HANDSHAKE_THREAD),
-        thread_policy(pid, "teleop-net"),
-    );
+    let t = Instant::now();
+    let mut hs = None;
+    while hs.is_none() && t.elapsed() < Duration::from_secs(5) {
+        hs = thread_policy(pid, teleop_runtime::link::HANDSHAKE_THREAD);
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let net_policy = thread_policy(pid, "teleop-net");
     println!("leader threads: handshakes policy {hs:?}, session workers {net_policy:?}");
     assert_eq!(hs, Some(0), "the handshake thread runs SCHED_OTHER");
     // A Noise message 1 as a follower made it (Hello, then the leader's Hello
@@ -322,7 +325,8 @@ fn replayed_noise_messages_are_rate_limited_on_a_thread_below_the_session() {
     let t = Instant::now();
     while t.elapsed() < Duration::from_millis(1500) {
         let mut s = std::net::TcpStream::connect(("127.0.0.1", net.link)).unwrap();
-        s.set_read_timeout(Some(Duration::from_millis(300))).unwrap();
+        s.set_read_timeout(Some(Duration::from_millis(300)))
+            .unwrap();
         s.write_all(&captured).unwrap();
         let mut got = Vec::new();
         let mut buf = [0u8; 512];
@@ -354,7 +358,10 @@ fn replayed_noise_messages_are_rate_limited_on_a_thread_below_the_session() {
     // and an honest follower from another source is not affected: the same
     // address here, once its bucket has refilled
     std::thread::sleep(Duration::from_millis(1100));
-    let mut p = Peer::connect(net.link, peer_config(&keys, keys.follower_key(), "follower-1"));
+    let mut p = Peer::connect(
+        net.link,
+        peer_config(&keys, keys.follower_key(), "follower-1"),
+    );
     p.pump(2.0);
     assert!(p.conn.is_authorised(), "{}", leader.log_text());
 }

@@ -167,13 +167,9 @@ fn a_flood_of_connections_from_the_followers_own_address_cannot_keep_it_out() {
     // The honest follower, played by the test: its one connection must get
     // in (no retry), within the 1 s, while the flood goes on.
     let t = Instant::now();
-    let mut p = Peer::connect(
-        net.link,
-        peer_config(&k, k.follower_key(), "follower-1"),
-    );
+    let mut p = Peer::connect(net.link, peer_config(&k, k.follower_key(), "follower-1"));
     let mut events = Vec::new();
-    while !p.conn.is_authorised() && !p.conn.is_closed() && t.elapsed() < Duration::from_secs(5)
-    {
+    while !p.conn.is_authorised() && !p.conn.is_closed() && t.elapsed() < Duration::from_secs(5) {
         events.extend(p.pump(0.05));
     }
     let took = t.elapsed();
@@ -182,9 +178,16 @@ fn a_flood_of_connections_from_the_followers_own_address_cannot_keep_it_out() {
         "honest handshake done in {:.0} ms on its first connection under the flood; leader evicted or refused {evicted} connections",
         took.as_secs_f64() * 1e3
     );
-    assert!(p.conn.is_authorised(), "evicted or refused: {events:?}\n{}", leader.log_text());
+    assert!(
+        p.conn.is_authorised(),
+        "evicted or refused: {events:?}\n{}",
+        leader.log_text()
+    );
     assert!(took < Duration::from_secs(1), "{took:?}");
-    assert!(evicted.as_u64().unwrap_or(0) > 16, "the flood did not press: {evicted}");
+    assert!(
+        evicted.as_u64().unwrap_or(0) > 16,
+        "the flood did not press: {evicted}"
+    );
     drop(p);
     // and the real follower daemon gets in too, the flood still running
     assert!(wait_status(net.leader_op, 5.0, |s| s["link"] == "red").is_some());

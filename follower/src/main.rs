@@ -46,7 +46,7 @@ fn main() -> ExitCode {
     match daemon::main(Which::Follower, opts) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("follower: {e}");
+            eprintln!("follower: {}", daemon::report(e.as_ref()));
             ExitCode::FAILURE
         }
     }

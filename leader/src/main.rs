@@ -41,7 +41,7 @@ fn main() -> ExitCode {
     match daemon::main(Which::Leader, opts) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("leader: {e}");
+            eprintln!("leader: {}", daemon::report(e.as_ref()));
             ExitCode::FAILURE
         }
     }

@@ -27,7 +27,9 @@ pub use control::{
     EnvironmentConfig, FollowerConfig, LeaderConfig, MismatchConfig, ObserverConfig,
     OperatorConfig, PdConfig, RunConfig,
 };
-pub use daemon::{AuthConfig, FollowerDaemonConfig, LeaderDaemonConfig, LinkConfig};
+pub use daemon::{
+    is_host_port, AuthConfig, FollowerDaemonConfig, LeaderDaemonConfig, LinkConfig, OnLeaderStop,
+};
 pub use model::NominalConfig;
 pub use realtime::{RealtimeConfig, RealtimeMode, Scheduling};
 pub use safety::FollowerSafetyConfig;

@@ -9,7 +9,7 @@ mod security;
 
 pub use cli::{main, Options, Which};
 use error::io;
-pub use error::DaemonError;
+pub use error::{report, DaemonError};
 use security::protocol_config;
 pub use security::session_parameters;
 
@@ -27,7 +27,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 use teleop_protocol::message::Role;
 use tokio::sync::watch;
-use tracing::info;
+use tracing::{info, warn};
 
 /// A running daemon.
 pub struct Running {
@@ -39,6 +39,7 @@ pub struct Running {
     pub link_addr: Option<SocketAddr>,
     /// Simulator ground truth, updated every tick.
     pub truth: triple_buffer::Output<Truth>,
+    side: &'static str,
     stop_tx: watch::Sender<bool>,
     control: Option<std::thread::JoinHandle<()>>,
     tasks: Vec<tokio::task::JoinHandle<()>>,
@@ -50,20 +51,43 @@ impl Running {
         self.stop_tx.send_replace(true);
     }
 
-    /// Wait for a stop (operator `/stop`, [`Running::stop`], or Ctrl-C), then
-    /// shut down: amplifiers off, shutdown notice to the partner, sockets closed.
+    /// Wait for a stop (operator `/stop`, [`Running::stop`], Ctrl-C or
+    /// SIGTERM, or the leader's stop under `follower_daemon.on_leader_stop =
+    /// "exit"`), then shut down: amplifiers off, shutdown notice to the
+    /// partner, sockets closed; logs the stop and its end.
     pub async fn wait(mut self) {
         let mut rx = self.stop_tx.subscribe();
-        tokio::select! {
-            _ = rx.wait_for(|s| *s) => {}
-            _ = tokio::signal::ctrl_c() => { self.stop_tx.send_replace(true); }
-        }
+        let side = self.side;
+        // A service manager stops with SIGTERM: the same graceful stop as Ctrl-C.
+        let term = async {
+            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                Ok(mut s) => {
+                    s.recv().await;
+                }
+                Err(e) => {
+                    warn!(side, event = "stop", error = %e, "SIGTERM not handled");
+                    std::future::pending::<()>().await;
+                }
+            }
+        };
+        let why = tokio::select! {
+            _ = rx.wait_for(|s| *s) => "a stop request (operator /stop, or the leader's stop with on_leader_stop = \"exit\")",
+            _ = tokio::signal::ctrl_c() => "Ctrl-C (SIGINT)",
+            () = term => "SIGTERM",
+        };
+        self.stop_tx.send_replace(true);
+        info!(
+            side,
+            event = "stop",
+            "{side} stopping on {why}: amplifiers off, shutdown notice to the partner"
+        );
         if let Some(h) = self.control.take() {
             let _ = tokio::task::spawn_blocking(move || h.join()).await;
         }
         for t in self.tasks.drain(..) {
             let _ = tokio::time::timeout(Duration::from_secs(3), t).await;
         }
+        info!(side, event = "stop", "{side} stopped");
     }
 
     /// The latest status snapshot.
@@ -300,6 +324,7 @@ pub async fn start_leader(cfg: &SimConfig, file: &str) -> Result<Running, Daemon
         operator_addr: c.operator_addr,
         link_addr: Some(link_addr),
         truth: r.truth,
+        side: "leader",
         stop_tx: c.stop_tx,
         control: Some(control),
         tasks: c.tasks,
@@ -356,13 +381,17 @@ pub async fn start_follower(cfg: &SimConfig, file: &str) -> Result<Running, Daem
         stats,
         epoch,
         backoff,
-        c.stop_tx.subscribe(),
+        link::OnPartnerStop {
+            mode: fd.on_leader_stop,
+            stop: c.stop_tx.clone(),
+        },
     )));
     Ok(Running {
         operator: c.operator,
         operator_addr: c.operator_addr,
         link_addr: None,
         truth: r.truth,
+        side: "follower",
         stop_tx: c.stop_tx,
         control: Some(control),
         tasks: c.tasks,

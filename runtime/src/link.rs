@@ -10,8 +10,8 @@ use rtrb::{Consumer, Producer};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use teleop_protocol::message::{FollowerState, LeaderState, Message, Role};
-use teleop_protocol::CloseCode;
 use teleop_protocol::session::Event;
+use teleop_protocol::{CloseCode, ProtocolError};
 use tracing::warn;
 
 mod admission;
@@ -129,6 +129,18 @@ pub enum Ended {
     Lost,
     /// We stopped gracefully.
     Stopped,
+    /// The partner announced its stop (`Shutdown`), then closed.
+    PartnerStopped,
+}
+
+/// What the follower does when the leader stops on purpose
+/// (`follower_daemon.on_leader_stop`).
+#[derive(Debug, Clone)]
+pub struct OnPartnerStop {
+    /// Reconnect, or stop this daemon too.
+    pub mode: crate::config::OnLeaderStop,
+    /// The daemon's stop signal (also what the connect loop watches).
+    pub stop: tokio::sync::watch::Sender<bool>,
 }
 
 /// The network task's side of the exchange, with the wake-up socket in tokio.
@@ -205,4 +217,82 @@ pub fn explain(code: CloseCode, by_peer: bool, role: Role) -> String {
         CloseCode::Busy => "an authenticated follower was turned away while a session is live",
     };
     format!("{}: {hint}", code.meaning())
+}
+
+/// A length prefix that reads as text means the peer does not speak this
+/// protocol at all (an HTTP server answers a Hello with `HTTP/1.1 400`, whose
+/// first four bytes read as a length of 1347703880): say so, and name the
+/// likely mistake, as the side `role` sees it.
+pub fn not_teleop(err: &ProtocolError, role: Role) -> Option<String> {
+    let ProtocolError::FrameTooLarge { len, .. } = err else {
+        return None;
+    };
+    let bytes = len.to_le_bytes();
+    if !bytes.iter().all(|b| b.is_ascii_graphic() || *b == b' ') {
+        return None;
+    }
+    let text = String::from_utf8_lossy(&bytes).into_owned();
+    let (partner, hint) = match role {
+        Role::Follower if text.starts_with("HTTP") => (
+            "leader",
+            "an HTTP server answered: follower_daemon.connect (or --connect) probably names the leader's operator endpoint (leader_daemon.operator, port 7701 by default) instead of its link port (leader_daemon.listen, port 7700 by default)",
+        ),
+        Role::Follower => (
+            "leader",
+            "another service listens there: check the port of follower_daemon.connect (or --connect) against leader_daemon.listen",
+        ),
+        Role::Leader if ["GET ", "POST", "HEAD", "PUT ", "OPTI"].contains(&text.as_str()) => (
+            "follower",
+            "an HTTP client (a browser, curl) connected to the link port; the operator endpoint is leader_daemon.operator",
+        ),
+        Role::Leader => ("follower", "something other than a teleop follower connected to the link port"),
+    };
+    Some(format!(
+        "the peer is not a teleop {partner}: its first bytes are the text {text:?}, not a frame; {hint}"
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn text_where_a_frame_length_belongs_is_recognised() {
+        let http = ProtocolError::FrameTooLarge {
+            len: u32::from_le_bytes(*b"HTTP"),
+            max: 512,
+        };
+        assert_eq!(u32::from_le_bytes(*b"HTTP"), 1_347_703_880);
+        let m = not_teleop(&http, Role::Follower).unwrap();
+        assert!(
+            m.contains("not a teleop leader") && m.contains("operator endpoint"),
+            "{m}"
+        );
+        let get = ProtocolError::FrameTooLarge {
+            len: u32::from_le_bytes(*b"GET "),
+            max: 512,
+        };
+        assert!(not_teleop(&get, Role::Leader)
+            .unwrap()
+            .contains("HTTP client"));
+        let binary = ProtocolError::FrameTooLarge {
+            len: 0xFFFF_FFFF,
+            max: 512,
+        };
+        assert_eq!(not_teleop(&binary, Role::Follower), None);
+        assert_eq!(not_teleop(&ProtocolError::BadMac, Role::Follower), None);
+    }
+
+    #[test]
+    fn every_close_code_has_a_sentence_and_a_hint() {
+        for code in CloseCode::ALL {
+            for role in [Role::Leader, Role::Follower] {
+                let t = explain(code, true, role);
+                assert!(
+                    t.contains(code.meaning()) && t.len() > code.meaning().len() + 10,
+                    "{t}"
+                );
+            }
+        }
+    }
 }

@@ -191,10 +191,7 @@ impl FollowerSim {
     pub fn new(cfg: &SimConfig, scenario: &Scenario, file: &str) -> Result<Self, ConfigError> {
         // The simulated arm starts where the operator's script stands at its
         // start time, as the leader does (real hardware is wherever it is).
-        let start = scenario
-            .trajectory
-            .sample(cfg.leader_daemon.script_start_s)
-            .0;
+        let start = scenario.trajectory.sample(cfg.follower_script_start_s()).0;
         let station = follower_station(cfg, start, file)?;
         Ok(Self {
             period: cfg.period(),

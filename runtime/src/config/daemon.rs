@@ -55,6 +55,36 @@ impl Default for LinkConfig {
     }
 }
 
+/// What the follower does when the leader ends the session on purpose
+/// (its operator's `/stop`, Ctrl-C or SIGTERM: a `Shutdown` notice).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum OnLeaderStop {
+    /// Keep reconnecting with backoff, amplifiers off, until the leader is
+    /// back (a lost link, without the notice, always reconnects).
+    #[default]
+    Reconnect,
+    /// Stop the follower daemon too, as its own `/stop` would.
+    Exit,
+}
+
+/// Whether `addr` is `HOST:PORT` with a port (1 ..= 65535) and a non-empty
+/// host: an IP address (IPv6 in brackets) or a name, resolved when used.
+pub fn is_host_port(addr: &str) -> bool {
+    if addr.parse::<std::net::SocketAddr>().is_ok() {
+        return true;
+    }
+    let Some((host, port)) = addr.rsplit_once(':') else {
+        return false;
+    };
+    !host.is_empty()
+        && !host.contains(':')
+        && host
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'-' | b'.' | b'_'))
+        && port.parse::<u16>().is_ok_and(|p| p > 0)
+}
+
 /// The leader daemon.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -71,7 +101,8 @@ pub struct LeaderDaemonConfig {
     /// `operator` is a loopback address. Required when it is not.
     pub operator_token_file: Option<std::path::PathBuf>,
     /// This host's private key file (`teleop keygen --identity leader FILE`,
-    /// mode 0600); required for `link.auth = "keyed"`.
+    /// mode 0600), used with `link.auth = "keyed"`. Absent: `leader.key` in
+    /// the working directory.
     pub private_key_file: Option<PathBuf>,
     /// Public keys (`x25519:…`) refused whoever presents them; the log then
     /// says "revoked" rather than "unknown". Deleting a follower's entry from
@@ -144,7 +175,8 @@ pub struct FollowerDaemonConfig {
     /// Identity presented to the leader.
     pub identity: String,
     /// This host's private key file (`teleop keygen --identity NAME FILE`,
-    /// mode 0600); required for `link.auth = "keyed"`.
+    /// mode 0600), used with `link.auth = "keyed"`. Absent: `IDENTITY.key`
+    /// (`follower-1.key` by default) in the working directory.
     pub private_key_file: Option<PathBuf>,
     /// The leader's public key (`x25519:…`, printed by `teleop keygen` on the
     /// leader's host), pinned: a leader without its private key is refused.
@@ -152,6 +184,12 @@ pub struct FollowerDaemonConfig {
     pub leader_public_key: Option<String>,
     /// Scenario whose start pose and wall the sim backend uses.
     pub scenario: String,
+    /// Script time (s) whose pose the sim arm starts at; absent: the same as
+    /// `leader_daemon.script_start_s` (0 by default). Keep it equal to the leader's.
+    pub script_start_s: Option<f64>,
+    /// After the leader's shutdown notice: `"reconnect"` (keep retrying) or
+    /// `"exit"` (stop this daemon too).
+    pub on_leader_stop: OnLeaderStop,
     /// First reconnection delay after a loss (ms), doubled up to `reconnect_max_ms`.
     pub reconnect_min_ms: f64,
     /// Longest reconnection delay (ms).
@@ -175,6 +213,8 @@ impl Default for FollowerDaemonConfig {
             private_key_file: None,
             leader_public_key: None,
             scenario: "ee-contact".into(),
+            script_start_s: None,
+            on_leader_stop: OnLeaderStop::Reconnect,
             reconnect_min_ms: 100.0,
             reconnect_max_ms: 2000.0,
             max_misalignment_deg: 5.0,
@@ -184,6 +224,35 @@ impl Default for FollowerDaemonConfig {
 }
 
 impl super::SimConfig {
+    /// The private key file of `role`'s daemon: the configured one, or the
+    /// default (`leader.key`, `IDENTITY.key`); with its configuration key.
+    pub fn private_key_file(&self, leader: bool) -> (&'static str, PathBuf) {
+        if leader {
+            (
+                "leader_daemon.private_key_file",
+                self.leader_daemon
+                    .private_key_file
+                    .clone()
+                    .unwrap_or_else(|| PathBuf::from("leader.key")),
+            )
+        } else {
+            let fd = &self.follower_daemon;
+            (
+                "follower_daemon.private_key_file",
+                fd.private_key_file
+                    .clone()
+                    .unwrap_or_else(|| PathBuf::from(format!("{}.key", fd.identity))),
+            )
+        }
+    }
+
+    /// The script time (s) whose pose the follower's sim arm starts at.
+    pub fn follower_script_start_s(&self) -> f64 {
+        self.follower_daemon
+            .script_start_s
+            .unwrap_or(self.leader_daemon.script_start_s)
+    }
+
     /// Range-check `[link]`, `[leader_daemon]` and `[follower_daemon]`.
     pub(super) fn validate_daemons(&self, c: &Checker<'_>) -> Result<(), ConfigError> {
         let l = &self.link;
@@ -234,10 +303,10 @@ impl super::SimConfig {
             ("follower_daemon.connect", &fd.connect),
             ("follower_daemon.operator", &fd.operator),
         ] {
-            if addr.parse::<std::net::SocketAddr>().is_err() {
+            if !is_host_port(addr) {
                 return Err(c.invalid(
                     key,
-                    format!("{addr:?} is not an address like 127.0.0.1:7700"),
+                    format!("{addr:?} is not HOST:PORT, for example 127.0.0.1:7700, [::1]:7700 or localhost:7700"),
                 ));
             }
         }
@@ -282,6 +351,10 @@ impl super::SimConfig {
             0.0,
             duration,
         )?;
+        if let Some(t) = fd.script_start_s {
+            let duration = crate::scenario::find(&fd.scenario).map_or(0.0, |s| s.duration);
+            c.range("follower_daemon.script_start_s", t, 0.0, duration)?;
+        }
         c.range(
             "follower_daemon.reconnect_min_ms",
             fd.reconnect_min_ms,
@@ -331,5 +404,33 @@ impl super::SimConfig {
             5000.0,
         )?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::is_host_port;
+
+    #[test]
+    fn addresses_are_ip_or_host_name_with_a_port() {
+        for ok in [
+            "127.0.0.1:7700",
+            "[::1]:7700",
+            "localhost:7700",
+            "leader-host.lab:7700",
+        ] {
+            assert!(is_host_port(ok), "{ok}");
+        }
+        for bad in [
+            "localhost",
+            "localhost:",
+            ":7700",
+            "host:0",
+            "host:99999",
+            "::1:7700",
+            "a b:1",
+        ] {
+            assert!(!is_host_port(bad), "{bad}");
+        }
     }
 }

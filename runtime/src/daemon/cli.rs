@@ -52,11 +52,22 @@ pub fn main(which: Which, opts: Options) -> Result<(), Box<dyn std::error::Error
             &mut cfg.follower_daemon.operator,
         ),
     };
-    if let Some(a) = opts.link {
-        *link = a;
-    }
-    if let Some(a) = opts.operator {
-        *operator = a;
+    // A bad value given on the command line is blamed on its option, not
+    // on the configuration key it overrides.
+    let link_option = match which {
+        Which::Leader => "--listen",
+        Which::Follower => "--connect",
+    };
+    for (option, value, target) in [
+        (link_option, opts.link, link),
+        ("--operator", opts.operator, operator),
+    ] {
+        if let Some(a) = value {
+            if !crate::config::is_host_port(&a) {
+                return Err(DaemonError::BadOption { option, value: a }.into());
+            }
+            *target = a;
+        }
     }
     cfg.validate(&file)?;
     crate::logging::init(opts.log_format);

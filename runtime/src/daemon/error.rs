@@ -14,15 +14,27 @@ pub enum DaemonError {
     /// Bad key file.
     #[error(transparent)]
     Key(#[from] KeyFileError),
-    /// Keyed authentication without this side's private key file.
-    #[error("{file}: `{key}` is required with link.auth = \"keyed\": create a key pair on this host with `teleop keygen --identity {identity} {identity}.key` and name the file there")]
+    /// Keyed authentication, and this side's private key file does not exist.
+    #[error("{file}: `{key}` = {path:?}{default}: no such file; create this host's key pair with `teleop keygen --identity {identity} {path}` (or name an existing key file in `{key}`)", default = if *configured { "" } else { " (the default)" })]
     NoKey {
         /// Configuration file.
         file: String,
-        /// The missing key.
+        /// The configuration key of the path.
         key: &'static str,
+        /// The path looked for.
+        path: String,
+        /// Whether the path was configured (rather than the default).
+        configured: bool,
         /// The identity to suggest.
         identity: String,
+    },
+    /// A command-line address that is not `HOST:PORT`.
+    #[error("command line: `{option} {value}`: not HOST:PORT, for example 127.0.0.1:7700, [::1]:7700 or localhost:7700")]
+    BadOption {
+        /// The option.
+        option: &'static str,
+        /// Its value.
+        value: String,
     },
     /// The follower has no pinned leader key.
     #[error("{file}: `follower_daemon.leader_public_key` is required with link.auth = \"keyed\": paste the public key that `teleop keygen --identity leader` printed on the leader's host (also in its .pub file)")]
@@ -68,4 +80,40 @@ pub enum DaemonError {
 pub(super) fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> DaemonError {
     let what = what.into();
     move |source| DaemonError::Io { what, source }
+}
+
+/// An error and its causes on one line, each cause once: errors of this
+/// workspace already put their cause into their message, and printing the
+/// chain as well (as `anyhow` does) showed it twice.
+pub fn report(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut out = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        let text = c.to_string();
+        if !out.contains(&text) {
+            out.push_str(": ");
+            out.push_str(&text);
+        }
+        cause = c.source();
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_cause_already_in_the_message_is_not_repeated() {
+        let e = DaemonError::Io {
+            what: "listening on 127.0.0.1:7700".into(),
+            source: std::io::Error::new(std::io::ErrorKind::AddrInUse, "address in use"),
+        };
+        assert_eq!(report(&e), "listening on 127.0.0.1:7700: address in use");
+        let key = DaemonError::Key(KeyFileError::Io {
+            path: "leader.key".into(),
+            source: std::io::Error::new(std::io::ErrorKind::NotFound, "not found"),
+        });
+        assert_eq!(report(&key), "leader.key: not found");
+    }
 }

@@ -15,9 +15,17 @@ use teleop_protocol::session::Config;
 use teleop_protocol::validity::Limits;
 use tracing::{info, warn};
 
+/// Whether every address `addr` (an IP address or a host name, with its
+/// port) resolves to is a loopback address; a name that does not resolve is not.
 fn is_loopback(addr: &str) -> bool {
-    addr.parse::<SocketAddr>()
-        .is_ok_and(|a| a.ip().is_loopback())
+    use std::net::ToSocketAddrs;
+    match addr.to_socket_addrs() {
+        Ok(all) => {
+            let all: Vec<SocketAddr> = all.collect();
+            !all.is_empty() && all.iter().all(|a| a.ip().is_loopback())
+        }
+        Err(_) => false,
+    }
 }
 
 /// The link's keys and admission table from the configuration, with the
@@ -79,26 +87,29 @@ fn link_security(
         };
         return Ok((None, None, names(false), status));
     }
-    let (key_name, path, identity) = match role {
-        Role::Leader => (
-            "leader_daemon.private_key_file",
-            &ld.private_key_file,
-            "leader",
-        ),
-        Role::Follower => (
-            "follower_daemon.private_key_file",
-            &fd.private_key_file,
-            fd.identity.as_str(),
-        ),
+    let (key_name, path) = cfg.private_key_file(role == Role::Leader);
+    let identity = match role {
+        Role::Leader => "leader",
+        Role::Follower => fd.identity.as_str(),
     };
-    let Some(path) = path else {
-        return Err(DaemonError::NoKey {
-            file: file.into(),
-            key: key_name,
-            identity: identity.into(),
-        });
+    let key = match keyfile::load(&path) {
+        Ok(k) => k,
+        Err(keyfile::KeyFileError::Io { source, .. })
+            if source.kind() == std::io::ErrorKind::NotFound =>
+        {
+            return Err(DaemonError::NoKey {
+                file: file.into(),
+                key: key_name,
+                path: path.display().to_string(),
+                configured: match role {
+                    Role::Leader => ld.private_key_file.is_some(),
+                    Role::Follower => fd.private_key_file.is_some(),
+                },
+                identity: identity.into(),
+            })
+        }
+        Err(e) => return Err(e.into()),
     };
-    let key = keyfile::load(path)?;
     let pinned = match role {
         Role::Leader => None,
         Role::Follower => Some(

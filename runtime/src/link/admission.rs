@@ -252,7 +252,9 @@ mod tests {
             evicted.extend(a.evictions);
         }
         assert_eq!(t.from_source(ip(1)), 8);
-        assert!(evicted.iter().all(|e| e.id != honest.id && e.step == Some(0)));
+        assert!(evicted
+            .iter()
+            .all(|e| e.id != honest.id && e.step == Some(0)));
         assert!(!evicted.is_empty());
         // the honest handshake's eviction signal never fired
         let mut rx = honest.evicted;
@@ -273,7 +275,13 @@ mod tests {
         assert!(t.linger(a.id));
         assert_eq!(t.len(), 3, "a lingering socket still counts");
         let d = t.admit(ip(4));
-        assert_eq!(d.evictions, vec![Eviction { id: a.id, step: None }]);
+        assert_eq!(
+            d.evictions,
+            vec![Eviction {
+                id: a.id,
+                step: None
+            }]
+        );
         let e = t.admit(ip(5));
         assert_eq!(
             e.evictions,

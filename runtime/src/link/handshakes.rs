@@ -13,6 +13,7 @@ use super::{lock, now_us, SharedLinkStats};
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+use teleop_protocol::message::Role;
 use teleop_protocol::session::{Config, Connection, Event};
 use tokio::net::TcpStream;
 use tokio::sync::{mpsc, oneshot, watch};
@@ -221,14 +222,15 @@ fn log_refusal(conn: &mut Connection, peer: &str) {
     while let Some(e) = conn.poll_event() {
         match e {
             Event::Closed { code, by_peer } => {
-                info!(event = "link", peer, code = ?code, by_peer, "handshake refused: {}", super::explain(code, by_peer, teleop_protocol::message::Role::Leader))
+                info!(event = "link", peer, code = ?code, by_peer, "handshake refused ({code:?}): {}", super::explain(code, by_peer, Role::Leader))
             }
             Event::ParameterMismatch(m) => {
                 error!(event = "link", peer, mismatch = %m, "refused: the two sides are configured differently: {m}")
             }
-            Event::Rejected(err) => {
-                warn!(event = "rejected", peer, error = %err, "handshake frame rejected")
-            }
+            Event::Rejected(err) => match super::not_teleop(&err, Role::Leader) {
+                Some(m) => warn!(event = "link", peer, error = %err, "{m}"),
+                None => warn!(event = "rejected", peer, error = %err, "handshake frame rejected"),
+            },
             Event::Refused(r) => {
                 // The wire said only `Refused`; this is the one place that says which.
                 warn!(event = "link", peer, refusal = %r, "follower refused: {r}")

@@ -11,7 +11,8 @@ use super::admission::Limits;
 use super::handshakes::{self, Authenticated};
 use super::session::{link_loss_taken, session};
 use super::wire::{handshake, Wire};
-use super::{lock, now_us, Ended, Net, NetPorts, SharedLinkStats};
+use super::{lock, now_us, Ended, Net, NetPorts, OnPartnerStop, SharedLinkStats};
+use crate::config::OnLeaderStop;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use teleop_protocol::message::{FollowerState, LeaderState};
@@ -65,9 +66,10 @@ pub async fn serve(
         rate_per_s: admission.rate_per_s,
         burst: f64::from(admission.burst),
     };
-    let thread = match listener.into_std().and_then(|l| {
-        handshakes::start(l, cfg, limits, stats.clone(), epoch, stop.clone(), tx)
-    }) {
+    let thread = match listener
+        .into_std()
+        .and_then(|l| handshakes::start(l, cfg, limits, stats.clone(), epoch, stop.clone(), tx))
+    {
         Ok(t) => t,
         Err(e) => {
             error!(event = "link", error = %e, "handshake thread not started: not serving");
@@ -141,8 +143,9 @@ pub async fn connect(
     stats: SharedLinkStats,
     epoch: Instant,
     backoff: (Duration, Duration),
-    mut stop: watch::Receiver<bool>,
+    on_stop: OnPartnerStop,
 ) {
+    let mut stop = on_stop.stop.subscribe();
     let mut net = match Net::new(ports) {
         Ok(n) => n,
         Err(e) => {
@@ -173,8 +176,17 @@ pub async fn connect(
                 };
                 // Authorised or not, the session loop reports the outcome.
                 handshake(&mut w, &mut conn, epoch, stopped, &mut ()).await;
-                if session(w, conn, &mut net, &stats, epoch, &mut stop).await == Ended::Stopped {
-                    break;
+                match session(w, conn, &mut net, &stats, epoch, &mut stop).await {
+                    Ended::Stopped => break,
+                    Ended::PartnerStopped if on_stop.mode == OnLeaderStop::Exit => {
+                        info!(event = "stop", leader = %addr, "the leader stopped the session and follower_daemon.on_leader_stop = \"exit\": stopping this follower too");
+                        on_stop.stop.send_replace(true);
+                        break;
+                    }
+                    Ended::PartnerStopped => {
+                        info!(event = "link", leader = %addr, "the leader stopped the session; reconnecting until it is back (follower_daemon.on_leader_stop = \"reconnect\"; \"exit\" stops this follower instead)")
+                    }
+                    Ended::Lost => {}
                 }
                 if lock(&stats).sessions > before {
                     delay = backoff.0;

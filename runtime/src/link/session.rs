@@ -61,6 +61,7 @@ pub(super) async fn session<L: WireState, R: WireState>(
     let mut next_arrival = 0usize;
     let mut stopping = false;
     let mut shutdown_sent = false;
+    let mut partner_stopped = false;
     let mut first = true;
     while ended.is_none() {
         // The first pass handles what the handshake left queued (Authorised).
@@ -133,10 +134,14 @@ pub(super) async fn session<L: WireState, R: WireState>(
                     net.event(Inbound::PartnerSwitchOff);
                 }
                 Event::PartnerShutdown(reason) => {
+                    partner_stopped = true;
                     info!(event = "partner", reason = ?reason, "partner shut down");
                     net.event(Inbound::PartnerShutdown);
                 }
-                Event::Rejected(err) => warn!(event = "rejected", error = %err, "frame rejected"),
+                Event::Rejected(err) => match super::not_teleop(err, role) {
+                    Some(m) => error!(event = "link", peer = %peer, error = %err, "{m}"),
+                    None => warn!(event = "rejected", error = %err, "frame rejected"),
+                },
                 Event::InvalidData(v) => {
                     warn!(event = "invalid-data", direction = "receive", error = %v, "state not used")
                 }
@@ -189,7 +194,10 @@ pub(super) async fn session<L: WireState, R: WireState>(
         }
         last_counters = c;
     }
-    let (kind, fault) = ended.unwrap_or((Ended::Lost, Fault::ConnectionLost));
+    let (mut kind, fault) = ended.unwrap_or((Ended::Lost, Fault::ConnectionLost));
+    if kind == Ended::Lost && partner_stopped {
+        kind = Ended::PartnerStopped;
+    }
     net.event(Inbound::LinkDown(fault));
     net.ports.signals.set_link_lost();
     w.finish();
