@@ -219,7 +219,7 @@ mod tests {
         let k = format!("x25519-private:{}", "ab".repeat(32));
         let crlf = format!("# comment\r\n\r\n \t{k}\t \r\n  # indented comment\r\n");
         assert_eq!(key_lines(&crlf), vec![k.as_str()]);
-        assert_eq!(key_lines(&format!("{k}")), vec![k.as_str()], "no final LF");
+        assert_eq!(key_lines(&k), vec![k.as_str()], "no final LF");
         // a lone CR is not a line end: it stays in the line, which is then no key
         assert_eq!(key_lines(&format!("{k}\r# x")).len(), 1);
         assert!(PrivateKey::parse(key_lines(&format!("{k}\r# x"))[0]).is_none());

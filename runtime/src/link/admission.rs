@@ -130,7 +130,7 @@ impl Admission {
     }
 
     /// Entries held for `source`.
-    pub fn from_source(&self, source: Source) -> usize {
+    pub fn held_for(&self, source: Source) -> usize {
         self.entries.values().filter(|e| e.source == source).count()
     }
 
@@ -140,7 +140,7 @@ impl Admission {
     pub fn admit(&mut self, source: Source) -> Admitted {
         let mut evictions = Vec::new();
         loop {
-            let own = self.from_source(source) >= self.limits.max_pending_per_source;
+            let own = self.held_for(source) >= self.limits.max_pending_per_source;
             let all = self.entries.len() >= self.limits.max_pending;
             if !own && !all {
                 break;
@@ -251,7 +251,7 @@ mod tests {
             let a = t.admit(ip(1));
             evicted.extend(a.evictions);
         }
-        assert_eq!(t.from_source(ip(1)), 8);
+        assert_eq!(t.held_for(ip(1)), 8);
         assert!(evicted
             .iter()
             .all(|e| e.id != honest.id && e.step == Some(0)));
