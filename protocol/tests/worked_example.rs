@@ -118,3 +118,22 @@ fn document_examples_match_the_implementation() {
         0xF7B3_D591_E6A2_C481
     );
 }
+
+/// The same examples reproduced by another Noise implementation (Python's
+/// `noiseprotocol`, from `tests/requirements.txt`, which `scripts/test`
+/// installs) from what `PROTOCOL.md` states alone.
+#[test]
+fn a_second_implementation_reproduces_the_examples() {
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/interop/check_examples.py");
+    let out = std::process::Command::new("python3")
+        .arg(script)
+        .output()
+        .expect("python3 is needed: install it, then `pip install -r tests/requirements.txt`");
+    let text =
+        String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success(),
+        "{script} failed (its packages: `pip install -r tests/requirements.txt`):\n{text}"
+    );
+    assert!(text.contains("parameters-digest"), "{text}");
+}
