@@ -3,7 +3,7 @@
 //! only the writer, never the watchdog), the handshake loop, and the
 //! lingering close.
 
-use super::{now_us, SEND_QUEUE, TIMER};
+use super::{now_us, SEND_QUEUE};
 use std::future::Future;
 use std::time::{Duration, Instant};
 use teleop_protocol::frame::MAX_PAYLOAD;
@@ -19,6 +19,10 @@ use tracing::warn;
 /// Kernel send buffer of a link socket (bytes; Linux doubles it): about 0.1 s
 /// of state frames at 1 kHz.
 const SEND_BUFFER: usize = 16 * 1024;
+
+/// How often a handshake checks its deadline (`link.handshake_timeout_ms`,
+/// at least 100 ms): it closes at most this late.
+const HANDSHAKE_TIMER: Duration = Duration::from_millis(20);
 
 /// Longest lingering close: our last frames flushed, then the peer's FIN awaited.
 pub(super) const LINGER: Duration = Duration::from_millis(700);
@@ -182,7 +186,10 @@ pub(super) async fn handshake(
     cancel: impl Future<Output = ()>,
     steps: &mut impl Steps,
 ) -> Outcome {
-    let mut timer = tokio::time::interval(TIMER);
+    // Only the handshake deadline (seconds) needs the timer: a coarse tick
+    // keeps a table full of idle handshakes from waking the thread 500
+    // times a second each.
+    let mut timer = tokio::time::interval(HANDSHAKE_TIMER);
     timer.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     tokio::pin!(cancel);
     let mut pending = Vec::new();
