@@ -5,6 +5,7 @@
 pub mod bench;
 pub mod compare;
 pub mod demo;
+pub mod identify;
 pub mod kinematics;
 pub mod netem;
 pub mod plot;

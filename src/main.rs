@@ -4,7 +4,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use teleop::config::{Scheduling, SimConfig};
-use teleop::{compare, plot, scenario, sim, sweep};
+use teleop::{compare, identify, plot, scenario, sim, sweep};
 
 #[derive(Parser)]
 #[command(
@@ -23,6 +23,8 @@ enum Command {
     Demo(DemoArgs),
     /// Run a scenario of 000 section 6 in lockstep simulated time and report tracking and force estimation.
     Sim(SimArgs),
+    /// Fit the follower's gravity parameters by least squares from a slow sweep of the simulated plant through its sensors, and write them as a [nominal] file.
+    Identify(IdentifyArgs),
     /// Time the daemons' control loops and link against a bare-thread reference, back to back.
     Bench(BenchArgs),
     /// Forward kinematics, all eight inverse solutions and the Jacobian of the CRS A465 (001 chapter 2).
@@ -87,6 +89,22 @@ struct BenchArgs {
     #[arg(long, value_enum, default_value = "fifo")]
     realtime: RealtimeArg,
     /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(clap::Args)]
+struct IdentifyArgs {
+    /// TOML configuration: the plant to sweep and the [nominal] model to start from.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Write the identified [nominal] section to this file (load it with `teleop sim --config FILE`).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Contact scenario whose free-space τ̂_e bias is shown before and after.
+    #[arg(long, default_value = "ee-contact")]
+    scenario: String,
+    /// Print the result as JSON.
     #[arg(long)]
     json: bool,
 }
@@ -158,6 +176,7 @@ fn main() -> std::process::ExitCode {
 fn run() -> Result<()> {
     match Cli::parse().command {
         Command::Sim(args) => run_sim(args),
+        Command::Identify(args) => run_identify(args),
         Command::Demo(args) => run_demo(args),
         Command::Bench(args) => run_bench(args),
         Command::Kinematics(args) => {
@@ -314,6 +333,22 @@ fn run_sim(args: SimArgs) -> Result<()> {
     }
     let setup = sim::Setup::new(&cfg, &sc, &file)?;
     let record = args.out.is_some() || args.plot;
+    // The output directory and the CSV file are made before the run, so an
+    // unwritable --out fails at once, not after the whole simulation.
+    let dir = args.out.clone().unwrap_or_else(|| PathBuf::from("sim-out"));
+    let csv = if record {
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        if args.out.is_some() {
+            let path = dir.join(format!("{}.csv", sc.name));
+            let file = std::fs::File::create(&path)
+                .with_context(|| format!("creating {}", path.display()))?;
+            Some((path, file))
+        } else {
+            None
+        }
+    } else {
+        None
+    };
     let (report, series) = setup.run(&sc, record)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
@@ -321,12 +356,7 @@ fn run_sim(args: SimArgs) -> Result<()> {
         print!("{}", report.table());
     }
     if let Some(series) = series {
-        let dir = args.out.clone().unwrap_or_else(|| PathBuf::from("sim-out"));
-        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-        if args.out.is_some() {
-            let path = dir.join(format!("{}.csv", sc.name));
-            let file = std::fs::File::create(&path)
-                .with_context(|| format!("creating {}", path.display()))?;
+        if let Some((path, file)) = csv {
             let mut w = std::io::BufWriter::new(file);
             series
                 .write_csv(&mut w)
@@ -338,6 +368,112 @@ fn run_sim(args: SimArgs) -> Result<()> {
                 eprintln!("wrote {}", p.display());
             }
         }
+    }
+    Ok(())
+}
+
+fn run_identify(args: IdentifyArgs) -> Result<()> {
+    let cfg = match &args.config {
+        Some(p) => SimConfig::load(p)?,
+        None => SimConfig::default(),
+    };
+    let sc = find_scenario(&args.scenario)?;
+    if !sc.contact {
+        bail!(
+            "--scenario {}: the bias is measured before a contact; choose a contact scenario",
+            sc.name
+        );
+    }
+    // Open the output first: an unwritable path fails before the work.
+    let out = match &args.out {
+        Some(p) => Some((
+            p,
+            std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
+        )),
+        None => None,
+    };
+    let id = identify::identify(&cfg).map_err(|e| anyhow::anyhow!("identify: {e}"))?;
+    let mut after = cfg.clone();
+    after.nominal = id.model;
+    let bias = |c: &SimConfig| {
+        identify::free_space_bias(c, &sc).map_err(|e| anyhow::anyhow!("{}: {e}", sc.name))
+    };
+    let (before_bias, after_bias) = (bias(&cfg)?, bias(&after)?);
+    let text = identify::nominal_toml(&id)?;
+    if args.json {
+        #[derive(serde::Serialize)]
+        struct Out<'a> {
+            identification: &'a identify::Identification,
+            scenario: &'a str,
+            before: identify::FreeSpaceBias,
+            after: identify::FreeSpaceBias,
+        }
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&Out {
+                identification: &id,
+                scenario: sc.name,
+                before: before_bias,
+                after: after_bias,
+            })?
+        );
+    } else {
+        println!("gravity products (kg·m), {} rows of the sweep:", id.rows);
+        println!("             nominal   fitted    plant (truth, simulated)");
+        for (name, n, f, p) in [
+            (
+                "P1 link 2",
+                id.nominal.link2,
+                id.fitted.link2,
+                id.plant.link2,
+            ),
+            (
+                "P2 end eff.",
+                id.nominal.end_effector,
+                id.fitted.end_effector,
+                id.plant.end_effector,
+            ),
+        ] {
+            println!("{name:<12} {n:>8.4} {f:>8.4} {p:>8.4}");
+        }
+        let a = |x: [f64; 2]| format!("{:.4e} / {:.4e}", x[0], x[1]);
+        println!(
+            "annulus area m² (link 2 / end effector): nominal {}, fitted {}, plant {}",
+            a(id.nominal_annulus_area_m2),
+            a(id.annulus_area_m2),
+            a(id.plant_annulus_area_m2)
+        );
+        println!(
+            "fitted Coulomb seal force {:.0} / {:.0} N; residual RMS {:.1} / {:.1} N·m (link 2 / end effector)",
+            id.coulomb_n[0], id.coulomb_n[1], id.residual_rms_nm[0], id.residual_rms_nm[1]
+        );
+        println!(
+            "\nfree-space τ̂_e in {} (1 s to first contact), mean (RMS) N·m; peak true contact torque N·m:",
+            sc.name
+        );
+        println!("joint          before             after              contact peak");
+        for (j, name) in scenario::JOINT_NAMES.iter().enumerate() {
+            let peak = after_bias.contact_peak_nm[j];
+            println!(
+                "{name:<13} {:>7.1} ({:>6.1})  {:>7.1} ({:>6.1})  {:>8.1}  (after: mean {:.1} % of peak)",
+                before_bias.mean_nm[j],
+                before_bias.rms_nm[j],
+                after_bias.mean_nm[j],
+                after_bias.rms_nm[j],
+                peak,
+                100.0 * after_bias.mean_nm[j].abs() / peak.max(1e-9)
+            );
+        }
+    }
+    match out {
+        Some((path, mut file)) => {
+            use std::io::Write;
+            file.write_all(text.as_bytes())
+                .with_context(|| format!("writing {}", path.display()))?;
+            eprintln!("wrote {}", path.display());
+        }
+        None if !args.json => print!("\n{text}"),
+        None => {}
     }
     Ok(())
 }

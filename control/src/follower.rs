@@ -82,6 +82,10 @@ pub struct FollowerController<const N: usize> {
     impedance: TargetImpedance<N>,
     feedforward: ImpedanceFeedforward,
     spo: Spo<N>,
+    /// The estimation observer: the same eqs 15-18, fed with the torque the
+    /// actuators measure they deliver instead of the torque requested of them
+    /// (see [`FollowerController::step`]).
+    estimation: Spo<N>,
     tsmc: Tsmc<N>,
     law: LawChoice<N>,
     /// `ẋ_m` of the previous tick, for the leader-rate feed-forward (rad/s).
@@ -113,6 +117,7 @@ impl<const N: usize> FollowerController<N> {
             impedance,
             feedforward,
             spo: Spo::new(spo),
+            estimation: Spo::new(spo),
             tsmc,
             law: LawChoice {
                 controller: ControllerKind::Tsmcspo,
@@ -160,6 +165,7 @@ impl<const N: usize> FollowerController<N> {
     /// Forget observer state.
     pub fn reset(&mut self) {
         self.spo.reset();
+        self.estimation.reset();
         self.last_leader_velocity = None;
         self.leader_acceleration = JointVector::zeros();
         self.holding = false;
@@ -185,7 +191,7 @@ impl<const N: usize> FollowerController<N> {
     /// * `gravity`: nominal gravity torque `G_n(θ)` at `theta` (N·m), from the
     ///   arm model the caller owns;
     /// * `actuator`: joint torque the actuators measure they produce (N·m),
-    ///   used only by the pressure estimate;
+    ///   used by both estimates (see below), never by the law;
     /// * `leader`: the latest leader state;
     /// * `dt`: control period (s).
     ///
@@ -197,6 +203,24 @@ impl<const N: usize> FollowerController<N> {
     /// of eq 44's `J_s ū + B_s θ̂̇`:
     /// `T = J_n(θ) α3 ū + D_n x̂2 + G_n(θ)`. The PD baseline commands
     /// `T = K_p (x_m − θ) + K_d (ẋ_m − x̂2) + G_n(θ)` instead.
+    ///
+    /// ## Two observers: one for the law, one for the estimate
+    /// The observer that feeds the law (`ψ̂` cancelled in eq 28) is advanced
+    /// with the torque requested of the actuators, so its `ψ̂` holds every
+    /// error between request and motion, the actuators' own included, and the
+    /// law cancels them all. That is right for tracking and wrong for the
+    /// reaction torque of eq 47: a servo valve with spool overlap holds a load
+    /// with its spool inside the deadband, the chamber pressures rise with the
+    /// load while the request does not change, and that observer never sees
+    /// the contact (in `ee-contact` it read −17 N·m on link 2 against a true
+    /// 656 N·m, and +300 N·m on the end effector in free space: the
+    /// P force loop's offset through the valve's deadband and null bias).
+    /// So `τ̂_e = −J_n ψ̂` (eq 47) is taken from a second observer with the
+    /// same gains and equations 15-18, advanced with the torque the
+    /// actuators measure they deliver (`actuator`: chamber pressures × nominal
+    /// areas × moment arm; the base drive's torque). Its `ψ` holds the
+    /// reaction torque and the arm's model errors, not the actuators'.
+    /// A departure from 000, which feeds one observer with the command.
     pub fn step(
         &mut self,
         theta: &JointVector<N>,
@@ -207,8 +231,9 @@ impl<const N: usize> FollowerController<N> {
         dt: f64,
     ) -> FollowerOutput<N> {
         let est = self.spo.observe(theta);
+        let measured = self.estimation.observe(theta);
         let tau_e = match self.law.estimator {
-            EstimatorKind::Spo => reaction_torque(inertia, &est.perturbation),
+            EstimatorKind::Spo => reaction_torque(inertia, &measured.perturbation),
             EstimatorKind::Pressure => actuator - gravity,
         };
         let acceleration = if self.holding {
@@ -279,6 +304,13 @@ impl<const N: usize> FollowerController<N> {
             ubar[j] = if u.is_finite() { u } else { 0.0 };
         }
         self.spo.advance(&ubar, dt);
+        let mut ubar_measured = JointVector::zeros();
+        for j in 0..N {
+            let u = (actuator[j] - self.model.damping[j] * measured.velocity[j] - gravity[j])
+                / (inertia[j] * alpha3[j]);
+            ubar_measured[j] = if u.is_finite() { u } else { 0.0 };
+        }
+        self.estimation.advance(&ubar_measured, dt);
         FollowerOutput {
             torque,
             reaction_torque: tau_e,
@@ -333,13 +365,15 @@ mod tests {
             velocity: Vector1::new(0.0),
             operator_torque: Vector1::new(0.0),
         };
-        let mut last = None;
+        let mut last: Option<FollowerOutput<1>> = None;
         for _ in 0..10_000 {
+            // An ideal actuator: it measures the torque requested last tick.
+            let applied = last.map_or(0.0, |o| o.torque[0]);
             let o = c.step(
                 &Vector1::new(th),
                 &Vector1::new(2.0),
                 &Vector1::new(0.0),
-                &Vector1::new(0.0),
+                &Vector1::new(applied),
                 &leader,
                 1e-3,
             );
@@ -388,5 +422,32 @@ mod tests {
             1e-3,
         );
         assert!(o.torque[0].is_finite() && o.estimate.perturbation[0].is_finite());
+    }
+    /// A cylinder locked by its valve's spool overlap holds a 50 N·m load:
+    /// the joint does not move and the request does not change, only the
+    /// measured actuator torque carries the load. The estimate, from the
+    /// observer fed with the measured torque, finds it.
+    #[test]
+    fn a_load_held_by_a_locked_actuator_is_estimated() {
+        let mut c = controller(5.0);
+        let leader = LeaderState {
+            position: Vector1::new(0.0),
+            velocity: Vector1::new(0.0),
+            operator_torque: Vector1::new(0.0),
+        };
+        let mut est = 0.0;
+        for _ in 0..3000 {
+            let o = c.step(
+                &Vector1::new(0.0),
+                &Vector1::new(2.0),
+                &Vector1::new(0.0),
+                &Vector1::new(50.0),
+                &leader,
+                1e-3,
+            );
+            est = o.reaction_torque[0];
+            assert!(o.torque[0].abs() < 1.0, "the request stays put");
+        }
+        assert!((est - 50.0).abs() < 0.5, "estimate {est}");
     }
 }

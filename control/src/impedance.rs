@@ -96,6 +96,31 @@ impl<const N: usize> TargetImpedance<N> {
     }
 }
 
+impl<const N: usize> TargetImpedance<N> {
+    /// Least target damping `B_d` (N·m·s/rad) per joint for which a contact
+    /// of joint stiffness `contact_stiffness` (N·m/rad: the wall's N/m times
+    /// the joint's lever arm squared) reflected through `k_f` with a delay
+    /// `delay` (s) stays damped: `B_d ≥ k_f K_c T_d`.
+    ///
+    /// Derivation: the follower tracks the leader, so on the wall the leader
+    /// feels `k_f τ_e = k_f K_c θ_m` late by the loop's delay `T_d` (link
+    /// both ways, sensing, the estimate's lag). For `ω T_d ≪ 1`,
+    /// `K e^{−s T_d} ≈ K − K T_d s`: the delayed spring adds the negative
+    /// damping `k_f K_c T_d`, which eq 38's `B_d` must exceed (the continuous
+    /// form of Colgate and Schenkel's `b > K T/2` for a sampled wall). A
+    /// stiffness and delay are design values of the installation; this
+    /// crate's defaults are derived in `runtime/src/config/control.rs`.
+    /// Without it (the old 2 / 2 / 0.6), once `τ̂_e` saw the contact the
+    /// stiff wall rang at 6-16 Hz in `ee-contact`.
+    pub fn contact_damping_bound(
+        &self,
+        contact_stiffness: &JointVector<N>,
+        delay: f64,
+    ) -> JointVector<N> {
+        JointVector::from_fn(|j, _| self.force_gain[j] * contact_stiffness[j] * delay)
+    }
+}
+
 /// How the follower uses the leader's target impedance as desired acceleration.
 ///
 /// Eq 41 of 000 adds `+J_d⁻¹(B_d ẋ_m + K x_m − τ̂_h + k_f τ̂_e)`, which is minus
@@ -200,5 +225,39 @@ mod tests {
         };
         assert!(!run(0.5 * bound));
         assert!(run(1.5 * bound));
+    }
+    /// A leader of target inertia `J_d` on a reflected wall `k_f K_c`
+    /// seen `T_d` late: above the bound of `contact_damping_bound` it
+    /// settles, below it it rings up.
+    #[test]
+    fn contact_damping_bound_separates_a_settling_from_a_ringing_leader() {
+        let (jd, kf, kc, delay) = (0.8, 0.02, 3.4e5, 0.005);
+        let z = |b: f64| TargetImpedance::<1> {
+            inertia: Vector1::new(jd),
+            damping: Vector1::new(b),
+            stiffness: Vector1::new(0.0),
+            force_gain: Vector1::new(kf),
+        };
+        let bound = z(0.0).contact_damping_bound(&Vector1::new(kc), delay)[0];
+        assert!((bound - 34.0).abs() < 1e-9);
+        let run = |b: f64| {
+            let dt = 1e-5;
+            let lag = (delay / dt).round() as usize;
+            let mut history = vec![0.01f64; lag + 1];
+            let (mut th, mut thd) = (0.01f64, 0.0f64);
+            for k in 0..200_000 {
+                let delayed = history[k % (lag + 1)];
+                let acc = (-b * thd - kf * kc * delayed) / jd;
+                thd += acc * dt;
+                th += thd * dt;
+                history[k % (lag + 1)] = th;
+                if !th.is_finite() || th.abs() > 1.0 {
+                    return false;
+                }
+            }
+            th.abs() < 1e-3
+        };
+        assert!(run(1.5 * bound), "1.5 x bound must settle");
+        assert!(!run(0.5 * bound), "0.5 x bound must ring up");
     }
 }

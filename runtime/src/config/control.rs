@@ -171,7 +171,12 @@ impl Default for LeaderConfig {
             // model of the sweep (1/0.7 of the plant: base 96, link 2 88,
             // end effector 5.4 kg·m² at k_f = 0.02 give 0.58, 0.53, 0.033).
             target_inertia: [0.8, 0.8, 0.06],
-            target_damping: [2.0, 2.0, 0.6],
+            // B_d ≥ k_f K_c T_d (TargetImpedance::contact_damping_bound):
+            // the stiff wall's 2e5 N/m at levers 0.09 / 1.31 / 0.6 m gives
+            // K_c = 1.7e3 / 3.4e5 / 7.2e4 N·m/rad, with T_d = 5 ms:
+            // 0.2 / 34 / 7.2 N·m·s/rad. Before: 2 / 2 / 0.6, which rang at
+            // 6-16 Hz on the wall once τ̂_e saw the contact (issue 6).
+            target_damping: [2.0, 35.0, 8.0],
             target_stiffness: [0.5, 0.5, 0.5],
             force_gain: [0.02; 3],
         }

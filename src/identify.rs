@@ -1,0 +1,372 @@
+//! `teleop identify`: least-squares identification of the follower's gravity
+//! parameters from a slow sweep, written as a `[nominal]` file the
+//! controllers then load (`teleop sim --config FILE`).
+//!
+//! ## What is fitted
+//! The gravity term of eq 1 of 000 (`g(θ)` of [`ArmParams::gravity`]) is
+//! linear in two mass × centre-of-mass products:
+//!
+//! * `P1 = m2 l_c2 + m3 L2` (kg·m), link 2's own and the end effector's
+//!   moment about joint 2;
+//! * `P2 = m3 l_c3` (kg·m), the end effector's moment about joint 3;
+//!
+//! `g1 = g (P1 sin θ1 + P2 sin(θ1+θ2))`, `g2 = g P2 sin(θ1+θ2)`, the base
+//! carries none. The sweep drives the true plant (`[plant]`) under the
+//! follower station, and only through its sensors: encoders and the chamber
+//! pressures. Each tick with a pitch joint moving faster than
+//! [`MIN_SPEED_DEG_S`] gives one row of the regressor per moving joint:
+//!
+//! `r_j p_a A_a,n − D_n,j x̂2,j = Y_j(θ) · [P1, P2] + A_b,j r_j p_b + F_c,j r_j sign(x̂2,j)`
+//!
+//! with `r_j` the moment arm, `p_a, p_b` the chamber pressures, `A_a,n` the
+//! nominal piston area, `D_n` the nominal viscous damping, and fitted beside
+//! the gravity products: the annulus area `A_b` and a Coulomb seal force
+//! `F_c` per cylinder. The sweep runs every pose in both directions, so
+//! friction does not leak into `P1, P2`. Inertia is left out: the sweep's
+//! accelerations (below 3°/s²) give less than 3 N·m on link 2.
+//!
+//! Why the annulus area: the actuator torque the controller measures is
+//! `r (p_a A_a − p_b A_b)` on its nominal areas, and an area a few per cent
+//! off adds a torque that follows the chamber pressure *level*, not the
+//! pose (the default plant's areas are 2-5 % off: 50-130 N·m). Fitted on
+//! gravity alone, that error bent `P1` by −32 %. The force
+//! `p_a A_a − p_b A_b` fixes only the ratio of the areas from pressures and
+//! pose (scaling both areas and `P` together changes nothing but the
+//! damping term), so the piston area, the bore of the drawing, is kept and
+//! the annulus area fitted; what remains is a common scale error of the
+//! piston area (3 % of the load at most in the default plant). A departure
+//! from the issue's gravity-only fit, made because without it the fit did
+//! not recover the plant.
+//!
+//! ## Writing the model
+//! `[nominal.arm]` holds masses and centres of mass, not products. The
+//! centres of mass (a drawing's geometry) are kept and the masses solved:
+//! `m3 = P2 / l_c3`, `m2 = (P1 − m3 L2) / l_c2`. The inertias follow the new
+//! masses (rods of the same lengths). The fitted annulus areas replace the
+//! nominal ones in `[nominal.cylinders]`; the force loops and the measured
+//! actuator torque use them.
+
+use crate::config::{NominalConfig, SimConfig};
+use crate::scenario::Scenario;
+use crate::sim::Setup;
+use nalgebra::{SMatrix, SVector, Vector3};
+
+/// Unknowns of the fit: `P1, P2, A_b` × 2, `F_c` × 2.
+const UNKNOWNS: usize = 6;
+type Row = SVector<f64, UNKNOWNS>;
+use serde::Serialize;
+use teleop_control::arm::{ArmParams, GRAVITY};
+use teleop_control::follower::LeaderState;
+use teleop_runtime::assemble::{follower_plant, follower_station, true_arm};
+use teleop_sim::Trajectory;
+
+/// Joints slower than this do not enter the fit (deg/s): at rest, stiction
+/// holds any torque within its break-away band.
+pub const MIN_SPEED_DEG_S: f64 = 1.0;
+
+/// Each row of the fit is the mean over a window of this many control ticks
+/// (100 ms at 1 kHz): seal stick-slip and valve hunting accelerate link 2 by
+/// several rad/s² for tens of ms (`M11 ≈ 70 kg·m²`), and the window's mean
+/// of `M θ̈` is `M Δθ̇ / window`, small on a slow sweep.
+const WINDOW: usize = 100;
+
+/// The two gravity products of eq 1 (kg·m).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct GravityParams {
+    /// `P1 = m2 l_c2 + m3 L2`.
+    pub link2: f64,
+    /// `P2 = m3 l_c3`.
+    pub end_effector: f64,
+}
+
+impl GravityParams {
+    /// The products of an arm's mass properties.
+    pub fn of(arm: &ArmParams) -> Self {
+        Self {
+            link2: arm.link2_mass * arm.link2_com + arm.ee_mass * arm.link2_length,
+            end_effector: arm.ee_mass * arm.ee_com,
+        }
+    }
+
+    /// `arm` with the masses that give these products at its own centres of
+    /// mass and lengths (see the module docs).
+    ///
+    /// # Errors
+    /// A message if a mass would not be positive.
+    pub fn apply(&self, arm: &ArmParams) -> Result<ArmParams, String> {
+        let ee_mass = self.end_effector / arm.ee_com;
+        let link2_mass = (self.link2 - ee_mass * arm.link2_length) / arm.link2_com;
+        if !(ee_mass > 0.0 && link2_mass > 0.0) {
+            return Err(format!(
+                "the fitted products P1 = {:.3} kg·m, P2 = {:.3} kg·m give non-positive masses \
+                 (link 2 {link2_mass:.2} kg, end effector {ee_mass:.2} kg)",
+                self.link2, self.end_effector
+            ));
+        }
+        Ok(ArmParams {
+            link2_mass,
+            ee_mass,
+            ..*arm
+        })
+    }
+}
+
+/// Free-space reaction-torque estimate of the follower, and the contact
+/// that follows, in one run of a contact scenario.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct FreeSpaceBias {
+    /// Mean `τ̂_e` per joint from 1 s to the first contact (N·m).
+    pub mean_nm: [f64; 3],
+    /// RMS of `τ̂_e` per joint over the same span (N·m).
+    pub rms_nm: [f64; 3],
+    /// Peak true contact torque per joint over the run (N·m).
+    pub contact_peak_nm: [f64; 3],
+}
+
+/// Result of [`identify`].
+#[derive(Debug, Clone, Serialize)]
+pub struct Identification {
+    /// The products in the configuration's `[nominal]` before the fit.
+    pub nominal: GravityParams,
+    /// The fitted products.
+    pub fitted: GravityParams,
+    /// The true plant's products (known only because the plant is simulated).
+    pub plant: GravityParams,
+    /// Fitted Coulomb seal force per cylinder (N).
+    pub coulomb_n: [f64; 2],
+    /// Fitted annulus area per cylinder (m²).
+    pub annulus_area_m2: [f64; 2],
+    /// The nominal annulus area per cylinder before the fit (m²).
+    pub nominal_annulus_area_m2: [f64; 2],
+    /// The plant's annulus area per cylinder (m², truth, simulated).
+    pub plant_annulus_area_m2: [f64; 2],
+    /// Rows that entered the fit.
+    pub rows: usize,
+    /// RMS of the fit's residual per pitch joint (N·m).
+    pub residual_rms_nm: [f64; 2],
+    /// The `[nominal]` model with the fitted masses.
+    pub model: NominalConfig,
+}
+
+/// The slow sweep: base held, link 2 10 → 80 → 10° twice in 80 s, the end
+/// effector 0 → 90 → 0° three times in 78 s (periods 40 and 26 s, so the
+/// two gravity regressors are not proportional), peak speeds 6.6 and
+/// 13°/s (minimum-jerk segments).
+pub fn sweep_scenario() -> Scenario {
+    let deg = |w: &[(f64, f64)]| w.iter().map(|&(t, a)| (t, a.to_radians())).collect();
+    Scenario {
+        name: "identify",
+        description: "slow gravity sweep for teleop identify",
+        experiments: "-",
+        duration: 84.0,
+        start: Vector3::new(0.0, 10f64.to_radians(), 0.0),
+        trajectory: Trajectory {
+            joints: [
+                deg(&[(0.0, 0.0)]),
+                deg(&[
+                    (2.0, 10.0),
+                    (22.0, 80.0),
+                    (42.0, 10.0),
+                    (62.0, 80.0),
+                    (82.0, 10.0),
+                ]),
+                deg(&[
+                    (2.0, 0.0),
+                    (15.0, 90.0),
+                    (28.0, 0.0),
+                    (41.0, 90.0),
+                    (54.0, 0.0),
+                    (67.0, 90.0),
+                    (80.0, 0.0),
+                ]),
+            ],
+        },
+        contact: false,
+        payload: None,
+    }
+}
+
+/// Sums over one window of ticks for one cylinder's row.
+#[derive(Debug, Clone, Copy, Default)]
+struct Window {
+    a: Row,
+    y: f64,
+    v: f64,
+    n: usize,
+}
+
+/// Run the sweep on the configuration's true plant under its follower
+/// station and fit the gravity products by least squares.
+///
+/// # Errors
+/// A message if the station faults, the fit is singular, or the fitted
+/// masses are not positive.
+pub fn identify(cfg: &SimConfig) -> Result<Identification, String> {
+    let sc = sweep_scenario();
+    let mut station = follower_station(cfg, sc.start, "<identify>").map_err(|e| e.to_string())?;
+    let mut arm = follower_plant(cfg, &sc, sc.start);
+    arm.set_amplifiers(true);
+    let dt = cfg.period();
+    let nominal = &cfg.nominal;
+    let mut ata = SMatrix::<f64, UNKNOWNS, UNKNOWNS>::zeros();
+    let mut aty = Row::zeros();
+    let mut rows: Vec<(Row, f64, usize)> = Vec::new();
+    let min_speed = MIN_SPEED_DEG_S.to_radians();
+    let ticks = (sc.duration / dt).round() as usize;
+    let mut window = [Window::default(); 2];
+    for k in 0..=ticks {
+        let t = k as f64 * dt;
+        let (position, velocity) = sc.trajectory.sample(t);
+        let leader = LeaderState {
+            position,
+            velocity,
+            operator_torque: Vector3::zeros(),
+        };
+        let tick = station.tick(&mut arm, &leader, dt);
+        let Some(out) = tick.output else {
+            return Err(format!(
+                "the follower station faulted at t = {t:.3} s during the sweep: {}",
+                tick.fault
+                    .map_or_else(|| "unknown".to_string(), |f| f.to_string())
+            ));
+        };
+        arm.step(dt);
+        if t < 2.0 {
+            continue;
+        }
+        let q = tick.sensors.positions;
+        let (s1, s12) = (q[1].sin(), (q[1] + q[2]).sin());
+        for i in 0..2 {
+            let j = i + 1;
+            let v = out.estimate.velocity[j];
+            let cyl = &nominal.cylinders[i];
+            let r = cyl.mount.moment_arm(q[j]);
+            let [pa, pb] = tick.sensors.pressures[i];
+            let damping = nominal.joint_damping[j] + cyl.viscous_friction * r * r;
+            let w = &mut window[i];
+            w.y += r * pa * cyl.piston_area - damping * v;
+            if j == 1 {
+                w.a[0] += GRAVITY * s1;
+            }
+            w.a[1] += GRAVITY * s12;
+            w.a[2 + i] += r * pb;
+            w.a[4 + i] += r;
+            w.v += v;
+            w.n += 1;
+            if w.n < WINDOW {
+                continue;
+            }
+            let n = w.n as f64;
+            let (mut a, y, v) = (w.a / n, w.y / n, w.v / n);
+            *w = Window::default();
+            if v.abs() < min_speed {
+                continue;
+            }
+            a[4 + i] *= v.signum();
+            ata += a * a.transpose();
+            aty += a * y;
+            rows.push((a, y, i));
+        }
+    }
+    let x = ata
+        .cholesky()
+        .ok_or("the sweep's regressor is singular (too few moving samples)")?
+        .solve(&aty);
+    let mut sq = [0.0; 2];
+    let mut n = [0usize; 2];
+    for (a, y, i) in &rows {
+        sq[*i] += (y - a.dot(&x)).powi(2);
+        n[*i] += 1;
+    }
+    let fitted = GravityParams {
+        link2: x[0],
+        end_effector: x[1],
+    };
+    let mut model = *nominal;
+    model.arm = fitted.apply(&nominal.arm)?;
+    for i in 0..2 {
+        let c = &mut model.cylinders[i];
+        if !(x[2 + i] > 0.0 && x[2 + i] < c.piston_area) {
+            return Err(format!(
+                "the fitted annulus area of cylinder {i}, {:.6} m², is not within (0, piston area {:.6} m²)",
+                x[2 + i], c.piston_area
+            ));
+        }
+        c.annulus_area = x[2 + i];
+    }
+    let plant = true_arm(cfg);
+    Ok(Identification {
+        nominal: GravityParams::of(&nominal.arm),
+        fitted,
+        plant: GravityParams::of(&plant.arm),
+        coulomb_n: [x[4], x[5]],
+        annulus_area_m2: [x[2], x[3]],
+        nominal_annulus_area_m2: nominal.cylinders.map(|c| c.annulus_area),
+        plant_annulus_area_m2: plant.cylinders.map(|c| c.annulus_area),
+        rows: rows.len(),
+        residual_rms_nm: [0, 1].map(|i| (sq[i] / n[i].max(1) as f64).sqrt()),
+        model,
+    })
+}
+
+/// Run contact scenario `sc` and measure the follower's `τ̂_e` in free space
+/// before the first contact, and the peak true contact torque.
+///
+/// # Errors
+/// A message if the configuration is refused or a station faults.
+pub fn free_space_bias(cfg: &SimConfig, sc: &Scenario) -> Result<FreeSpaceBias, String> {
+    let mut setup = Setup::new(cfg, sc, "<identify>").map_err(|e| e.to_string())?;
+    let dt = setup.period();
+    let ticks = (sc.duration / dt).round() as usize;
+    let (mut sum, mut sq, mut n) = (Vector3::zeros(), Vector3::zeros(), 0usize);
+    let mut peak = [0.0f64; 3];
+    let mut touched = false;
+    for k in 0..=ticks {
+        let t = k as f64 * dt;
+        let s = setup.step(t).map_err(|e| e.to_string())?;
+        touched |= s.tau_e.iter().any(|&x| x != 0.0);
+        for (p, x) in peak.iter_mut().zip(s.tau_e.iter()) {
+            *p = p.max(x.abs());
+        }
+        if !touched && t >= 1.0 {
+            sum += s.tau_e_hat;
+            sq += s.tau_e_hat.component_mul(&s.tau_e_hat);
+            n += 1;
+        }
+    }
+    let n = n.max(1) as f64;
+    Ok(FreeSpaceBias {
+        mean_nm: (sum / n).into(),
+        rms_nm: (sq / n).map(f64::sqrt).into(),
+        contact_peak_nm: peak,
+    })
+}
+
+/// The `[nominal]` section of a configuration file, with a header saying
+/// where it came from.
+///
+/// # Errors
+/// A TOML serialisation error.
+pub fn nominal_toml(id: &Identification) -> Result<String, toml::ser::Error> {
+    #[derive(Serialize)]
+    struct File<'a> {
+        nominal: &'a NominalConfig,
+    }
+    let body = toml::to_string(&File { nominal: &id.model })?;
+    Ok(format!(
+        "# [nominal] written by `teleop identify`: gravity products fitted by least squares\n\
+         # from {} rows of a slow sweep through the sensors (src/identify.rs).\n\
+         # P1 = m2·l_c2 + m3·L2 = {:.4} kg·m (was {:.4}), P2 = m3·l_c3 = {:.4} kg·m (was {:.4});\n\
+         # centres of mass kept, masses solved; annulus areas {:.4e} / {:.4e} m² (were {:.4e} / {:.4e}).\n\
+         # Load with `teleop sim --config FILE`, or merge this section into your configuration.\n{body}",
+        id.rows,
+        id.fitted.link2,
+        id.nominal.link2,
+        id.fitted.end_effector,
+        id.nominal.end_effector,
+        id.annulus_area_m2[0],
+        id.annulus_area_m2[1],
+        id.nominal_annulus_area_m2[0],
+        id.nominal_annulus_area_m2[1],
+    ))
+}
