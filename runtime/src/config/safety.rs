@@ -30,9 +30,12 @@ pub struct FollowerSafetyConfig {
     /// above the 14 MPa supply plus the transient of a stiff impact.
     pub pressure_max_pa: f64,
     /// Fastest plausible change of a chamber pressure (Pa/s), 1e6 ..= 1e12.
-    /// Default 2000 MPa/s: five times the fastest change measured in the
-    /// stiff-wall scenarios (see `SAFETY.md`), far below the step of a
-    /// transducer that dies (a 5 MPa drop in one 1 ms tick is 5000 MPa/s).
+    /// Default 3000 MPa/s: ten times the fastest change of the default
+    /// scenarios (300 MPa/s, `all-free`), above the fastest healthy cell of
+    /// `teleop sim --sweep` (2330 MPa/s: `all-free` at damping −50 %, bulk
+    /// modulus +40 %, flow gain +20 %, which the old 2000 faulted), below
+    /// the step of a transducer that dies from above 3 MPa in one 1 ms tick
+    /// (see `SAFETY.md` for how it was measured).
     pub max_pressure_rate_pa_s: f64,
     /// A reading frozen bit for bit this long while its valve is open is a
     /// stuck transducer (ms), 5 ..= 10000. Default 100.
@@ -53,7 +56,7 @@ impl Default for FollowerSafetyConfig {
             max_velocity_deg_s: [360.0; 3],
             pressure_min_pa: -0.2e6,
             pressure_max_pa: 20e6,
-            max_pressure_rate_pa_s: 2e9,
+            max_pressure_rate_pa_s: 3e9,
             stuck_ms: 100.0,
             stuck_spool: 0.2,
             stuck_velocity_deg_s: 1.0,

@@ -1,0 +1,84 @@
+//! `teleop identify` (issue 6): the least-squares fit recovers the plant's
+//! gravity products on a noise-free plant whose cylinders the model knows,
+//! and on the default noisy plant it removes the free-space bias of `τ̂_e`.
+
+use teleop::config::SimConfig;
+use teleop::identify::{free_space_bias, identify, GravityParams};
+use teleop::scenario;
+
+/// Noise-free sensors (no encoder noise, no pressure noise, quantisation or
+/// lag) and the plant's own cylinders in `[nominal]`: the products come
+/// back within 3 % (measured 0.2 % and 2.4 %) and the annulus areas within
+/// 0.5 %. The plant keeps its real valves and seal stiction, which the fit
+/// must see through.
+#[test]
+fn fit_recovers_the_plant_on_a_noise_free_plant() {
+    let mut cfg = SimConfig::default();
+    cfg.plant.encoder.noise_std = 0.0;
+    cfg.plant.pressure_sensor.bits = 0;
+    cfg.plant.pressure_sensor.noise_std = 0.0;
+    cfg.plant.pressure_sensor.time_constant = 0.0;
+    cfg.nominal.cylinders = cfg.plant.cylinders;
+    let id = identify(&cfg).expect("identify");
+    let truth = GravityParams::of(&cfg.plant.arm);
+    assert!((id.plant.link2 - truth.link2).abs() < 1e-9);
+    for (name, fit, t) in [
+        ("P1", id.fitted.link2, truth.link2),
+        ("P2", id.fitted.end_effector, truth.end_effector),
+    ] {
+        assert!(
+            (fit / t - 1.0).abs() < 0.03,
+            "{name}: fitted {fit}, plant {t}"
+        );
+    }
+    for i in 0..2 {
+        let (fit, t) = (id.annulus_area_m2[i], cfg.plant.cylinders[i].annulus_area);
+        assert!((fit / t - 1.0).abs() < 0.005, "annulus {i}: {fit} vs {t}");
+    }
+    // Away from the datasheet's 47.5 / 8.75 kg·m: the fit moved.
+    assert!((id.nominal.link2 / truth.link2 - 1.0).abs() > 0.15);
+}
+
+/// The default plant (noise on, the datasheet's areas in `[nominal]`): the
+/// fitted model removes most of the free-space `τ̂_e` before the wall in
+/// `ee-contact`. Measured: link 2 −45.8 → 13.5 N·m (2.0 % of its 665 N·m
+/// contact peak), end effector 65.7 → 2.0 N·m; held to 3 % of the peak on
+/// link 2 and a third of the bias before on both.
+#[test]
+fn identified_model_removes_the_free_space_bias() {
+    let cfg = SimConfig::default();
+    let id = identify(&cfg).expect("identify");
+    let mut after = cfg.clone();
+    after.nominal = id.model;
+    let sc = scenario::find("ee-contact").unwrap();
+    let before = free_space_bias(&cfg, &sc).expect("before");
+    let after = free_space_bias(&after, &sc).expect("after");
+    for j in 1..3 {
+        assert!(
+            after.mean_nm[j].abs() < before.mean_nm[j].abs() / 3.0,
+            "joint {j}: {before:?} -> {after:?}"
+        );
+    }
+    assert!(
+        after.mean_nm[1].abs() <= 0.03 * after.contact_peak_nm[1],
+        "{after:?}"
+    );
+}
+
+/// `configs/identified.toml` is what `teleop identify` writes for the
+/// default configuration (regenerate it with
+/// `teleop identify --out configs/identified.toml` when the plant or the
+/// follower's gains change).
+#[test]
+fn committed_identified_model_matches_the_command() {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/configs/identified.toml"
+    ))
+    .unwrap();
+    let file = SimConfig::parse(&text, "configs/identified.toml").expect("loads");
+    let id = identify(&SimConfig::default()).expect("identify");
+    let committed = GravityParams::of(&file.nominal.arm);
+    assert!((committed.link2 / id.fitted.link2 - 1.0).abs() < 0.01);
+    assert!((committed.end_effector / id.fitted.end_effector - 1.0).abs() < 0.01);
+}
