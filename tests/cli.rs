@@ -172,8 +172,10 @@ fn demo_walks_the_procedure_and_reports_the_contact() {
     assert!(rt["peak_true_nm"].as_f64().unwrap() > 300.0, "{rt}");
     // loose: the slice is played at 4x, much faster than the scenario (at 6x
     // the pull-back reaches 120 deg/s and the over-speed check rightly trips)
-    // (measured 40 % after the sweep's fixes: absolute RMSE 259 N·m, peak 652)
-    assert!(rt["relative_rmse"].as_f64().unwrap() < 0.6, "{rt}");
+    // (measured 13.0 % in two runs after issue 6's contact-estimate work, the
+    // observer on the measured actuator torque and the leader's contact
+    // damping: absolute RMSE 79 N·m, peak 612; 40 % before)
+    assert!(rt["relative_rmse"].as_f64().unwrap() < 0.2, "{rt}");
     assert!(v["leader"]["link_stats"]["rtt"]["count"].as_u64().unwrap() > 1000);
     assert_eq!(v["leader"]["link_stats"]["rejected"], 0);
     assert!(

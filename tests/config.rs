@@ -150,3 +150,27 @@ fn meaningless_plant_parameters_are_refused() {
     let msg = err(&bad);
     assert!(msg.contains("nominal.cylinders[0].annulus_area"), "{msg}");
 }
+
+/// `teleop sim --out DIR` into a directory that cannot be made fails before
+/// the simulation: the error names the path and no report is printed.
+#[test]
+fn sim_out_into_an_unwritable_directory_fails_before_the_run() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_teleop"))
+        .args([
+            "sim",
+            "--scenario",
+            "ee-contact",
+            "--out",
+            "/proc/teleop-out",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("/proc/teleop-out"), "{err}");
+    assert!(
+        out.stdout.is_empty(),
+        "the run went ahead: {}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+}
