@@ -28,12 +28,15 @@ use anyhow::{bail, Context, Result};
 use serde::Serialize;
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
+use std::path::Path;
 use std::time::{Duration, Instant};
 use teleop_protocol::safety::Refused;
+use teleop_protocol::safety::Side;
 use teleop_runtime::bridge::{OperatorCommand, StatusReport};
 use teleop_runtime::config::{Scheduling, SimConfig};
-use teleop_runtime::daemon::{self, Running};
+use teleop_runtime::daemon::{self, Hooks, Running};
 use teleop_runtime::realtime::{self, Applied};
+use teleop_runtime::record::{self, Recorder, SessionInfo, Source};
 use teleop_runtime::stats::{Histogram, Summary};
 
 pub mod crypto;
@@ -49,6 +52,9 @@ pub struct BenchOptions {
     /// Configuration of both the daemons and the reference (`[realtime]`,
     /// `run.period_ms`); network addresses are replaced by loopback ones.
     pub config: SimConfig,
+    /// Run the daemon phase a second time with both daemons recording
+    /// (into a temporary MCAP file), right after the first.
+    pub record: bool,
 }
 
 /// p50, p99, p99.9 and max (µs); all `null` when there were no samples.
@@ -116,6 +122,22 @@ pub struct BenchReport {
     pub reference: ReferenceTiming,
     /// The link's cryptography per state frame.
     pub crypto: crypto::CryptoTiming,
+    /// `--record`: the daemon phase again, both daemons recording.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recorded: Option<Recorded>,
+}
+
+/// The daemon phase with recording on.
+#[derive(Debug, Clone, Serialize)]
+pub struct Recorded {
+    /// The leader daemon, recording.
+    pub leader: DaemonTiming,
+    /// The follower daemon, recording.
+    pub follower: DaemonTiming,
+    /// Records the control threads dropped (writer ring full).
+    pub dropped_records: u64,
+    /// Size of the recording (bytes).
+    pub bytes: u64,
 }
 
 fn monotonic_ns() -> Result<i64> {
@@ -268,8 +290,8 @@ fn timing(s: &StatusReport) -> DaemonTiming {
 /// faults that stopped teleoperation during it.
 type DaemonPhase = (StatusReport, StatusReport, Vec<String>);
 
-/// Both daemons teleoperating for `seconds`.
-async fn daemons(cfg: &SimConfig, seconds: f64) -> Result<DaemonPhase> {
+/// Both daemons teleoperating for `seconds`; with `record`, both record into that file.
+async fn daemons(cfg: &SimConfig, seconds: f64, record: Option<&Path>) -> Result<DaemonPhase> {
     let dir = std::env::temp_dir().join(format!("teleop-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let mut cfg = cfg.clone();
@@ -283,9 +305,33 @@ async fn daemons(cfg: &SimConfig, seconds: f64) -> Result<DaemonPhase> {
     cfg.realtime.max_miss_streak = 10_000;
     cfg.validate("<bench>")?;
     let result = async {
-        let leader = daemon::start_leader(&cfg, "<bench>").await?;
+        let file = record.map(Recorder::create).transpose()?;
+        let ((ltx, lrx), (ftx, frx)) = (record::ring(), record::ring());
+        let hooks = |tx| Hooks {
+            record: record.map(|_| tx),
+        };
+        let leader = daemon::start_leader_with(&cfg, "<bench>", hooks(ltx)).await?;
         cfg.follower_daemon.connect = leader.link_addr.context("leader address")?.to_string();
-        let follower = daemon::start_follower(&cfg, "<bench>").await?;
+        let follower = daemon::start_follower_with(&cfg, "<bench>", hooks(ftx)).await?;
+        let recorder = match (file, record) {
+            (Some(f), Some(path)) => {
+                let source = |side, records, d: &Running| Source {
+                    side,
+                    records,
+                    link: Some(d.link_stats.clone()),
+                    session: SessionInfo::new(&cfg, side, "real", d.epoch_unix_ns),
+                };
+                Some(Recorder::start(
+                    f,
+                    path,
+                    vec![
+                        source(Side::Leader, lrx, &leader),
+                        source(Side::Follower, frx, &follower),
+                    ],
+                )?)
+            }
+            _ => None,
+        };
         let run = async {
             wait_for("the link", 10.0, || {
                 leader.status().link && follower.status().link
@@ -327,6 +373,9 @@ async fn daemons(cfg: &SimConfig, seconds: f64) -> Result<DaemonPhase> {
         leader.wait().await;
         follower.stop();
         follower.wait().await;
+        if let Some(r) = recorder {
+            tokio::task::spawn_blocking(move || r.finish()).await??;
+        }
         run
     }
     .await;
@@ -355,8 +404,31 @@ pub fn run(rt: &tokio::runtime::Runtime, opts: &BenchOptions) -> Result<BenchRep
         opts.seconds
     );
     let steal = Steal::start();
-    let (l, f, faults) = rt.block_on(daemons(&opts.config, opts.seconds))?;
+    let (l, f, faults) = rt.block_on(daemons(&opts.config, opts.seconds, None))?;
     let steal_daemons = steal.percent();
+    let recorded = if opts.record {
+        let path = std::env::temp_dir().join(format!("teleop-bench-{}.mcap", std::process::id()));
+        eprintln!(
+            "daemons again, both recording to {}, {} s",
+            path.display(),
+            opts.seconds
+        );
+        let (rl, rf, rfaults) = rt.block_on(daemons(&opts.config, opts.seconds, Some(&path)))?;
+        for why in &rfaults {
+            eprintln!("warning: teleoperation stopped during the recording phase. {why}");
+        }
+        let bytes = std::fs::metadata(&path).map_or(0, |m| m.len());
+        std::fs::remove_file(&path).ok();
+        let dropped = |s: &StatusReport| s.recording.as_ref().map_or(0, |r| r.dropped_records);
+        Some(Recorded {
+            leader: timing(&rl),
+            follower: timing(&rf),
+            dropped_records: dropped(&rl) + dropped(&rf),
+            bytes,
+        })
+    } else {
+        None
+    };
     let mut applied = r.applied.clone();
     for s in [&l, &f] {
         if let Some(rt) = &s.realtime {
@@ -387,6 +459,7 @@ pub fn run(rt: &tokio::runtime::Runtime, opts: &BenchOptions) -> Result<BenchRep
         follower: timing(&f),
         reference: r.timing,
         crypto,
+        recorded,
     })
 }
 
@@ -477,6 +550,39 @@ impl BenchReport {
             }
         }
         out += "reference round trip: 32-byte echo; daemons': state frame to the partner's echo of its timestamp\n";
+        if let Some(rec) = &self.recorded {
+            out += &format!(
+                "with recording (the daemon phase again, both recording; {:.1} MB, {} records dropped):\n{:<22}{:>11}{:>11}{:>8}{:>11}{:>8}\n",
+                rec.bytes as f64 / 1e6,
+                rec.dropped_records,
+                "lateness (µs)",
+                "",
+                "leader",
+                "vs off",
+                "follower",
+                "vs off"
+            );
+            for (q, pick) in [
+                ("p50", (|s: &Stat| s.p50) as fn(&Stat) -> Option<f64>),
+                ("p99", |s| s.p99),
+                ("p99.9", |s| s.p999),
+                ("max", |s| s.max),
+            ] {
+                let (l, f) = (
+                    pick(&rec.leader.lateness_us),
+                    pick(&rec.follower.lateness_us),
+                );
+                out += &format!(
+                    "{:<22}{:>11}{:>11}{:>8}{:>11}{:>8}\n",
+                    format!("lateness {q}"),
+                    "",
+                    cell(l),
+                    ratio(l, pick(&self.leader.lateness_us)),
+                    cell(f),
+                    ratio(f, pick(&self.follower.lateness_us))
+                );
+            }
+        }
         let c = &self.crypto;
         out += &format!(
             "link crypto per {}-byte LeaderState frame (Noise transport keys, ChaCha20-Poly1305; CPU time of one thread): seal {:.0} ns, open {:.0} ns, both {:.2} µs (wall clock {:.2} µs)\n",

@@ -1,17 +1,21 @@
 //! `teleop demo`: a leader and a follower daemon on 127.0.0.1, with simulated
 //! hardware and fresh throwaway key pairs, talking over real loopback sockets; the operator
 //! procedure of 000 §4.1; the `ee-contact` scenario in real time; a graceful
-//! stop; and the report of `teleop sim` plus loop and link statistics.
+//! stop; and the report of `teleop sim` plus loop and link statistics, made
+//! from the demo's own MCAP recording (`teleop report` on it prints the same).
 
 use crate::config::SimConfig;
-use crate::report::{ContactMetrics, JointMetrics, Report};
+use crate::replay::Replay;
 use crate::scenario;
 use anyhow::{bail, Context, Result};
 use serde::Serialize;
+use std::io::IsTerminal;
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
-use teleop_protocol::safety::Refused;
-use teleop_runtime::bridge::{OperatorCommand, StatusReport};
-use teleop_runtime::daemon::{self, Running};
+use teleop_protocol::safety::{Refused, Side};
+use teleop_runtime::bridge::OperatorCommand;
+use teleop_runtime::daemon::{self, Hooks, Running};
+use teleop_runtime::record::{self, Recorder, SessionInfo, Source};
 
 /// Demo settings.
 #[derive(Debug, Clone)]
@@ -24,17 +28,18 @@ pub struct DemoOptions {
     pub script_start: f64,
     /// Base configuration (network addresses are replaced by ephemeral loopback ones).
     pub config: SimConfig,
+    /// Keep the recording here (else it goes to a temporary file, removed after the report).
+    pub record: Option<PathBuf>,
 }
 
-/// What the demo prints with `--json`.
+/// What the demo prints (the report of its own recording).
 #[derive(Debug, Serialize)]
 pub struct DemoReport {
-    /// Tracking and force estimation, as `teleop sim` reports them.
-    pub report: Report,
-    /// Leader status at the end of teleoperation (loop and link statistics).
-    pub leader: StatusReport,
-    /// Follower status at the end of teleoperation.
-    pub follower: StatusReport,
+    /// The report, loop and link statistics, from the recording.
+    #[serde(flatten)]
+    pub replay: Replay,
+    /// The recording, if kept (`--record`).
+    pub recording: Option<String>,
 }
 
 async fn wait_for(what: &str, secs: f64, mut cond: impl FnMut() -> bool) -> Result<()> {
@@ -62,19 +67,60 @@ async fn command(d: &Running, side: &str, c: OperatorCommand) -> Result<()> {
     }
 }
 
+/// The scenario called `name`, or an error that lists them.
+///
+/// # Errors
+/// If there is none of that name.
+pub fn find_scenario(name: &str) -> Result<scenario::Scenario> {
+    scenario::find(name).ok_or_else(|| {
+        let names: Vec<_> = scenario::all().iter().map(|s| s.name).collect();
+        anyhow::anyhow!(
+            "unknown scenario {name:?}; choose one of {}",
+            names.join(", ")
+        )
+    })
+}
+
+/// The live line: script time, link round trip, the follower's largest
+/// following error and its τ̂_e on the contact joint.
+fn live(script_time: f64, leader: &Running, follower: &Running) -> String {
+    let (l, f) = (leader.operator.report(), follower.operator.report());
+    let err = f
+        .joints
+        .following_error_deg
+        .iter()
+        .fold(0.0_f64, |m, e| m.max(e.abs()));
+    format!(
+        "script {:6.1} s | RTT p50 {:5.0} µs | follower error {:6.3} deg | τ̂_e {:7.1} N·m",
+        script_time,
+        l.link_stats.rtt.p50_us,
+        err,
+        f.joints.estimated_torque_nm[crate::report::WALL_JOINT],
+    )
+}
+
 /// Run the demo.
 ///
 /// # Errors
 /// If a daemon fails to start, the procedure is refused, or a fault stops teleoperation.
 pub async fn run(opts: DemoOptions) -> Result<DemoReport> {
-    let sc = scenario::find(&opts.scenario)
-        .with_context(|| format!("unknown scenario {:?}", opts.scenario))?;
+    let sc = find_scenario(&opts.scenario)?;
     let dir = std::env::temp_dir().join(format!("teleop-demo-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
-    let mut cfg = opts.config;
+    let result = run_in(&opts, &sc, &dir).await;
+    let _ = std::fs::remove_dir_all(&dir);
+    result
+}
+
+async fn run_in(
+    opts: &DemoOptions,
+    sc: &scenario::Scenario,
+    dir: &std::path::Path,
+) -> Result<DemoReport> {
+    let mut cfg = opts.config.clone();
     // Throwaway key pairs, made afresh for every run: the repository ships no
     // private key anyone could copy into a real installation.
-    teleop_runtime::keyfile::throwaway_pair(&mut cfg, &dir)?;
+    teleop_runtime::keyfile::throwaway_pair(&mut cfg, dir)?;
     let token = dir.join("operator.token");
     let _ = std::fs::remove_file(&token);
     teleop_runtime::token::generate(&token)?;
@@ -89,14 +135,36 @@ pub async fn run(opts: DemoOptions) -> Result<DemoReport> {
     cfg.leader_daemon.script_start_s = opts.script_start;
     cfg.validate("<demo>")?;
 
+    // The demo's report is the report of its own recording.
+    let path = opts.record.clone().unwrap_or_else(|| dir.join("demo.mcap"));
+    let file = Recorder::create(&path)?;
+    let (ltx, lrx) = record::ring();
+    let (ftx, frx) = record::ring();
     eprintln!(
         "starting leader and follower on 127.0.0.1 with fresh key pairs (in {}) and operator token ({})",
         dir.display(),
         token.display()
     );
-    let mut leader = daemon::start_leader(&cfg, "<demo>").await?;
+    let mut leader = daemon::start_leader_with(&cfg, "<demo>", Hooks { record: Some(ltx) }).await?;
     cfg.follower_daemon.connect = leader.link_addr.context("leader address")?.to_string();
-    let mut follower = daemon::start_follower(&cfg, "<demo>").await?;
+    let follower = daemon::start_follower_with(&cfg, "<demo>", Hooks { record: Some(ftx) }).await?;
+    let source = |side, records, d: &Running| Source {
+        side,
+        records,
+        link: Some(d.link_stats.clone()),
+        session: SessionInfo::new(&cfg, side, "real", d.epoch_unix_ns),
+    };
+    let recorder = Recorder::start(
+        file,
+        &path,
+        vec![
+            source(Side::Leader, lrx, &leader),
+            source(Side::Follower, frx, &follower),
+        ],
+    )?;
+    for d in [&leader, &follower] {
+        d.operator.set_recording(path.display().to_string());
+    }
     eprintln!(
         "  leader   operator console http://{}/ (JSON: /status)",
         leader.operator_addr
@@ -105,6 +173,7 @@ pub async fn run(opts: DemoOptions) -> Result<DemoReport> {
         "  follower operator console http://{}/ (JSON: /status)",
         follower.operator_addr
     );
+    eprintln!("  recording both to {}", path.display());
     wait_for("the link", 10.0, || {
         leader.status().link && follower.status().link
     })
@@ -143,18 +212,16 @@ pub async fn run(opts: DemoOptions) -> Result<DemoReport> {
         "teleoperating: {} from script time {:.0} s at {}x for {:.0} s of wall time",
         sc.name, opts.script_start, opts.script_rate, real
     );
-    let mut joints = [JointMetrics::default(); 3];
-    let mut contact = ContactMetrics::default();
-    let w = 2;
-    let stiffness = cfg.leader.target_stiffness[w];
-    let kf = cfg.leader.force_gain[w];
+    let tty = std::io::stderr().is_terminal();
+    let every = if tty { 0.2 } else { 5.0 };
     let start = Instant::now();
-    let mut tick = tokio::time::interval(Duration::from_millis(1));
-    let mut last_us = 0;
+    let mut shown = 0.0;
     while start.elapsed().as_secs_f64() < real {
-        tick.tick().await;
-        let (l, f) = (*leader.truth.read(), *follower.truth.read());
+        tokio::time::sleep(Duration::from_millis(10)).await;
         if !(leader.status().teleoperating && follower.status().teleoperating) {
+            if tty {
+                eprintln!();
+            }
             let cause = |s: teleop_runtime::bridge::Status| {
                 let fault = s.fault.map_or("none".to_string(), |(f, _)| f.to_string());
                 match s.station_fault {
@@ -162,38 +229,27 @@ pub async fn run(opts: DemoOptions) -> Result<DemoReport> {
                     None => fault,
                 }
             };
+            let at = leader.truth.read().script_time_s;
             bail!(
                 "teleoperation stopped at script time {:.1} s: leader: {}; follower: {}",
-                opts.script_start + start.elapsed().as_secs_f64() * opts.script_rate,
+                at,
                 cause(leader.status()),
                 cause(follower.status())
             );
         }
-        if f.time_us == last_us {
-            continue;
+        if start.elapsed().as_secs_f64() >= shown + every {
+            shown = start.elapsed().as_secs_f64();
+            let line = live(leader.truth.read().script_time_s, &leader, &follower);
+            if tty {
+                eprint!("\r  {line}");
+            } else {
+                eprintln!("  {line}");
+            }
         }
-        last_us = f.time_us;
-        let t = opts.script_start + start.elapsed().as_secs_f64() * opts.script_rate;
-        for (j, m) in joints.iter_mut().enumerate() {
-            m.add(
-                t,
-                l.positions[j] - f.positions[j],
-                l.perturbation_torque[j],
-                f.perturbation_torque[j],
-            );
-        }
-        let felt = l.tau_h[w] - stiffness * l.positions[w];
-        contact.add(
-            t,
-            f.tau_e[w],
-            f.tau_e_hat[w],
-            kf * f.tau_e[w],
-            felt,
-            l.positions[w] - f.positions[w],
-        );
     }
-    let wall = start.elapsed().as_secs_f64();
-    let (lr, fr) = (leader.operator.report(), follower.operator.report());
+    if tty {
+        eprintln!();
+    }
     eprintln!("stopping gracefully");
     leader.stop();
     leader.wait().await;
@@ -203,44 +259,22 @@ pub async fn run(opts: DemoOptions) -> Result<DemoReport> {
     .await?;
     follower.stop();
     follower.wait().await;
-    let _ = std::fs::remove_dir_all(&dir);
-    let mismatch = crate::sim::mismatch_report(&cfg, sc.start);
-    let report = Report::new(
-        sc.name,
-        sc.duration - opts.script_start,
-        wall,
-        &joints,
-        sc.contact.then_some((w, &contact)),
-        mismatch,
-    );
+    let written = tokio::task::spawn_blocking(move || recorder.finish()).await??;
+    let rec = crate::recording::read(&path)?;
+    eprintln!("recorded {written} records; report from {}", path.display());
+    let replay = crate::replay::report(std::slice::from_ref(&rec))?;
+    let crate::replay::Outcome::Session(replay) = replay else {
+        bail!("the demo's recording holds two runs");
+    };
     Ok(DemoReport {
-        report,
-        leader: lr,
-        follower: fr,
+        replay: *replay,
+        recording: opts.record.as_ref().map(|p| p.display().to_string()),
     })
 }
 
-fn line(s: &StatusReport) -> String {
-    let (l, k) = (&s.control_loop, &s.link_stats);
-    format!(
-        "{:<8} loop period p50 {:.0} / p99 {:.0} / max {:.0} µs, lateness p50 {:.0} / p99 {:.0} / max {:.0} µs, misses {}, skipped {} | frames sent {} received {} rejected {}{}",
-        s.side,
-        l.period.p50_us, l.period.p99_us, l.period.max_us,
-        l.lateness.p50_us, l.lateness.p99_us, l.lateness.max_us,
-        l.misses, l.skipped,
-        k.sent, k.received, k.rejected,
-        if k.rtt.count > 0 { format!(" | RTT p50 {:.0} / p99 {:.0} / max {:.0} µs", k.rtt.p50_us, k.rtt.p99_us, k.rtt.max_us) } else { String::new() },
-    )
-}
-
 impl DemoReport {
-    /// The table of `teleop sim` plus loop and link statistics.
+    /// The report of the recording.
     pub fn table(&self) -> String {
-        format!(
-            "{}\nloop and link statistics (real time, loopback):\n  {}\n  {}\n",
-            self.report.table(),
-            line(&self.leader),
-            line(&self.follower)
-        )
+        self.replay.table()
     }
 }

@@ -9,9 +9,12 @@ pub mod identify;
 pub mod kinematics;
 pub mod netem;
 pub mod plot;
+pub mod recording;
+pub mod replay;
 pub mod report;
 pub mod series;
 pub mod sim;
+pub mod simrecord;
 pub mod sweep;
 
 pub use teleop_runtime::{config, scenario};

@@ -31,6 +31,8 @@ enum Command {
     Kinematics(teleop::kinematics::KinematicsArgs),
     /// A proxy that adds delay, jitter, loss (random or bursty), reordering, duplication and a bandwidth cap between two processes, over TCP or UDP.
     Netem(teleop::netem::NetemArgs),
+    /// The report of `teleop sim` and the demo (tracking, contact, loop and link statistics) from one or two MCAP recordings.
+    Report(ReportArgs),
     /// Write this host's link key pair for an identity (private key mode 0600, public key printed and in FILE.pub), or with --operator a bearer token for the operator endpoint.
     Keygen {
         /// Identity of the key pair: `leader` on the leader's host, the follower's `follower_daemon.identity` on a follower's.
@@ -69,6 +71,22 @@ struct DemoArgs {
     /// Print the daemons' logs.
     #[arg(long)]
     verbose: bool,
+    /// Keep the demo's MCAP recording (both sides) in this file (RECORDING.md); the report is made from it either way.
+    #[arg(long, value_name = "FILE.mcap")]
+    record: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+struct ReportArgs {
+    /// One recording with both sides (`teleop demo --record`, `teleop sim --record`), a leader's and a follower's of one session (aligned on the session clock), or two runs to compare side by side.
+    #[arg(required = true, num_args = 1..=2, value_name = "FILE.mcap")]
+    files: Vec<PathBuf>,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+    /// Write the figures of `teleop sim --plot` into this directory.
+    #[arg(long, value_name = "DIR")]
+    plot: Option<PathBuf>,
 }
 
 /// Scheduling of `teleop bench` (`realtime.scheduling`).
@@ -91,6 +109,9 @@ struct BenchArgs {
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
+    /// Run the daemon phase a second time with both daemons recording, and compare their lateness.
+    #[arg(long)]
+    record: bool,
 }
 
 #[derive(clap::Args)]
@@ -153,6 +174,9 @@ struct SimArgs {
     /// Write PNG figures (into --out, or ./sim-out).
     #[arg(long)]
     plot: bool,
+    /// Record the run into this MCAP file (RECORDING.md; simulated clock).
+    #[arg(long, value_name = "FILE.mcap", conflicts_with_all = ["sweep", "compare", "merge", "tune_pd"])]
+    record: Option<PathBuf>,
     /// List the scenarios and exit.
     #[arg(long)]
     list: bool,
@@ -184,6 +208,7 @@ fn run() -> Result<()> {
             Ok(())
         }
         Command::Netem(args) => tokio::runtime::Runtime::new()?.block_on(teleop::netem::run(args)),
+        Command::Report(args) => run_report(&args),
         Command::Keygen {
             identity: Some(identity),
             file,
@@ -245,11 +270,23 @@ fn run_demo(args: DemoArgs) -> Result<()> {
     }
     // The demo's network threads get the same real-time set-up as the daemons'.
     let rt = teleop_runtime::realtime::runtime(&config.realtime, 2)?;
+    // The command line's own values are checked here, so that an error
+    // names the option, not a configuration key.
+    let sc = teleop::demo::find_scenario(&args.scenario)?;
+    if !(0.0..sc.duration).contains(&args.script_start) {
+        bail!(
+            "--script-start {} is outside the script of {} (0 ..< {:.0} s)",
+            args.script_start,
+            sc.name,
+            sc.duration
+        );
+    }
     let opts = teleop::demo::DemoOptions {
         scenario: args.scenario,
         script_rate: args.script_rate,
         script_start: args.script_start,
         config,
+        record: args.record,
     };
     let report = rt.block_on(teleop::demo::run(opts))?;
     if args.json {
@@ -273,6 +310,7 @@ fn run_bench(args: BenchArgs) -> Result<()> {
     let opts = teleop::bench::BenchOptions {
         seconds: args.seconds,
         config,
+        record: args.record,
     };
     let report = teleop::bench::run(&rt, &opts)?;
     if args.json {
@@ -349,7 +387,10 @@ fn run_sim(args: SimArgs) -> Result<()> {
     } else {
         None
     };
-    let (report, series) = setup.run(&sc, record)?;
+    let (report, series) = match &args.record {
+        Some(path) => teleop::simrecord::run(setup, &cfg, &sc, record, path)?,
+        None => setup.run(&sc, record)?,
+    };
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
@@ -479,13 +520,44 @@ fn run_identify(args: IdentifyArgs) -> Result<()> {
 }
 
 fn find_scenario(name: &str) -> Result<scenario::Scenario> {
-    scenario::find(name).ok_or_else(|| {
-        let names: Vec<_> = scenario::all().iter().map(|s| s.name).collect();
-        anyhow::anyhow!(
-            "unknown scenario {name:?}; choose one of {}",
-            names.join(", ")
-        )
-    })
+    teleop::demo::find_scenario(name)
+}
+
+fn run_report(args: &ReportArgs) -> Result<()> {
+    let recs = args
+        .files
+        .iter()
+        .map(|f| teleop::recording::read(f))
+        .collect::<Result<Vec<_>>>()?;
+    for r in &recs {
+        if let Some(why) = &r.truncated {
+            eprintln!(
+                "note: {} ends without its summary (the recorder was stopped hard); read up to its last complete chunk ({why})",
+                r.file
+            );
+        }
+    }
+    let outcome = teleop::replay::report(&recs)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&outcome)?);
+    } else {
+        print!("{}", outcome.table());
+    }
+    if let Some(dir) = &args.plot {
+        let runs: Vec<(&teleop::replay::Replay, String)> = match &outcome {
+            teleop::replay::Outcome::Session(r) => vec![(&**r, String::new())],
+            teleop::replay::Outcome::Compare(p) => {
+                vec![(&p[0], "A-".to_string()), (&p[1], "B-".to_string())]
+            }
+        };
+        for (r, prefix) in runs {
+            let name = format!("{prefix}{}", r.report.scenario);
+            for p in plot::write_figures(&r.series, &name, dir)? {
+                eprintln!("wrote {}", p.display());
+            }
+        }
+    }
+    Ok(())
 }
 
 fn run_sweep(args: &SimArgs, cfg: &SimConfig, threads: usize) -> Result<()> {

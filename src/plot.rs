@@ -7,13 +7,25 @@ use plotters::prelude::*;
 use std::path::{Path, PathBuf};
 use teleop_control::normalise;
 
-/// Most points drawn per line; longer series are decimated evenly.
-const MAX_POINTS: usize = 4000;
+/// Most buckets drawn per line: longer series are cut into this many
+/// buckets and each drawn as its minimum and maximum (an envelope), so that
+/// chatter shows as chatter and a spike is never skipped.
+const MAX_BUCKETS: usize = 2000;
+
+/// A joint whose leader and follower stay within this band (rad, half a
+/// degree: encoder noise and small disturbances stay below it) does not move
+/// in the run and gets no panel.
+const STILL_RAD: f64 = 0.5 * std::f64::consts::PI / 180.0;
+
+/// Width of the legend column right of each panel (px).
+const LEGEND_PX: u32 = 170;
 
 struct Line<'a> {
     label: &'a str,
     values: Vec<f64>,
     color: RGBColor,
+    /// Drawn thinner and beneath the others (a reference, not the subject).
+    background: bool,
 }
 
 struct Panel<'a> {
@@ -26,14 +38,49 @@ const LEADER: RGBColor = RGBColor(31, 119, 180);
 const FOLLOWER: RGBColor = RGBColor(214, 39, 40);
 const TRUE: RGBColor = RGBColor(40, 40, 40);
 
+/// The min/max envelope of `values` over `time`: per bucket of samples, its
+/// smallest and largest value in the order they occur. Non-finite values are left out.
+fn envelope(time: &[f64], values: &[f64]) -> Vec<(f64, f64)> {
+    let n = time.len().min(values.len());
+    let per = n.div_ceil(MAX_BUCKETS).max(1);
+    let mut out = Vec::with_capacity(2 * n / per + 2);
+    let mut i = 0;
+    while i < n {
+        let end = (i + per).min(n);
+        let (mut lo, mut hi) = (None::<usize>, None::<usize>);
+        for k in i..end {
+            if !values[k].is_finite() {
+                continue;
+            }
+            if lo.is_none_or(|l| values[k] < values[l]) {
+                lo = Some(k);
+            }
+            if hi.is_none_or(|h| values[k] > values[h]) {
+                hi = Some(k);
+            }
+        }
+        if let (Some(a), Some(b)) = (lo, hi) {
+            let (a, b) = (a.min(b), a.max(b));
+            out.push((time[a], values[a]));
+            if b != a {
+                out.push((time[b], values[b]));
+            }
+        }
+        i = end;
+    }
+    out
+}
+
 fn draw(path: &Path, title: &str, time: &[f64], panels: &[Panel<'_>]) -> Result<()> {
     let root = BitMapBackend::new(path, (1200, 300 * panels.len() as u32)).into_drawing_area();
     root.fill(&WHITE)?;
     let root = root.titled(title, ("sans-serif", 22))?;
     let areas = root.split_evenly((panels.len(), 1));
-    let step = (time.len() / MAX_POINTS).max(1);
-    let t_end = time.last().copied().unwrap_or(1.0);
+    let t_start = time.first().copied().unwrap_or(0.0);
+    let t_end = time.last().copied().unwrap_or(1.0).max(t_start + 1e-3);
     for (area, panel) in areas.iter().zip(panels) {
+        let (w, _) = area.dim_in_pixel();
+        let (plot_area, legend_area) = area.split_horizontally(w.saturating_sub(LEGEND_PX));
         let (lo, hi) = panel
             .lines
             .iter()
@@ -44,43 +91,68 @@ fn draw(path: &Path, title: &str, time: &[f64], panels: &[Panel<'_>]) -> Result<
             });
         let (lo, hi) = if lo < hi {
             (lo, hi)
-        } else {
+        } else if lo.is_finite() {
             (lo - 1.0, lo + 1.0)
+        } else {
+            (-1.0, 1.0)
         };
         let pad = 0.05 * (hi - lo);
-        let mut chart = ChartBuilder::on(area)
+        let mut chart = ChartBuilder::on(&plot_area)
             .caption(&panel.title, ("sans-serif", 16))
             .margin(8)
-            .x_label_area_size(30)
-            .y_label_area_size(70)
-            .build_cartesian_2d(0.0..t_end, (lo - pad)..(hi + pad))?;
+            .margin_right(24)
+            .x_label_area_size(36)
+            .y_label_area_size(80)
+            .build_cartesian_2d(t_start..t_end, (lo - pad)..(hi + pad))?;
         chart
             .configure_mesh()
             .x_desc("time (s)")
             .y_desc(panel.unit)
             .draw()?;
-        for line in &panel.lines {
-            let pts = time
-                .iter()
-                .zip(&line.values)
-                .step_by(step)
-                .map(|(&t, &v)| (t, v));
-            let color = line.color;
-            chart
-                .draw_series(LineSeries::new(pts, color.stroke_width(2)))?
-                .label(line.label)
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                });
+        // The range holds every finite value, and the envelope draws only
+        // finite values: no line leaves its panel.
+        let mut order: Vec<&Line<'_>> = panel.lines.iter().collect();
+        order.sort_by_key(|l| !l.background);
+        for line in order {
+            let style = if line.background {
+                line.color.mix(0.55).stroke_width(1)
+            } else {
+                line.color.stroke_width(2)
+            };
+            // Two-point segments, not one polyline: plotters joins the
+            // segments of a thick polyline with mitres, and on chatter
+            // those spike far out of the panel, over its title.
+            let pts = envelope(time, &line.values);
+            chart.draw_series(
+                pts.windows(2)
+                    .map(|w| PathElement::new(vec![w[0], w[1]], style)),
+            )?;
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
+        for (i, line) in panel.lines.iter().enumerate() {
+            let y = 40 + 22 * i as i32;
+            legend_area.draw(&PathElement::new(
+                vec![(6, y), (30, y)],
+                line.color.stroke_width(if line.background { 1 } else { 3 }),
+            ))?;
+            legend_area.draw(&Text::new(line.label, (36, y - 8), ("sans-serif", 14)))?;
+        }
     }
     root.present()?;
     Ok(())
+}
+
+/// Whether joint `i` of `series` moves (leader or follower leaves a band of [`STILL_RAD`]).
+fn moves(series: &Series, i: usize) -> bool {
+    let j = &series.joints[i];
+    [&j.leader, &j.follower].iter().any(|v| {
+        let (lo, hi) = v
+            .iter()
+            .filter(|x| x.is_finite())
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+                (a.min(x), b.max(x))
+            });
+        hi - lo > STILL_RAD
+    })
 }
 
 /// Write the figures for a run into `dir`; returns the files written.
@@ -90,10 +162,19 @@ fn draw(path: &Path, title: &str, time: &[f64], panels: &[Panel<'_>]) -> Result<
 pub fn write_figures(series: &Series, scenario: &str, dir: &Path) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let deg = |v: &[f64]| v.iter().map(|x| x.to_degrees()).collect::<Vec<_>>();
+    // Joints that do not move in this run (the base, except in base-free)
+    // get no flat-zero panel.
+    let moving: Vec<usize> = (0..3).filter(|&i| moves(series, i)).collect();
+    let moving = if moving.is_empty() {
+        vec![0, 1, 2]
+    } else {
+        moving
+    };
     let per_joint =
         |f: &dyn Fn(usize) -> Vec<Line<'static>>, unit: &'static str| -> Vec<Panel<'static>> {
-            (0..3)
-                .map(|j| Panel {
+            moving
+                .iter()
+                .map(|&j| Panel {
                     title: JOINT_NAMES[j].replace('_', " "),
                     unit,
                     lines: f(j),
@@ -112,11 +193,13 @@ pub fn write_figures(series: &Series, scenario: &str, dir: &Path) -> Result<Vec<
                             label: "leader",
                             values: deg(&j[i].leader),
                             color: LEADER,
+                            background: false,
                         },
                         Line {
                             label: "follower",
                             values: deg(&j[i].follower),
                             color: FOLLOWER,
+                            background: false,
                         },
                     ]
                 },
@@ -138,6 +221,7 @@ pub fn write_figures(series: &Series, scenario: &str, dir: &Path) -> Result<Vec<
                         label: "error",
                         values: e,
                         color: FOLLOWER,
+                        background: false,
                     }]
                 },
                 "deg",
@@ -153,11 +237,13 @@ pub fn write_figures(series: &Series, scenario: &str, dir: &Path) -> Result<Vec<
                             label: "leader",
                             values: j[i].psi_leader.clone(),
                             color: LEADER,
+                            background: false,
                         },
                         Line {
                             label: "follower",
                             values: j[i].psi_follower.clone(),
                             color: FOLLOWER,
+                            background: false,
                         },
                     ]
                 },
@@ -174,15 +260,17 @@ pub fn write_figures(series: &Series, scenario: &str, dir: &Path) -> Result<Vec<
                             label: "leader [0,1]",
                             values: normalise::leader(&j[i].psi_leader),
                             color: LEADER,
+                            background: false,
                         },
                         Line {
                             label: "follower [-1,0]",
                             values: normalise::follower(&j[i].psi_follower),
                             color: FOLLOWER,
+                            background: false,
                         },
                     ]
                 },
-                "-",
+                "normalised perturbation (1)",
             ),
         ),
         (
@@ -195,16 +283,19 @@ pub fn write_figures(series: &Series, scenario: &str, dir: &Path) -> Result<Vec<
                             label: "estimated tau_e",
                             values: j[i].tau_e_hat.clone(),
                             color: FOLLOWER,
+                            background: false,
                         },
                         Line {
                             label: "true tau_e",
                             values: j[i].tau_e.clone(),
                             color: TRUE,
+                            background: false,
                         },
                         Line {
                             label: "hand tau_h x 50",
                             values: j[i].tau_h.iter().map(|v| v * 50.0).collect(),
                             color: LEADER,
+                            background: true,
                         },
                     ]
                 },

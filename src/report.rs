@@ -1,7 +1,90 @@
-//! Metrics accumulated tick by tick, and the report printed by `teleop sim`.
+//! Metrics accumulated tick by tick, and the report printed by `teleop sim`,
+//! `teleop demo` and `teleop report`: all three feed [`Metrics::add`] with
+//! the two sides' ground truth of each tick (the lockstep simulator directly,
+//! the others from a recording, [`crate::replay`]).
 
+use crate::config::SimConfig;
 use crate::scenario::{PaperError, JOINT_NAMES, PAPER};
 use serde::Serialize;
+use teleop_runtime::bridge::Truth;
+
+/// Joint whose contact torque the report evaluates (end effector).
+pub const WALL_JOINT: usize = 2;
+
+/// Everything the report accumulates, tick by tick.
+#[derive(Debug, Clone, Copy)]
+pub struct Metrics {
+    joints: [JointMetrics; 3],
+    contact: ContactMetrics,
+    stiffness: f64,
+    force_gain: f64,
+    first_t: Option<f64>,
+    last_t: f64,
+}
+
+impl Metrics {
+    /// Empty metrics for a run under `cfg` (its leader's target stiffness
+    /// and force gain on the contact joint give what the operator should feel).
+    pub fn new(cfg: &SimConfig) -> Self {
+        Self {
+            joints: [JointMetrics::default(); 3],
+            contact: ContactMetrics::default(),
+            stiffness: cfg.leader.target_stiffness[WALL_JOINT],
+            force_gain: cfg.leader.force_gain[WALL_JOINT],
+            first_t: None,
+            last_t: 0.0,
+        }
+    }
+
+    /// Add one tick at script time `t` (s): the leader's and the follower's
+    /// ground truth of the same instant.
+    pub fn add(&mut self, t: f64, l: &Truth, f: &Truth) {
+        self.first_t.get_or_insert(t);
+        self.last_t = t;
+        for (j, m) in self.joints.iter_mut().enumerate() {
+            m.add(
+                t,
+                l.positions[j] - f.positions[j],
+                l.perturbation_torque[j],
+                f.perturbation_torque[j],
+            );
+        }
+        let w = WALL_JOINT;
+        let felt = l.tau_h[w] - self.stiffness * l.positions[w];
+        self.contact.add(
+            t,
+            f.tau_e[w],
+            f.tau_e_hat[w],
+            self.force_gain * f.tau_e[w],
+            felt,
+            l.positions[w] - f.positions[w],
+        );
+    }
+
+    /// Script time from the first to the last tick added (s).
+    pub fn span(&self) -> f64 {
+        self.first_t.map_or(0.0, |f| self.last_t - f)
+    }
+
+    /// The report: `contact` scenarios evaluate the reaction torque.
+    pub fn report(
+        &self,
+        scenario: &'static str,
+        contact: bool,
+        sim_seconds: f64,
+        wall_seconds: f64,
+        mismatch: MismatchReport,
+    ) -> Report {
+        Report::new(
+            scenario,
+            sim_seconds,
+            wall_seconds,
+            &self.joints,
+            contact.then_some((WALL_JOINT, &self.contact)),
+            mismatch,
+        )
+    }
+}
 
 /// Running tracking and perturbation statistics of one joint.
 #[derive(Debug, Clone, Copy, Default)]
@@ -260,11 +343,19 @@ impl Report {
     pub fn table(&self) -> String {
         use std::fmt::Write;
         let mut s = String::new();
-        let _ = writeln!(
-            s,
-            "scenario {}: {:.1} s simulated in {:.3} s wall ({:.0}x real time)",
-            self.scenario, self.sim_seconds, self.wall_seconds, self.realtime_factor
-        );
+        if self.wall_seconds.is_nan() {
+            let _ = writeln!(
+                s,
+                "scenario {}: {:.1} s simulated (from a lockstep recording: the wall time is not recorded)",
+                self.scenario, self.sim_seconds
+            );
+        } else {
+            let _ = writeln!(
+                s,
+                "scenario {}: {:.1} s simulated in {:.3} s wall ({:.0}x real time)",
+                self.scenario, self.sim_seconds, self.wall_seconds, self.realtime_factor
+            );
+        }
         let m = &self.mismatch;
         let _ = writeln!(
             s,
@@ -280,8 +371,8 @@ impl Report {
             "000 max",
             "mean|e| deg",
             "000 mean",
-            "peak Jψ̂ L N·m",
-            "peak Jψ̂ F N·m"
+            "leader pert.",
+            "follower pert."
         );
         for j in &self.joints {
             let _ = writeln!(
@@ -297,6 +388,10 @@ impl Report {
                 j.peak_perturbation_follower
             );
         }
+        let _ = writeln!(
+            s,
+            "(pert.: peak |J ψ̂| in N·m, the perturbation observer's estimate of the torque the nominal model leaves out, eq 18 of 000; 000 max/mean: 000's tracking errors, for the script at 1x)"
+        );
         if let Some(r) = &self.reaction_torque {
             let _ = writeln!(
                 s,

@@ -2,6 +2,7 @@
 
 use std::io::Write;
 use teleop_control::normalise;
+use teleop_runtime::bridge::Truth;
 
 /// Per-joint columns.
 #[derive(Debug, Clone, Default)]
@@ -65,6 +66,22 @@ impl Series {
             j.tau_e.push(s[5]);
             j.tau_h.push(s[6]);
         }
+    }
+
+    /// Append one tick from the two sides' ground truth.
+    pub fn push_truths(&mut self, t: f64, l: &Truth, f: &Truth) {
+        let joint = |j: usize| {
+            [
+                l.positions[j],
+                f.positions[j],
+                l.perturbation_torque[j],
+                f.perturbation_torque[j],
+                f.tau_e_hat[j],
+                f.tau_e[j],
+                l.tau_h[j],
+            ]
+        };
+        self.push(t, &[joint(0), joint(1), joint(2)]);
     }
 
     /// Write CSV, angles in degrees, with normalised perturbations (eqs 50-51).

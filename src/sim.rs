@@ -17,7 +17,8 @@
 //! The stations are the same per-tick code the daemons run.
 
 use crate::config::{ConfigError, SimConfig};
-use crate::report::{ContactMetrics, JointMetrics, MismatchReport, Report};
+pub use crate::report::WALL_JOINT;
+use crate::report::{Metrics, MismatchReport, Report};
 use crate::scenario::Scenario;
 use crate::series::Series;
 use nalgebra::Vector3;
@@ -25,13 +26,11 @@ use std::time::Instant;
 use teleop_control::follower::LeaderState;
 use teleop_control::station::{Fault, FollowerStation, LeaderStation};
 use teleop_runtime::assemble::{
-    follower_plant, follower_station, leader_plant, leader_station, target_impedance, true_arm, v3,
+    follower_plant, follower_station, leader_plant, leader_station, true_arm, v3,
 };
+use teleop_runtime::bridge::{Joints, Truth};
 use teleop_sim::network::DelayStage;
 use teleop_sim::{HydraulicArm, LeaderDevice};
-
-/// Joint whose contact torque the report evaluates (end effector).
-pub const WALL_JOINT: usize = 2;
 
 /// Everything a run needs, built from a validated configuration and a scenario.
 pub struct Setup {
@@ -42,8 +41,7 @@ pub struct Setup {
     dt: f64,
     leader_inertia: Vector3<f64>,
     follower_inertia: Vector3<f64>,
-    target_stiffness: Vector3<f64>,
-    force_gain: Vector3<f64>,
+    metrics: Metrics,
     mismatch: MismatchReport,
     downlink: DelayStage<LeaderState<3>>,
     uplink: DelayStage<Vector3<f64>>,
@@ -100,7 +98,6 @@ impl Setup {
         let leader = leader_station(cfg, file)?;
         let follower_inertia = follower.controller().model().inertia;
         let leader_inertia = v3(cfg.nominal.leader_inertia);
-        let impedance = target_impedance(cfg);
         let mut device = leader_plant(cfg, scenario, q0);
         let mut arm = follower_plant(cfg, scenario, q0);
         let (dt, l, seed) = (cfg.period(), &cfg.sim_link, cfg.run.seed);
@@ -136,8 +133,7 @@ impl Setup {
             dt,
             leader_inertia,
             follower_inertia,
-            target_stiffness: impedance.stiffness,
-            force_gain: impedance.force_gain,
+            metrics: Metrics::new(cfg),
             mismatch: mismatch_report(cfg, q0),
             downlink,
             uplink,
@@ -174,7 +170,32 @@ impl Setup {
         let ft = self.follower.tick(&mut self.arm, &state, self.dt);
         let fo = ft.output.ok_or_else(|| fault("follower", ft.fault))?;
         self.uplink.send(t, fo.reaction_torque);
+        let joints = |positions: Vector3<f64>, partner: Vector3<f64>| Joints {
+            positions: positions.into(),
+            following_error: (positions - partner).into(),
+            ..Joints::default()
+        };
+        let mut leader_joints = joints(lt.positions, ft.sensors.positions);
+        leader_joints.velocities = lo.estimate.velocity.into();
+        leader_joints.perturbation = lo.estimate.perturbation.into();
+        leader_joints.perturbation_torque = self
+            .leader_inertia
+            .component_mul(&lo.estimate.perturbation)
+            .into();
+        leader_joints.command = lt.torque.into();
+        leader_joints.estimated_torque = lo.operator_torque.into();
+        let mut follower_joints = joints(ft.sensors.positions, state.position);
+        follower_joints.velocities = fo.estimate.velocity.into();
+        follower_joints.perturbation = fo.estimate.perturbation.into();
+        follower_joints.perturbation_torque = self
+            .follower_inertia
+            .component_mul(&fo.estimate.perturbation)
+            .into();
+        follower_joints.command = fo.torque.into();
+        follower_joints.estimated_torque = fo.reaction_torque.into();
         let sample = TickSample {
+            leader_joints,
+            follower_joints,
             leader: self.device.position(),
             follower: self.arm.position(),
             psi_leader: self.leader_inertia.component_mul(&lo.estimate.perturbation),
@@ -195,58 +216,43 @@ impl Setup {
     /// # Errors
     /// [`RunFault`] if a station went to its safe state (the run stops there).
     pub fn run(
-        mut self,
+        self,
         scenario: &Scenario,
         record: bool,
     ) -> Result<(Report, Option<Series>), RunFault> {
+        self.run_with(scenario, record, &mut |_, _| {})
+    }
+
+    /// [`Setup::run`], handing every tick to `tap` (time (s), sample) as
+    /// well, e.g. to record it (`teleop sim --record`).
+    ///
+    /// # Errors
+    /// [`RunFault`] if a station went to its safe state (the run stops there).
+    pub fn run_with(
+        mut self,
+        scenario: &Scenario,
+        record: bool,
+        tap: &mut dyn FnMut(f64, &TickSample),
+    ) -> Result<(Report, Option<Series>), RunFault> {
         let ticks = (scenario.duration / self.dt).round() as usize;
         let mut series = record.then(|| Series::with_capacity(ticks + 1));
-        let mut joints = [JointMetrics::default(); 3];
-        let mut contact = ContactMetrics::default();
         let started = Instant::now();
-        let w = WALL_JOINT;
         for k in 0..=ticks {
             let t = k as f64 * self.dt;
             let s = self.step(t)?;
-            for (j, m) in joints.iter_mut().enumerate() {
-                m.add(
-                    t,
-                    s.leader[j] - s.follower[j],
-                    s.psi_leader[j],
-                    s.psi_follower[j],
-                );
-            }
-            let felt = s.tau_h[w] - self.target_stiffness[w] * s.leader[w];
-            contact.add(
-                t,
-                s.tau_e[w],
-                s.tau_e_hat[w],
-                self.force_gain[w] * s.tau_e[w],
-                felt,
-                s.leader[w] - s.follower[w],
-            );
+            let (l, f) = s.truths(t);
+            self.metrics.add(t, &l, &f);
+            tap(t, &s);
             if let Some(series) = series.as_mut() {
-                let joint = |j: usize| {
-                    [
-                        s.leader[j],
-                        s.follower[j],
-                        s.psi_leader[j],
-                        s.psi_follower[j],
-                        s.tau_e_hat[j],
-                        s.tau_e[j],
-                        s.tau_h[j],
-                    ]
-                };
-                series.push(t, &[joint(0), joint(1), joint(2)]);
+                series.push_truths(t, &l, &f);
             }
         }
         let wall = started.elapsed().as_secs_f64();
-        let report = Report::new(
+        let report = self.metrics.report(
             scenario.name,
+            scenario.contact,
             ticks as f64 * self.dt,
             wall,
-            &joints,
-            scenario.contact.then_some((WALL_JOINT, &contact)),
             self.mismatch,
         );
         Ok((report, series))
@@ -270,4 +276,34 @@ pub struct TickSample {
     pub tau_e: Vector3<f64>,
     /// Hand torque on the leader (N·m).
     pub tau_h: Vector3<f64>,
+    /// The leader station's view (encoders, estimates, command).
+    pub leader_joints: Joints,
+    /// The follower station's view.
+    pub follower_joints: Joints,
+}
+
+impl TickSample {
+    /// The two sides' ground truth at time `t` (s), as the daemons report it.
+    pub fn truths(&self, t: f64) -> (Truth, Truth) {
+        let time_us = (t * 1e6).round() as u64;
+        let leader = Truth {
+            time_us,
+            teleoperating: true,
+            script_time_s: t,
+            positions: self.leader.into(),
+            perturbation_torque: self.psi_leader.into(),
+            tau_h: self.tau_h.into(),
+            ..Truth::default()
+        };
+        let follower = Truth {
+            time_us,
+            teleoperating: true,
+            positions: self.follower.into(),
+            perturbation_torque: self.psi_follower.into(),
+            tau_e_hat: self.tau_e_hat.into(),
+            tau_e: self.tau_e.into(),
+            ..Truth::default()
+        };
+        (leader, follower)
+    }
 }

@@ -164,6 +164,9 @@ fn demo_walks_the_procedure_and_reports_the_contact() {
         "leader   Read       -> ok",
         "follower Read       -> ok",
         "stopping gracefully",
+        // the live line, every few seconds when stderr is not a terminal
+        "| follower error",
+        "report from",
     ] {
         assert!(err.contains(step), "missing {step:?} in\n{err}");
     }
@@ -317,4 +320,66 @@ fn sweep_shards_merge_into_one_table() {
     let twice = teleop(&["sim", "--merge", &files[0], &files[0]]);
     assert!(!twice.status.success());
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Height (px) of a PNG, from its IHDR chunk.
+fn png_height(png: &[u8]) -> u32 {
+    u32::from_be_bytes([png[20], png[21], png[22], png[23]])
+}
+
+#[test]
+fn plots_leave_out_joints_that_do_not_move() {
+    let dir = std::env::temp_dir().join(format!("teleop-cli-still-{}", std::process::id()));
+    let out = teleop(&[
+        "sim",
+        "--scenario",
+        "ee-free",
+        "--out",
+        dir.to_str().unwrap(),
+        "--plot",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // ee-free moves the end effector (and link 2 a little), never the base:
+    // fewer than three 300-px panels.
+    let png = std::fs::read(dir.join("ee-free-error.png")).unwrap();
+    let h = png_height(&png);
+    assert!((300..900).contains(&h) && h % 300 == 0, "height {h}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn demo_lists_the_scenarios_and_blames_its_own_options() {
+    let out = teleop(&["demo", "--scenario", "nonexistent"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    for name in ["ee-free", "link2-free", "base-free", "ee-contact"] {
+        assert!(err.contains(name), "{err}");
+    }
+    let out = teleop(&["demo", "--script-start", "500"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--script-start 500"), "{err}");
+    assert!(!err.contains("leader_daemon"), "{err}");
+}
+
+#[test]
+fn report_of_a_missing_or_foreign_file_is_a_clear_error() {
+    let out = teleop(&["report", "/nonexistent/x.mcap"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("/nonexistent/x.mcap") && !err.contains("panicked"),
+        "{err}"
+    );
+    let f = std::env::temp_dir().join(format!("teleop-not-mcap-{}.mcap", std::process::id()));
+    std::fs::write(&f, "hello").unwrap();
+    let out = teleop(&["report", f.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("not a teleop MCAP recording"), "{err}");
+    std::fs::remove_file(&f).ok();
 }

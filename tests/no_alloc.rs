@@ -1,5 +1,6 @@
 //! The control tick does not allocate: both stations and both plants, and
-//! a daemon's whole control loop, run under a counting global allocator.
+//! a daemon's whole control loop with recording on, run under a counting
+//! global allocator.
 //!
 //! Only allocations made by the test's own thread are counted (the test
 //! harness's threads may allocate at any time).
@@ -152,6 +153,28 @@ fn daemon_control_loop_does_not_allocate() {
     let (truth_in, _truth) = triple_buffer::triple_buffer(&Truth::default());
     // The wake-up of the network task is part of the loop under test.
     let (waker, wake_rx) = Waker::pair().unwrap();
+    // So is the recording: the control thread's push into the ring, with the
+    // real writer thread (which may allocate: it is not counted) draining it
+    // into an MCAP file.
+    let (rec_tx, rec_rx) = teleop_runtime::record::ring();
+    let rec_file =
+        std::env::temp_dir().join(format!("teleop-no-alloc-{}.mcap", std::process::id()));
+    let recorder = teleop_runtime::record::Recorder::start(
+        teleop_runtime::record::Recorder::create(&rec_file).unwrap(),
+        &rec_file,
+        vec![teleop_runtime::record::Source {
+            side: teleop_protocol::safety::Side::Leader,
+            records: rec_rx,
+            link: None,
+            session: teleop_runtime::record::SessionInfo::new(
+                &cfg,
+                teleop_protocol::safety::Side::Leader,
+                "real",
+                0,
+            ),
+        }],
+    )
+    .unwrap();
     let ports = Ports {
         inbound: in_rx,
         commands: cmd_rx,
@@ -161,6 +184,7 @@ fn daemon_control_loop_does_not_allocate() {
         log: log_tx,
         status: status_in,
         truth: Some(truth_in),
+        record: Some(rec_tx),
     };
     let stop = Arc::new(AtomicBool::new(false));
     let timing = Timing {
@@ -217,6 +241,10 @@ fn daemon_control_loop_does_not_allocate() {
     thread.join().unwrap();
     let after = ALLOCATIONS.load(Ordering::SeqCst);
     assert!(status.read().loop_stats.period.count > 300);
+    assert_eq!(status.read().dropped_records, Some(0));
+    let written = recorder.finish().unwrap();
+    std::fs::remove_file(&rec_file).ok();
+    assert!(written > 300, "{written} records written");
     assert_eq!(
         after - before,
         0,

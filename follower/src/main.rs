@@ -32,6 +32,9 @@ struct Cli {
     /// Print the default configuration and exit.
     #[arg(long)]
     show_default_config: bool,
+    /// Record the run into this MCAP file (channels in RECORDING.md).
+    #[arg(long, value_name = "FILE.mcap")]
+    record: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -42,6 +45,7 @@ fn main() -> ExitCode {
         operator: cli.operator,
         log_format: cli.log_format,
         show_default_config: cli.show_default_config,
+        record: cli.record,
     };
     match daemon::main(Which::Follower, opts) {
         Ok(()) => ExitCode::SUCCESS,

@@ -151,6 +151,12 @@ pub enum LogEvent {
 pub struct Joints {
     /// Encoder positions (rad).
     pub positions: [f64; 3],
+    /// SPO velocity estimate `x̂2` (rad/s); 0 while the station is not running.
+    pub velocities: [f64; 3],
+    /// SPO perturbation estimate `ψ̂` of eq 18 of 000 (rad/s²).
+    pub perturbation: [f64; 3],
+    /// The perturbation estimate as torque `J ψ̂` with the nominal inertia (N·m).
+    pub perturbation_torque: [f64; 3],
     /// Torque commanded to the actuators (N·m).
     pub command: [f64; 3],
     /// Leader: estimated operator torque τ̂_h; follower: estimated reaction torque τ̂_e (N·m).
@@ -181,6 +187,8 @@ pub struct Truth {
     pub time_us: u64,
     /// Whether teleoperation was running.
     pub teleoperating: bool,
+    /// Where the operator's script stands (s of script time; leader only, 0 on the follower).
+    pub script_time_s: f64,
     /// True joint angles (rad).
     pub positions: [f64; 3],
     /// Perturbation estimate as torque `J ψ̂` (N·m).
@@ -216,6 +224,9 @@ pub struct Status {
     pub loop_stats: LoopSummary,
     /// Log events dropped because the logger's ring was full.
     pub dropped_logs: u64,
+    /// Recording records dropped because the recorder's ring was full
+    /// (`None`: not recording).
+    pub dropped_records: Option<u64>,
     /// Latest joint values.
     pub joints: Joints,
     /// Last operator command handled: its sequence number and outcome.
@@ -255,6 +266,17 @@ pub struct StatusReport {
     pub realtime: Option<crate::realtime::RealtimeReport>,
     /// How the link is secured (set at start).
     pub link_auth: Option<LinkAuth>,
+    /// The MCAP recording, if `--record` was given.
+    pub recording: Option<RecordingReport>,
+}
+
+/// The recording as `/status` shows it.
+#[derive(Debug, Clone, Serialize)]
+pub struct RecordingReport {
+    /// The MCAP file.
+    pub file: Option<String>,
+    /// Records the control thread dropped because the writer's ring was full.
+    pub dropped_records: u64,
 }
 
 /// How the link is secured, as `/status` shows it.
@@ -339,6 +361,10 @@ impl StatusReport {
             },
             realtime: None,
             link_auth: None,
+            recording: s.dropped_records.map(|dropped_records| RecordingReport {
+                file: None,
+                dropped_records,
+            }),
         }
     }
 }

@@ -40,6 +40,10 @@ pub struct Running {
     /// Simulator ground truth, updated every tick.
     pub truth: triple_buffer::Output<Truth>,
     side: &'static str,
+    /// The link's statistics (the recording samples them).
+    pub link_stats: SharedLinkStats,
+    /// Control-clock time 0 as Unix time (ns), the recording's `log_time` base.
+    pub epoch_unix_ns: u64,
     stop_tx: watch::Sender<bool>,
     control: Option<std::thread::JoinHandle<()>>,
     tasks: Vec<tokio::task::JoinHandle<()>>,
@@ -105,7 +109,21 @@ struct Rings<S: Side> {
     log: rtrb::Consumer<crate::bridge::LogEvent>,
 }
 
-fn rings<S: Side>() -> Result<Rings<S>, DaemonError> {
+/// What a caller adds to a daemon beyond its configuration.
+#[derive(Default)]
+pub struct Hooks {
+    /// Where the control thread sends its recording ([`crate::record`]).
+    pub record: Option<rtrb::Producer<crate::record::Record>>,
+}
+
+fn epoch_unix_ns(epoch: Instant) -> u64 {
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap_or_default();
+    now.saturating_sub(epoch.elapsed()).as_nanos() as u64
+}
+
+fn rings<S: Side>(hooks: Hooks) -> Result<Rings<S>, DaemonError> {
     let signals = Arc::new(crate::bridge::Signals::default());
     let (waker, wake_rx) = crate::node::Waker::pair().map_err(io("wake-up socket pair"))?;
     let (in_tx, in_rx) = rtrb::RingBuffer::new(4096);
@@ -124,6 +142,7 @@ fn rings<S: Side>() -> Result<Rings<S>, DaemonError> {
             log: log_tx,
             status: status_in,
             truth: Some(truth_in),
+            record: hooks.record,
         },
         net: NetPorts {
             inbound: in_tx,
@@ -266,6 +285,18 @@ async fn common(
 /// # Errors
 /// [`DaemonError`] for bad configuration, keys or sockets.
 pub async fn start_leader(cfg: &SimConfig, file: &str) -> Result<Running, DaemonError> {
+    start_leader_with(cfg, file, Hooks::default()).await
+}
+
+/// [`start_leader`] with [`Hooks`].
+///
+/// # Errors
+/// [`DaemonError`] for bad configuration, keys or sockets.
+pub async fn start_leader_with(
+    cfg: &SimConfig,
+    file: &str,
+    hooks: Hooks,
+) -> Result<Running, DaemonError> {
     let epoch = Instant::now();
     let sc = scenario::find(&cfg.leader_daemon.scenario).ok_or_else(|| ConfigError::Invalid {
         file: file.into(),
@@ -274,8 +305,9 @@ pub async fn start_leader(cfg: &SimConfig, file: &str) -> Result<Running, Daemon
     })?;
     let side = LeaderSim::new(cfg, &sc, file)?;
     let (pcfg, link_auth) = protocol_config(cfg, file, Role::Leader)?;
-    let r = rings::<LeaderSim>()?;
+    let r = rings::<LeaderSim>(hooks)?;
     let stats = SharedLinkStats::default();
+    let stats_handle = stats.clone();
     // The link listens before the operator endpoint answers: whoever takes
     // a `/status` reply as "started" can connect at once.
     let listener = tokio::net::TcpListener::bind(&cfg.leader_daemon.listen)
@@ -325,6 +357,8 @@ pub async fn start_leader(cfg: &SimConfig, file: &str) -> Result<Running, Daemon
         link_addr: Some(link_addr),
         truth: r.truth,
         side: "leader",
+        link_stats: stats_handle,
+        epoch_unix_ns: epoch_unix_ns(epoch),
         stop_tx: c.stop_tx,
         control: Some(control),
         tasks: c.tasks,
@@ -337,6 +371,18 @@ pub async fn start_leader(cfg: &SimConfig, file: &str) -> Result<Running, Daemon
 /// # Errors
 /// [`DaemonError`] for bad configuration, keys or sockets.
 pub async fn start_follower(cfg: &SimConfig, file: &str) -> Result<Running, DaemonError> {
+    start_follower_with(cfg, file, Hooks::default()).await
+}
+
+/// [`start_follower`] with [`Hooks`].
+///
+/// # Errors
+/// [`DaemonError`] for bad configuration, keys or sockets.
+pub async fn start_follower_with(
+    cfg: &SimConfig,
+    file: &str,
+    hooks: Hooks,
+) -> Result<Running, DaemonError> {
     let epoch = Instant::now();
     let fd = &cfg.follower_daemon;
     let sc = scenario::find(&fd.scenario).ok_or_else(|| ConfigError::Invalid {
@@ -346,8 +392,9 @@ pub async fn start_follower(cfg: &SimConfig, file: &str) -> Result<Running, Daem
     })?;
     let side = FollowerSim::new(cfg, &sc, file)?;
     let (pcfg, link_auth) = protocol_config(cfg, file, Role::Follower)?;
-    let r = rings::<FollowerSim>()?;
+    let r = rings::<FollowerSim>(hooks)?;
     let stats = SharedLinkStats::default();
+    let stats_handle = stats.clone();
     let access = Access::configure(
         "follower",
         file,
@@ -392,6 +439,8 @@ pub async fn start_follower(cfg: &SimConfig, file: &str) -> Result<Running, Daem
         link_addr: None,
         truth: r.truth,
         side: "follower",
+        link_stats: stats_handle,
+        epoch_unix_ns: epoch_unix_ns(epoch),
         stop_tx: c.stop_tx,
         control: Some(control),
         tasks: c.tasks,

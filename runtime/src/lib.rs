@@ -12,6 +12,7 @@ pub mod logging;
 pub mod node;
 pub mod operator;
 pub mod realtime;
+pub mod record;
 pub mod scenario;
 pub mod sides;
 pub mod stats;

@@ -20,6 +20,7 @@ pub use pacing::{controller_step, Pacer, TickTime, Waker};
 use crate::bridge::{
     CommandRequest, Inbound, Joints, LogEvent, OperatorCommand, Outbound, Signals, Status, Truth,
 };
+use crate::record::{Record, TickRecord};
 use crate::stats::LoopStats;
 use rtrb::{Consumer, Producer};
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -52,6 +53,12 @@ pub trait Side: Send + 'static {
 
     /// `(amplifiers, read)` the partner reports in its state.
     fn partner_flags(remote: &Self::Remote) -> (bool, bool);
+    /// Our own timestamp that the partner's state echoes and how long the
+    /// partner held it (µs), for the round trip the recording keeps; `None`
+    /// if it echoes nothing.
+    fn echo(_remote: &Self::Remote) -> Option<(u64, u64)> {
+        None
+    }
     /// Power the amplifiers.
     fn set_amplifiers(&mut self, on: bool);
     /// Teleoperation starts (`true`: restart the observers) or stops.
@@ -135,6 +142,8 @@ pub struct Ports<S: Side> {
     pub status: triple_buffer::Input<Status>,
     /// Ground truth for reports (simulated backends).
     pub truth: Option<triple_buffer::Input<Truth>>,
+    /// To the recording's writer thread (`--record`).
+    pub record: Option<Producer<Record>>,
 }
 
 /// The control thread.
@@ -154,8 +163,13 @@ pub struct Node<S: Side> {
     stats: LoopStats,
     summary: crate::stats::LoopSummary,
     dropped_logs: u64,
+    dropped_records: u64,
     ticks: u64,
     epoch: Instant,
+    now_us: u64,
+    last_echo_us: u64,
+    rtt_us: Option<f64>,
+    last_tick: TickTime,
 }
 
 impl<S: Side> Node<S> {
@@ -178,8 +192,17 @@ impl<S: Side> Node<S> {
             stats: LoopStats::default(),
             summary: crate::stats::LoopSummary::default(),
             dropped_logs: 0,
+            dropped_records: 0,
             ticks: 0,
             epoch,
+            now_us: 0,
+            last_echo_us: 0,
+            rtt_us: None,
+            last_tick: TickTime {
+                late: Duration::ZERO,
+                elapsed: Duration::ZERO,
+                skipped: 0,
+            },
         }
     }
 
@@ -199,6 +222,8 @@ impl<S: Side> Node<S> {
     /// `stopping` powers down, tells the partner and finishes. Returns whether
     /// the node has finished.
     pub fn step(&mut self, t: TickTime, now_us: u64, stopping: bool) -> bool {
+        self.now_us = now_us;
+        self.last_tick = t;
         self.stats.lateness.record(t.late.as_secs_f64() * 1e6);
         if self.ticks > 0 {
             self.stats.period.record(t.elapsed.as_secs_f64() * 1e6);
@@ -254,6 +279,16 @@ impl<S: Side> Node<S> {
         if self.ports.log.push(e).is_err() {
             self.dropped_logs += 1;
         }
+        self.record(Record::Event(self.now_us, e));
+    }
+
+    /// Hand a record to the writer thread; a full ring drops it and counts.
+    fn record(&mut self, r: Record) {
+        if let Some(p) = self.ports.record.as_mut() {
+            if p.push(r).is_err() {
+                self.dropped_records += 1;
+            }
+        }
     }
 
     fn wake(&self) {
@@ -308,6 +343,13 @@ impl<S: Side> Node<S> {
                 Inbound::LinkDown(f) => self.link_down(f, now_us),
                 Inbound::Remote(r) => {
                     let (a, read) = S::partner_flags(&r);
+                    if let Some((echo, held)) = S::echo(&r) {
+                        if echo != self.last_echo_us {
+                            self.last_echo_us = echo;
+                            let rtt = now_us.saturating_sub(echo).saturating_sub(held);
+                            self.rtt_us = Some(rtt as f64);
+                        }
+                    }
                     // The partner powered down: follow it even if its
                     // `SwitchOff` frame never arrived (PROTOCOL.md §5).
                     let dropped = self.safety.partner_amplifiers() && !a;
@@ -438,12 +480,36 @@ impl<S: Side> Node<S> {
             station_fault: self.station_fault,
             loop_stats: self.summary,
             dropped_logs: self.dropped_logs,
+            dropped_records: self.ports.record.as_ref().map(|_| self.dropped_records),
             joints: self.side.joints(),
             ack: self.ack,
             finished,
         };
+        let truth = self.side.truth();
+        if self.ports.record.is_some() {
+            let t = self.last_tick;
+            let tick = TickRecord {
+                time_us: now_us,
+                tick: self.ticks - 1,
+                link: status.link,
+                amplifiers: status.amplifiers,
+                holding: status.holding,
+                read: status.read,
+                teleoperating: status.teleoperating,
+                fault: status.fault.map(|(f, _)| f),
+                joints: status.joints,
+                lateness_us: t.late.as_secs_f64() * 1e6,
+                period_us: t.elapsed.as_secs_f64() * 1e6,
+                misses: self.stats.misses,
+                skipped: self.stats.skipped,
+                rtt_us: self.rtt_us.take(),
+                dropped: self.dropped_records,
+                truth,
+            };
+            self.record(Record::Tick(tick));
+        }
         self.ports.status.write(status);
-        if let (Some(t), Some(truth)) = (self.ports.truth.as_mut(), self.side.truth()) {
+        if let (Some(t), Some(truth)) = (self.ports.truth.as_mut(), truth) {
             t.write(truth);
         }
     }

@@ -78,6 +78,10 @@ impl Side for LeaderSim {
         (r.amplifiers, r.read)
     }
 
+    fn echo(r: &FollowerState) -> Option<(u64, u64)> {
+        crate::link::WireState::echo_us(r)
+    }
+
     fn set_amplifiers(&mut self, on: bool) {
         self.device.set_amplifiers(on);
     }
@@ -124,8 +128,11 @@ impl Side for LeaderSim {
                     state.velocities = o.velocity.into();
                     state.operator_torque = o.operator_torque.into();
                     self.joints.estimated_torque = state.operator_torque;
-                    self.truth.perturbation_torque =
+                    self.joints.velocities = o.estimate.velocity.into();
+                    self.joints.perturbation = o.estimate.perturbation.into();
+                    self.joints.perturbation_torque =
                         self.inertia.component_mul(&o.estimate.perturbation).into();
+                    self.truth.perturbation_torque = self.joints.perturbation_torque;
                     Ok(())
                 }
                 (None, f) => {
@@ -153,6 +160,7 @@ impl Side for LeaderSim {
         self.truth.teleoperating = teleoperating;
         self.truth.positions = self.device.position().into();
         self.truth.tau_h = self.device.hand_torque().into();
+        self.truth.script_time_s = self.device.script_time();
         result.map(|()| state)
     }
 
@@ -216,6 +224,10 @@ impl Side for FollowerSim {
 
     fn partner_flags(r: &LeaderState) -> (bool, bool) {
         (r.amplifiers, r.read)
+    }
+
+    fn echo(r: &LeaderState) -> Option<(u64, u64)> {
+        crate::link::WireState::echo_us(r)
     }
 
     fn set_amplifiers(&mut self, on: bool) {
@@ -299,8 +311,11 @@ impl Side for FollowerSim {
                         state.perturbation = o.estimate.perturbation.into();
                         state.reaction_torque = o.reaction_torque.into();
                         self.joints.estimated_torque = state.reaction_torque;
-                        self.truth.perturbation_torque =
+                        self.joints.velocities = o.estimate.velocity.into();
+                        self.joints.perturbation = o.estimate.perturbation.into();
+                        self.joints.perturbation_torque =
                             self.inertia.component_mul(&o.estimate.perturbation).into();
+                        self.truth.perturbation_torque = self.joints.perturbation_torque;
                         Ok(())
                     }
                     (None, f) => Err(

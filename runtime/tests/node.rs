@@ -1,7 +1,8 @@
 //! The control thread's fault handling with a scripted side, stepped in
 //! simulated time: a panic in the tick, a deadline-overrun streak, a single
 //! long freeze, a partner gone stale, a link-down the ring dropped, the
-//! controlled stop, and the step the controller integrates after a stall.
+//! controlled stop, the step the controller integrates after a stall, and a
+//! recording whose writer does not keep up.
 //! Every test asserts that the amplifiers are commanded off and after how
 //! many ticks of simulated time, and prints it.
 
@@ -82,6 +83,15 @@ struct Harness {
 }
 
 fn start(panic_after: Option<u32>, hold: Duration, inbound_slots: usize) -> Harness {
+    start_with(panic_after, hold, inbound_slots, None)
+}
+
+fn start_with(
+    panic_after: Option<u32>,
+    hold: Duration,
+    inbound_slots: usize,
+    record: Option<rtrb::Producer<teleop_runtime::record::Record>>,
+) -> Harness {
     let (in_tx, in_rx) = rtrb::RingBuffer::new(inbound_slots);
     let (cmd_tx, cmd_rx) = rtrb::RingBuffer::new(64);
     let (out_tx, out_rx) = rtrb::RingBuffer::new(100_000);
@@ -106,6 +116,7 @@ fn start(panic_after: Option<u32>, hold: Duration, inbound_slots: usize) -> Harn
         log: log_tx,
         status: status_in,
         truth: None,
+        record,
     };
     let timing = Timing {
         period: PERIOD,
@@ -368,4 +379,26 @@ fn a_partner_that_powers_down_powers_us_down_even_without_its_switch_off() {
     assert_eq!(s.fault.map(|f| f.0), Some(Fault::PartnerPoweredDown));
     assert!(h.off());
     println!("partner's amplifiers off in its state: ours off in the same tick");
+}
+
+#[test]
+fn a_full_recording_ring_drops_and_counts_and_the_loop_goes_on() {
+    // A writer that never drains: 16 slots, then every record is dropped.
+    let (tx, mut rx) = rtrb::RingBuffer::new(16);
+    let mut h = start_with(None, Duration::ZERO, 64, Some(tx));
+    h.teleoperate();
+    for _ in 0..200 {
+        h.feed();
+        let s = h.step();
+        assert!(s.teleoperating && s.fault.is_none(), "{s:?}");
+    }
+    let dropped = h.status.read().dropped_records.unwrap();
+    println!("dropped {dropped} records after the ring filled");
+    assert!(dropped >= 200, "{dropped}");
+    let mut ticks = 0;
+    while let Ok(r) = rx.pop() {
+        ticks += u32::from(matches!(r, teleop_runtime::record::Record::Tick(_)));
+    }
+    assert!(ticks > 0);
+    assert!(!h.off());
 }

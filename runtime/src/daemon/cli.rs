@@ -1,9 +1,10 @@
 //! The whole of the `leader` and `follower` executables: options,
 //! configuration, logging, runtime, run until stopped.
 
-use super::{start_follower, start_leader, DaemonError};
+use super::{start_follower_with, start_leader_with, DaemonError, Hooks};
 use crate::config::SimConfig;
 use crate::realtime;
+use crate::record::{self, Recorder, SessionInfo, Source};
 
 /// Which daemon an executable is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -27,6 +28,8 @@ pub struct Options {
     pub log_format: crate::logging::LogFormat,
     /// Print the default configuration and exit.
     pub show_default_config: bool,
+    /// Record the run into this MCAP file (RECORDING.md).
+    pub record: Option<std::path::PathBuf>,
 }
 
 /// The whole of a daemon executable: configuration, logging, runtime, run until stopped.
@@ -73,12 +76,43 @@ pub fn main(which: Which, opts: Options) -> Result<(), Box<dyn std::error::Error
     crate::logging::init(opts.log_format);
     let rt = realtime::runtime(&cfg.realtime, 2)?;
     rt.block_on(async {
-        let running = match which {
-            Which::Leader => start_leader(&cfg, &file).await?,
-            Which::Follower => start_follower(&cfg, &file).await?,
+        // The file first: a bad path fails before anything runs.
+        let out = match &opts.record {
+            Some(p) => Some((p, Recorder::create(p)?, record::ring())),
+            None => None,
+        };
+        let (out, hooks) = match out {
+            Some((p, f, (tx, rx))) => (Some((p, f, rx)), Hooks { record: Some(tx) }),
+            None => (None, Hooks::default()),
+        };
+        let (running, side) = match which {
+            Which::Leader => (
+                start_leader_with(&cfg, &file, hooks).await?,
+                teleop_protocol::safety::Side::Leader,
+            ),
+            Which::Follower => (
+                start_follower_with(&cfg, &file, hooks).await?,
+                teleop_protocol::safety::Side::Follower,
+            ),
+        };
+        let recorder = match out {
+            Some((p, f, rx)) => {
+                let source = Source {
+                    side,
+                    records: rx,
+                    link: Some(running.link_stats.clone()),
+                    session: SessionInfo::new(&cfg, side, "real", running.epoch_unix_ns),
+                };
+                running.operator.set_recording(p.display().to_string());
+                Some(Recorder::start(f, p, vec![source])?)
+            }
+            None => None,
         };
         running.wait().await;
-        Ok::<(), DaemonError>(())
+        if let Some(r) = recorder {
+            r.finish()?;
+        }
+        Ok::<(), Box<dyn std::error::Error>>(())
     })?;
     Ok(())
 }

@@ -44,6 +44,7 @@ pub struct Operator {
     realtime: OnceLock<RealtimeReport>,
     link_auth: OnceLock<crate::bridge::LinkAuth>,
     kinematics: OnceLock<ToolKinematics>,
+    recording: OnceLock<String>,
 }
 
 /// Outcome of an operator command.
@@ -75,6 +76,7 @@ impl Operator {
             realtime: OnceLock::new(),
             link_auth: OnceLock::new(),
             kinematics: OnceLock::new(),
+            recording: OnceLock::new(),
         }
     }
 
@@ -94,6 +96,11 @@ impl Operator {
         let _ = self.kinematics.set(k);
     }
 
+    /// Name the MCAP file the daemon records to, shown in `/status` (set once, at start).
+    pub fn set_recording(&self, file: String) {
+        let _ = self.recording.set(file);
+    }
+
     /// The latest status snapshot.
     pub fn snapshot(&self) -> Status {
         *self.status.lock().unwrap_or_else(|p| p.into_inner()).read()
@@ -109,6 +116,9 @@ impl Operator {
         let mut r = StatusReport::new(self.side, &self.snapshot(), link);
         r.realtime = self.realtime.get().cloned();
         r.link_auth = self.link_auth.get().cloned();
+        if let Some(rec) = r.recording.as_mut() {
+            rec.file = self.recording.get().cloned();
+        }
         r
     }
 
