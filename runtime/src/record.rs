@@ -64,6 +64,9 @@ pub struct TickRecord {
 }
 
 /// What the control thread hands the writer.
+// Boxing the tick would allocate on the control thread; the ring's slots are
+// preallocated at the size of the largest variant either way.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy)]
 pub enum Record {
     /// One tick.
