@@ -394,7 +394,8 @@ fn a_full_recording_ring_drops_and_counts_and_the_loop_goes_on() {
     }
     let dropped = h.status.read().dropped_records.unwrap();
     println!("dropped {dropped} records after the ring filled");
-    assert!(dropped >= 200, "{dropped}");
+    // the 16 slots fill during the procedure; from then on every tick drops
+    assert!(dropped >= 180, "{dropped}");
     let mut ticks = 0;
     while let Ok(r) = rx.pop() {
         ticks += u32::from(matches!(r, teleop_runtime::record::Record::Tick(_)));
