@@ -347,7 +347,10 @@ fn plots_leave_out_joints_that_do_not_move() {
     // fewer than three 300-px panels.
     let png = std::fs::read(dir.join("ee-free-error.png")).unwrap();
     let h = png_height(&png);
-    assert!((300..900).contains(&h) && h.is_multiple_of(300), "height {h}");
+    assert!(
+        (300..900).contains(&h) && h.is_multiple_of(300),
+        "height {h}"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -77,7 +77,7 @@ def main():
             data = json.loads(message.data)
             side, _, name = topic.strip("/").partition("/")
             if name == "timing" and side in ticks:
-                ticks[side].append((message.log_time, data["tick"], data["period_us"]))
+                ticks[side].append((message.log_time, data["tick"], data["skipped"], data["lateness_us"]))
             if name == "session":
                 periods[side] = data["period_s"]
 
@@ -99,14 +99,15 @@ def main():
         if len(t) < 2 or side not in periods:
             problems.append(f"{side}: no ticks or no session")
             continue
-        period_us = periods[side] * 1e6
         span = (t[-1][0] - t[0][0]) * 1e-9
         expected = span / periods[side] + 1
-        # Deadlines that passed with no tick because a tick came late (the
-        # loop's own doing, from each tick's measured period): a record the
-        # recording lost does not change its neighbours' periods, so it
-        # still shows as missing.
-        not_run = sum(max(0, round((p or 0) / period_us) - 1) for _, _, p in t[1:])
+        # Time the loop itself gave up: a tick later than a period makes the
+        # pacer resynchronise (its `skipped` count grows), and the deadlines
+        # its lateness covered, `lateness / period`, pass with no tick. A
+        # record the recording lost changes neither, so it still shows as
+        # missing.
+        period_us = periods[side] * 1e6
+        not_run = sum(b[3] / period_us for a, b in zip(t, t[1:]) if b[2] > a[2])
         gaps = [(a[1], b[1]) for a, b in zip(t, t[1:]) if b[1] != a[1] + 1]
         report[side] = {"ticks": len(t), "span_s": span, "expected_ticks": expected,
                         "not_run": not_run, "first_ns": t[0][0], "last_ns": t[-1][0],
@@ -114,7 +115,7 @@ def main():
         if gaps:
             problems.append(f"{side}: tick numbers jump {gaps[:5]} ({len(gaps)} gaps): records lost")
         if abs(len(t) + not_run - expected) > 0.01 * expected:
-            problems.append(f"{side}: {len(t)} ticks (+{not_run} the loop did not run) over {span:.3f} s, "
+            problems.append(f"{side}: {len(t)} ticks (+{not_run:.0f} the loop did not run) over {span:.3f} s, "
                             f"expected {expected:.0f} within 1 %")
         if span < args.min_seconds:
             problems.append(f"{side}: ticks span {span:.3f} s < {args.min_seconds}")
