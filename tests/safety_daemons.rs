@@ -180,6 +180,13 @@ fn a_flood_of_connections_from_the_followers_own_address_cannot_keep_it_out() {
     // 64 connections opened: far more than the leader's 8 slots for one
     // source (on a loaded host some never reach its accept queue).
     flood.wait_opened(64);
+    // ... and wait until the leader has turned some away: only then is the
+    // table under pressure when the honest follower connects (on an idle
+    // host the flood's sockets can still be in the accept queue here).
+    let pressed = wait_status(net.leader_op, 5.0, |s| {
+        s["link_stats"]["refused_connections"].as_u64().unwrap_or(0) >= 8
+    });
+    assert!(pressed.is_some(), "the flood did not press within 5 s");
     // The honest follower, played by the test: its one connection must get
     // in (no retry), within the 1 s, while the flood goes on.
     let t = Instant::now();
@@ -206,10 +213,6 @@ fn a_flood_of_connections_from_the_followers_own_address_cannot_keep_it_out() {
         leader.log_text()
     );
     assert!(took < Duration::from_secs(1), "{took:?}");
-    assert!(
-        evicted.as_u64().unwrap_or(0) >= 8,
-        "the flood did not press: {evicted}"
-    );
     drop(p);
     // and the real follower daemon gets in too, the flood still running
     assert!(wait_status(net.leader_op, 5.0, |s| s["link"] == "red").is_some());
