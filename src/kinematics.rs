@@ -169,19 +169,10 @@ pub fn run(args: &KinematicsArgs) -> Result<String> {
                     &json!({ "jacobian": rows, "frame": "base" }),
                 )?);
             }
-            let mut s = String::from(
-                "geometric Jacobian, base frame (rows vx vy vz in m/rad, wx wy wz in rad/rad)\n",
-            );
-            for (name, row) in ["vx", "vy", "vz", "wx", "wy", "wz"].iter().zip(&rows) {
-                s += &format!(
-                    "{name} {}\n",
-                    row.iter()
-                        .map(|v| format!("{v:>10.6}"))
-                        .collect::<Vec<_>>()
-                        .join(" ")
-                );
-            }
-            Ok(s)
+            Ok(jacobian_table(
+                "geometric Jacobian, base frame (rows vx vy vz in m/rad, wx wy wz in rad/rad)",
+                &rows,
+            ))
         }
         Query::Ik { common, pose, from } => {
             let v = numbers("--pose", pose, 7)?;
@@ -295,17 +286,10 @@ fn run_pantograph(query: &Query) -> Result<String> {
                     &json!({ "jacobian": rows, "frame": "base" }),
                 )?);
             }
-            let mut s = String::from("Jacobian J = H⁺ (eqs 3.39-3.41), base frame, 6×7\n");
-            for (name, row) in ["vx", "vy", "vz", "wx", "wy", "wz"].iter().zip(&rows) {
-                s += &format!(
-                    "{name} {}\n",
-                    row.iter()
-                        .map(|v| format!("{v:>10.6}"))
-                        .collect::<Vec<_>>()
-                        .join(" ")
-                );
-            }
-            Ok(s)
+            Ok(jacobian_table(
+                "Jacobian J = H⁺ (eqs 3.39-3.41), base frame, 6×7",
+                &rows,
+            ))
         }
         Query::Ik { common, pose, .. } => {
             let v = numbers("--pose", pose, 7)?;
@@ -350,4 +334,14 @@ fn run_pantograph(query: &Query) -> Result<String> {
             }
         }
     }
+}
+
+/// A Jacobian as text: a title line, then one row per twist component.
+fn jacobian_table(title: &str, rows: &[Vec<f64>]) -> String {
+    let mut s = format!("{title}\n");
+    for (name, row) in ["vx", "vy", "vz", "wx", "wy", "wz"].iter().zip(rows) {
+        let cells: Vec<String> = row.iter().map(|v| format!("{v:>10.6}")).collect();
+        s += &format!("{name} {}\n", cells.join(" "));
+    }
+    s
 }
