@@ -20,6 +20,9 @@
 //! other's interference. Each phase gets the machine alone; the price is
 //! that background load may differ between the phases.
 //!
+//! `--record` adds [`recording_cost`]: interleaved rounds of daemon phases
+//! without and with recording, compared by their median.
+//!
 //! Every statistic comes from [`teleop_runtime::stats::Histogram`]
 //! (hdrhistogram, 3 significant digits). Before both phases, [`crypto`]
 //! measures the link's encryption and authentication per frame.
@@ -37,6 +40,7 @@ use teleop_runtime::record::{self, Recorder, SessionInfo, Source};
 use teleop_runtime::stats::Summary;
 
 pub mod crypto;
+pub mod recording_cost;
 mod reference;
 use reference::reference;
 
@@ -51,9 +55,10 @@ pub struct BenchOptions {
     /// Configuration of both the daemons and the reference (`[realtime]`,
     /// `run.period_ms`); network addresses are replaced by loopback ones.
     pub config: SimConfig,
-    /// Run the daemon phase a second time with both daemons recording
-    /// (into a temporary MCAP file), right after the first.
-    pub record: bool,
+    /// Rounds of the recording's cost ([`record`]): after the daemon phase,
+    /// this many pairs of phases without and with both daemons recording
+    /// (into a temporary MCAP file); 0 = none.
+    pub record_rounds: usize,
 }
 
 /// p50, p99, p99.9 and max (µs); all `null` when there were no samples.
@@ -121,22 +126,9 @@ pub struct BenchReport {
     pub reference: ReferenceTiming,
     /// The link's cryptography per state frame.
     pub crypto: crypto::CryptoTiming,
-    /// `--record`: the daemon phase again, both daemons recording.
+    /// `--record`: the recording's cost, in interleaved rounds.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub recorded: Option<Recorded>,
-}
-
-/// The daemon phase with recording on.
-#[derive(Debug, Clone, Serialize)]
-pub struct Recorded {
-    /// The leader daemon, recording.
-    pub leader: DaemonTiming,
-    /// The follower daemon, recording.
-    pub follower: DaemonTiming,
-    /// Records the control threads dropped (writer ring full).
-    pub dropped_records: u64,
-    /// Size of the recording (bytes).
-    pub bytes: u64,
+    pub recorded: Option<recording_cost::Recorded>,
 }
 
 async fn wait_for(what: &str, secs: f64, mut cond: impl FnMut() -> bool) -> Result<()> {
@@ -294,26 +286,15 @@ pub fn run(rt: &tokio::runtime::Runtime, opts: &BenchOptions) -> Result<BenchRep
     let steal = Steal::start();
     let (l, f, faults) = rt.block_on(daemons(&opts.config, opts.seconds, None))?;
     let steal_daemons = steal.percent();
-    let recorded = if opts.record {
+    let recorded = if opts.record_rounds > 0 {
         let path = std::env::temp_dir().join(format!("teleop-bench-{}.mcap", std::process::id()));
-        eprintln!(
-            "daemons again, both recording to {}, {} s",
-            path.display(),
-            opts.seconds
-        );
-        let (rl, rf, rfaults) = rt.block_on(daemons(&opts.config, opts.seconds, Some(&path)))?;
-        for why in &rfaults {
-            eprintln!("warning: teleoperation stopped during the recording phase. {why}");
-        }
-        let bytes = std::fs::metadata(&path).map_or(0, |m| m.len());
-        std::fs::remove_file(&path).ok();
-        let dropped = |s: &StatusReport| s.recording.as_ref().map_or(0, |r| r.dropped_records);
-        Some(Recorded {
-            leader: timing(&rl),
-            follower: timing(&rf),
-            dropped_records: dropped(&rl) + dropped(&rf),
-            bytes,
-        })
+        eprintln!("recording's cost: into {}", path.display());
+        Some(recording_cost::measure(
+            opts.record_rounds,
+            opts.seconds,
+            &path,
+            |rec| rt.block_on(daemons(&opts.config, opts.seconds, rec)),
+        )?)
     } else {
         None
     };
@@ -439,37 +420,7 @@ impl BenchReport {
         }
         out += "reference round trip: 32-byte echo; daemons': state frame to the partner's echo of its timestamp\n";
         if let Some(rec) = &self.recorded {
-            out += &format!(
-                "with recording (the daemon phase again, both recording; {:.1} MB, {} records dropped):\n{:<22}{:>11}{:>11}{:>8}{:>11}{:>8}\n",
-                rec.bytes as f64 / 1e6,
-                rec.dropped_records,
-                "lateness (µs)",
-                "",
-                "leader",
-                "vs off",
-                "follower",
-                "vs off"
-            );
-            for (q, pick) in [
-                ("p50", (|s: &Stat| s.p50) as fn(&Stat) -> Option<f64>),
-                ("p99", |s| s.p99),
-                ("p99.9", |s| s.p999),
-                ("max", |s| s.max),
-            ] {
-                let (l, f) = (
-                    pick(&rec.leader.lateness_us),
-                    pick(&rec.follower.lateness_us),
-                );
-                out += &format!(
-                    "{:<22}{:>11}{:>11}{:>8}{:>11}{:>8}\n",
-                    format!("lateness {q}"),
-                    "",
-                    cell(l),
-                    ratio(l, pick(&self.leader.lateness_us)),
-                    cell(f),
-                    ratio(f, pick(&self.follower.lateness_us))
-                );
-            }
+            out += &rec.table();
         }
         let c = &self.crypto;
         out += &format!(

@@ -112,9 +112,13 @@ struct BenchArgs {
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
-    /// Run the daemon phase a second time with both daemons recording, and compare their lateness.
+    /// Measure what recording costs: after the daemon phase, `--rounds` pairs of
+    /// daemon phases without and with both daemons recording, in alternating order.
     #[arg(long)]
     record: bool,
+    /// Pairs of phases for `--record`, 1 ..= 20 (the verdict is the median over them).
+    #[arg(long, default_value_t = 3, requires = "record")]
+    rounds: usize,
 }
 
 #[derive(clap::Args)]
@@ -249,6 +253,9 @@ fn run_bench(args: BenchArgs) -> Result<()> {
     if !(0.5..=3600.0).contains(&args.seconds) {
         bail!("--seconds {} is outside 0.5 ..= 3600", args.seconds);
     }
+    if !(1..=20).contains(&args.rounds) {
+        bail!("--rounds {} is outside 1 ..= 20", args.rounds);
+    }
     let mut config = SimConfig::default();
     config.realtime.scheduling = match args.realtime {
         RealtimeArg::Fifo => Scheduling::Fifo,
@@ -258,7 +265,7 @@ fn run_bench(args: BenchArgs) -> Result<()> {
     let opts = teleop::bench::BenchOptions {
         seconds: args.seconds,
         config,
-        record: args.record,
+        record_rounds: if args.record { args.rounds } else { 0 },
     };
     let report = teleop::bench::run(&rt, &opts)?;
     if args.json {
