@@ -64,6 +64,9 @@ fn every_channel_is_documented() {
 /// against the demo's own report.
 #[test]
 fn demo_recording_opens_outside_and_reports_the_same() {
+    // One pair of daemons (or one sim) at a time: several pairs of FIFO
+    // loops at once in a debug build starve each other's network threads.
+    let _g = serial();
     let dir = Dir::new("rec-demo");
     let file = dir.0.join("demo.mcap");
     // Loose limits as in tests/cli.rs: this test shows the recording, not
@@ -121,6 +124,8 @@ fn demo_recording_opens_outside_and_reports_the_same() {
 /// and `teleop report` gives back the sim's figures.
 #[test]
 fn sim_recording_reports_the_sims_figures() {
+    // Not beside the daemon tests: a debug-build sim takes a whole core.
+    let _g = serial();
     let dir = Dir::new("rec-sim");
     let file = dir.0.join("sim.mcap");
     let out = teleop(&[

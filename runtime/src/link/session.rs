@@ -54,6 +54,7 @@ pub(super) async fn session<L: WireState, R: WireState>(
     let mut authorised = false;
     let mut ended: Option<(Ended, Fault)> = None;
     let mut last_counters = conn.counters();
+    let mut rtts = PendingRtts::default();
     let mut last_echo = 0u64;
     // When the partner's latest timestamps arrived (theirs, our µs), for the
     // hold time stamped on our echo of them.
@@ -173,7 +174,7 @@ pub(super) async fn session<L: WireState, R: WireState>(
                             if echo != last_echo {
                                 last_echo = echo;
                                 let rtt = now.saturating_sub(echo).saturating_sub(held);
-                                lock(stats).rtt.record(rtt as f64);
+                                rtts.push(rtt as f64);
                             }
                         }
                         // States never take the slots reserved for control events.
@@ -184,16 +185,22 @@ pub(super) async fn session<L: WireState, R: WireState>(
                 }
             }
         }
-        let c = conn.counters();
-        {
-            let mut s = lock(stats);
+        // Never wait for the statistics' lock here: its readers (the
+        // operator endpoint, the recorder) run at normal priority, and a
+        // reader preempted while holding it would stall this real-time task
+        // (priority inversion; a demo under load lost its link so). What
+        // cannot be published now is published on a later pass.
+        if let Some(mut s) = try_lock(stats) {
+            let c = conn.counters();
             s.sent += c.sent - last_counters.sent;
             s.received += c.received - last_counters.received;
             s.rejected += c.rejected - last_counters.rejected;
             s.invalid += c.invalid - last_counters.invalid;
+            last_counters = c;
+            rtts.publish(&mut s.rtt);
         }
-        last_counters = c;
     }
+    rtts.publish(&mut lock(stats).rtt);
     let (mut kind, fault) = ended.unwrap_or((Ended::Lost, Fault::ConnectionLost));
     if kind == Ended::Lost && partner_stopped {
         kind = Ended::PartnerStopped;
@@ -202,6 +209,53 @@ pub(super) async fn session<L: WireState, R: WireState>(
     net.ports.signals.set_link_lost();
     w.finish();
     kind
+}
+
+/// The statistics if nobody holds them (a poisoned lock still counts: the
+/// counters are plain numbers).
+fn try_lock(stats: &SharedLinkStats) -> Option<std::sync::MutexGuard<'_, crate::stats::LinkStats>> {
+    match stats.try_lock() {
+        Ok(g) => Some(g),
+        Err(std::sync::TryLockError::Poisoned(p)) => Some(p.into_inner()),
+        Err(std::sync::TryLockError::WouldBlock) => None,
+    }
+}
+
+/// Round trips measured but not yet in the shared histogram.
+struct PendingRtts {
+    /// Samples (µs).
+    samples: [f64; 1024],
+    /// How many of `samples` are held.
+    len: usize,
+}
+
+impl Default for PendingRtts {
+    fn default() -> Self {
+        Self {
+            samples: [0.0; 1024],
+            len: 0,
+        }
+    }
+}
+
+impl PendingRtts {
+    /// Hold one round trip (µs). Beyond a second's worth at 1 kHz with the
+    /// lock still taken, samples are dropped: these are statistics, and the
+    /// session must not wait for them.
+    fn push(&mut self, us: f64) {
+        if let Some(slot) = self.samples.get_mut(self.len) {
+            *slot = us;
+            self.len += 1;
+        }
+    }
+
+    /// Move the held samples into `h`.
+    fn publish(&mut self, h: &mut crate::stats::Histogram) {
+        for &us in &self.samples[..self.len] {
+            h.record(us);
+        }
+        self.len = 0;
+    }
 }
 
 /// Queue a session message; a refusal (a state out of range) is logged, not sent.
