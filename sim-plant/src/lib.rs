@@ -18,6 +18,7 @@ pub mod integrate;
 pub mod leader_device;
 pub mod network;
 pub mod operator;
+pub mod pantograph_device;
 pub mod sensors;
 pub mod valve;
 

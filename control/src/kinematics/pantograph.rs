@@ -44,6 +44,10 @@
 //!   when link 3 points forward). `q5`, `q6` follow in closed form from `j8`
 //!   (with `cos q6 > 0`), replacing the half-angle rules 3.6-3.9; `O8` is
 //!   `l8` along `j8` from the top tip (`A10`).
+//! * **The roll's zero.** The roll motor rides on link 3 (eq 3.38,
+//!   `q̇7 = θ̇4`), so the wrist angle is `θ4 = q4 + roll_zero`, with the
+//!   encoder zero [`PantographParams::roll_zero`] chosen so that `q4 = 0`
+//!   at the home pose ([`PantographParams::home`]).
 //! * **Link lengths** (ERRATA 4 of 001): not in the text; see
 //!   [`PantographParams`].
 //!
@@ -52,150 +56,17 @@
 
 mod inverse;
 pub mod jacobian;
+mod params;
 
 pub use inverse::{five_bar_inverse, inverse};
+pub use params::PantographParams;
 
-use super::dh::{DhChain, DhLink};
 use nalgebra::{Isometry3, Point2, SVector, Translation3, UnitQuaternion, Vector2, Vector3};
 use std::f64::consts::{FRAC_PI_2, PI};
 
 /// The seven active joints (rad) in the order of eq 3.11:
 /// `[q1, q2, q3, q1b, q2b, q3b, q4]` (top pantograph, bottom pantograph, roll).
 pub type Joints = SVector<f64, 7>;
-
-/// Geometry of the twin pantograph.
-///
-/// Defaults: the heights and layer offset are Table 3.1's; `l8 = 8 cm` is half
-/// the 16 cm tip spacing (eq 3.14). The link lengths `l1..l5` are not in the
-/// text (their figure was lost, ERRATA 4): the defaults are a symmetric
-/// pantograph with base pivots 5 cm apart, 18 cm proximal and 22 cm distal
-/// links, chosen (not measured) so that the handle's centre reaches about
-/// ±10 cm forward-back, ±15 cm sideways and ±8 cm in height around a home
-/// 25 cm in front of the base line, the order of a hand-held haptic
-/// device's workspace; with these lengths the five-bar always closes
-/// (`2 l1 + l2 + l5 < l3 + l4`).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PantographParams {
-    /// Half the spacing of the base pivots `O1`, `O5` (m). Default 0.025.
-    pub l1: f64,
-    /// Proximal link on `q3`, from `O1` to `O2` (m). Default 0.18.
-    pub l2: f64,
-    /// Distal link from `O2` to the tip (m). Default 0.22.
-    pub l3: f64,
-    /// Distal link from `O4` to the tip (m). Default 0.22.
-    pub l4: f64,
-    /// Proximal link on `q2`, from `O5` to `O4` (m). Default 0.18.
-    pub l5: f64,
-    /// Half the handle between the tips, tip to `O8` (m). Default 0.08.
-    pub l8: f64,
-    /// Height of the bottom pantograph's plane above the base (m). Default 0.1475.
-    pub height_bottom: f64,
-    /// Height of the top pantograph's plane above the base (m). Default 0.3075.
-    pub height_top: f64,
-    /// Layer offset of link 3 along the plane normal (m), Table 3.1's 4.5 cm.
-    pub layer_offset: f64,
-    /// Relative tolerance of the tip-distance check (§3.2). Default 0.1.
-    pub tip_tolerance: f64,
-}
-
-impl Default for PantographParams {
-    fn default() -> Self {
-        Self {
-            l1: 0.025,
-            l2: 0.18,
-            l3: 0.22,
-            l4: 0.22,
-            l5: 0.18,
-            l8: 0.08,
-            height_bottom: 0.1475,
-            height_top: 0.3075,
-            layer_offset: 0.045,
-            tip_tolerance: 0.1,
-        }
-    }
-}
-
-impl PantographParams {
-    /// The same device with every length multiplied by `factor` (100 gives
-    /// centimetres), for the unit-independence tests.
-    pub fn scaled(&self, factor: f64) -> Self {
-        Self {
-            l1: self.l1 * factor,
-            l2: self.l2 * factor,
-            l3: self.l3 * factor,
-            l4: self.l4 * factor,
-            l5: self.l5 * factor,
-            l8: self.l8 * factor,
-            height_bottom: self.height_bottom * factor,
-            height_top: self.height_top * factor,
-            layer_offset: self.layer_offset * factor,
-            tip_tolerance: self.tip_tolerance,
-        }
-    }
-
-    /// Check that every length is finite and positive (the layer offset may be
-    /// zero) and the tolerance lies in `(0, 1)`.
-    ///
-    /// # Errors
-    /// [`PantographError::BadParameter`] naming the first bad value.
-    pub fn validate(&self) -> Result<(), PantographError> {
-        let lengths = [
-            ("l1", self.l1),
-            ("l2", self.l2),
-            ("l3", self.l3),
-            ("l4", self.l4),
-            ("l5", self.l5),
-            ("l8", self.l8),
-        ];
-        for (name, value) in lengths {
-            if !(value.is_finite() && value > 0.0) {
-                return Err(PantographError::BadParameter { name, value });
-            }
-        }
-        for (name, value) in [
-            ("height_bottom", self.height_bottom),
-            ("height_top", self.height_top),
-            ("layer_offset", self.layer_offset),
-        ] {
-            if !value.is_finite() {
-                return Err(PantographError::BadParameter { name, value });
-            }
-        }
-        let t = self.tip_tolerance;
-        if !(t > 0.0 && t < 1.0) {
-            return Err(PantographError::BadParameter {
-                name: "tip_tolerance",
-                value: t,
-            });
-        }
-        Ok(())
-    }
-
-    /// The pseudo-serial chain of one pantograph (Table 3.1 as read above);
-    /// its joint vector is `[0, q1, q3, θ3, 0, 0]`.
-    pub fn chain(&self, side: Side) -> DhChain<6> {
-        let (h, off) = match side {
-            Side::Top => (self.height_top, self.layer_offset),
-            Side::Bottom => (self.height_bottom, -self.layer_offset),
-        };
-        let link = |d, a, alpha| DhLink {
-            d,
-            a,
-            alpha,
-            offset: 0.0,
-        };
-        DhChain {
-            links: [
-                link(h, 0.0, -FRAC_PI_2),
-                link(self.l1, 0.0, FRAC_PI_2),
-                link(0.0, self.l2, 0.0),
-                link(off, self.l3, 0.0),
-                link(0.0, 0.0, 0.0),
-                link(-off, 0.0, 0.0),
-            ],
-        }
-    }
-}
 
 /// Which of the two five-bar linkages.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -397,6 +268,9 @@ pub struct TwinState {
     pub q6: f64,
     /// Roll `q4` (rad), copied from the joints.
     pub q4: f64,
+    /// The wrist angle `θ4 = q4 + roll_zero` about `k5` from link 3 (rad),
+    /// [`PantographParams::roll_zero`].
+    pub theta4: f64,
     /// End-effector pose `⁰₈T` (eq 3.10's input).
     pub pose: Isometry3<f64>,
 }
@@ -405,7 +279,7 @@ impl TwinState {
     /// The wrist axes `k5, k6, k7` (unit, base frame), the columns of eq 3.37.
     pub fn wrist_axes(&self) -> [Vector3<f64>; 3] {
         let r5 = self.top.tip_frame.rotation;
-        let rolled = r5 * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.q4);
+        let rolled = r5 * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.theta4);
         let k5 = r5 * Vector3::z();
         let k6 = rolled * Vector3::x();
         let k7 =
@@ -422,10 +296,10 @@ impl TwinState {
     }
 }
 
-/// `R_z(q4) R_x(q5) R_y(q6) R_x(−π/2)`: the wrist from the top tip frame to
+/// `R_z(θ4) R_x(q5) R_y(q6) R_x(−π/2)`: the wrist from the top tip frame to
 /// the end-effector frame (module documentation).
-fn wrist(q4: f64, q5: f64, q6: f64) -> UnitQuaternion<f64> {
-    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), q4)
+fn wrist(theta4: f64, q5: f64, q6: f64) -> UnitQuaternion<f64> {
+    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), theta4)
         * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), q5)
         * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), q6)
         * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -FRAC_PI_2)
@@ -457,9 +331,11 @@ pub fn forward(params: &PantographParams, q: &Joints) -> Result<TwinState, Panto
     }
     let j8 = diff / distance;
     let q4 = q[6];
+    let theta4 = q4 + params.roll_zero;
     let r5 = top.tip_frame.rotation;
     // w = R_x(q5) R_y(q6) (−e_z) = (−s6, s5 c6, −c5 c6) in the rolled frame.
-    let w = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), q4).inverse() * (r5.inverse() * j8);
+    let w =
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), theta4).inverse() * (r5.inverse() * j8);
     let c6 = w.y.hypot(w.z);
     if c6 < 1e-6 {
         return Err(PantographError::Singular {
@@ -469,7 +345,7 @@ pub fn forward(params: &PantographParams, q: &Joints) -> Result<TwinState, Panto
     }
     let q6 = (-w.x).atan2(c6);
     let q5 = w.y.atan2(-w.z);
-    let rotation = r5 * wrist(q4, q5, q6);
+    let rotation = r5 * wrist(theta4, q5, q6);
     let o8 = top.tip_base() + params.l8 * j8;
     Ok(TwinState {
         top,
@@ -478,6 +354,7 @@ pub fn forward(params: &PantographParams, q: &Joints) -> Result<TwinState, Panto
         q5,
         q6,
         q4,
+        theta4,
         pose: Isometry3::from_parts(Translation3::from(o8), rotation),
     })
 }

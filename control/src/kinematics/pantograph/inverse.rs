@@ -60,16 +60,17 @@ pub fn inverse(
     let (q1, q2, q3) = five_bar_inverse(params, Side::Top, &(t - params.l8 * j8))?;
     let (q1b, q2b, q3b) = five_bar_inverse(params, Side::Bottom, &(t + params.l8 * j8))?;
     let top = five_bar(params, Side::Top, q1, q2, q3)?;
-    // M = R_z(q4) R_x(q5) R_y(q6) = ⁵R⁻¹ ⁸R R_x(π/2); the first row of
-    // R_z(q4)ᵀ M is (c6, 0, s6), which fixes q4 up to π; take c6 > 0.
+    // M = R_z(θ4) R_x(q5) R_y(q6) = ⁵R⁻¹ ⁸R R_x(π/2); the first row of
+    // R_z(θ4)ᵀ M is (c6, 0, s6), which fixes θ4 up to π; take c6 > 0.
     let m: Rotation3<f64> = (top.tip_frame.rotation.inverse()
         * r
         * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), FRAC_PI_2))
     .to_rotation_matrix();
     let m = m.matrix();
-    let mut q4 = (-m[(0, 1)]).atan2(m[(1, 1)]);
-    if q4.cos() * m[(0, 0)] + q4.sin() * m[(1, 0)] < 0.0 {
-        q4 = wrap(q4 + PI);
+    let mut theta4 = (-m[(0, 1)]).atan2(m[(1, 1)]);
+    if theta4.cos() * m[(0, 0)] + theta4.sin() * m[(1, 0)] < 0.0 {
+        theta4 += PI;
     }
+    let q4 = wrap(theta4 - params.roll_zero);
     Ok(Joints::from([q1, q2, q3, q1b, q2b, q3b, q4]))
 }

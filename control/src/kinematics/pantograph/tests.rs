@@ -5,14 +5,7 @@ use proptest::prelude::*;
 
 /// The handle vertical, `O8` 25 cm in front of the base between the planes.
 fn home(p: &PantographParams) -> Isometry3<f64> {
-    Isometry3::from_parts(
-        Translation3::new(
-            0.25 * p.l1 / 0.025,
-            0.0,
-            (p.height_top + p.height_bottom) / 2.0,
-        ),
-        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -FRAC_PI_2),
-    )
+    p.home()
 }
 
 /// Poses within ±7 cm, ±5 cm (height) and ±0.25 rad of home (scaled with the device).
@@ -77,6 +70,15 @@ fn home_has_the_handle_down_between_the_planes() {
     assert!((s.pose.translation.vector - home(&p).translation.vector).norm() < 1e-12);
     // Symmetric linkage, tip on the base's x axis: q2 = −q3 mirrored about the centre line.
     assert!(q[2] > 0.0 && q[1] < 0.0 && q[0].abs() < 1e-12, "{q}");
+    // The roll encoder's zero is the home pose (it read 0.87 rad before the zero was set).
+    assert!(q[6].abs() < 1e-12, "{q}");
+    let raw = PantographParams {
+        roll_zero: 0.0,
+        ..p
+    };
+    let q_raw = inverse(&raw, &home(&raw)).unwrap();
+    assert!((q_raw[6] - p.roll_zero).abs() < 1e-12 && p.roll_zero.abs() > 0.5);
+    assert_eq!(p.scaled(100.0).roll_zero, p.roll_zero);
     let [x, y, z, yaw, pitch, roll] = s.coordinates();
     assert!((x - 0.25).abs() < 1e-12 && y.abs() < 1e-12 && (z - 0.2275).abs() < 1e-12);
     assert!(yaw.abs() < 1e-12 && pitch.abs() < 1e-12 && (roll + FRAC_PI_2).abs() < 1e-12);
@@ -306,6 +308,7 @@ fn closure_boundary_is_named() {
         q5: 0.0,
         q6: 0.0,
         q4: 0.0,
+        theta4: 0.0,
         pose: Isometry3::identity(),
     };
     assert!(matches!(
@@ -333,6 +336,7 @@ fn links_in_line_are_named() {
         q5: 0.0,
         q6: 0.0,
         q4: 0.0,
+        theta4: 0.0,
         pose: Isometry3::identity(),
     };
     assert!(matches!(
