@@ -10,6 +10,7 @@
 //! the equation it implements.
 
 pub mod arm;
+pub mod cartesian;
 pub mod clutch;
 pub mod error;
 pub mod follower;
