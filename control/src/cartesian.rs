@@ -14,6 +14,9 @@
 //!   inverse kinematics with least-motion selection, TSMCSPO, the joint-limit
 //!   torque safety of Table 4.3, the wrench estimate sent back).
 
+pub mod follower;
+pub mod leader;
+pub mod packet;
 pub mod slave;
 
 /// A 6-vector `[v; ω]` or `[f; m]` (base frame).

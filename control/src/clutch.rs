@@ -10,10 +10,15 @@
 //! they reach the slave; rotations pass one to one.
 //!
 //! While engaged, the slave reference is `p_s = p_0 + s p_m`,
-//! `R_s = R_0 R_m` with the offsets `p_0 = p_held − s p_m,release` and
-//! `R_0 = R_held R_m,release⁻¹` taken at the release. Between two ticks the
-//! reference therefore moves by at most `s` times the master's translation
-//! and by exactly the master's rotation angle, clutch transitions included.
+//! `R_s = R_m R_0` with the offsets `p_0 = p_held − s p_m,release` and
+//! `R_0 = R_m,release⁻¹ R_held` taken at the release: the master's motion
+//! since the release, translation and rotation, is applied in the (shared)
+//! base frame, so turning the handle about the vertical turns the tool about
+//! the vertical whatever the two end-effector frames' conventions (the
+//! handle's `j8` points down, the tool's `z`), and the slave's twist is the
+//! master's, `[s v_m; ω_m]`. Between two ticks the reference therefore moves
+//! by at most `s` times the master's translation and by exactly the master's
+//! rotation angle, clutch transitions included.
 //! A pure state machine: no clock, no allocation.
 
 use crate::error::{check_range, ControlError};
@@ -134,14 +139,14 @@ impl Clutch {
     fn mapped(&self, master: &Isometry3<f64>) -> Isometry3<f64> {
         Isometry3::from_parts(
             Translation3::from(self.offset_p + self.params.scale * master.translation.vector),
-            self.offset_r * master.rotation,
+            master.rotation * self.offset_r,
         )
     }
 
     fn reindex(&mut self, master: &Isometry3<f64>) {
         self.offset_p =
             self.held.translation.vector - self.params.scale * master.translation.vector;
-        self.offset_r = self.held.rotation * master.rotation.inverse();
+        self.offset_r = master.rotation.inverse() * self.held.rotation;
     }
 
     /// One tick: the master's pose `master` and the button state `pressed`.
@@ -257,6 +262,33 @@ mod tests {
         let before = c;
         assert!(c.step(&at(f64::NAN, 0.0, 0.0), true).is_err());
         assert_eq!(c, before);
+    }
+
+    #[test]
+    fn a_turn_of_the_master_about_the_vertical_turns_the_slave_about_the_vertical() {
+        // Handle frame j8 down, tool frame z down: the map is in the base
+        // frame, so the slave's tool keeps pointing down.
+        let handle = Isometry3::from_parts(
+            Translation3::new(0.25, 0.0, 0.2275),
+            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -std::f64::consts::FRAC_PI_2),
+        );
+        let tool = Isometry3::from_parts(
+            Translation3::new(0.45, 0.0, 0.25),
+            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI),
+        );
+        let mut c = Clutch::new(ClutchParams::default(), tool).unwrap();
+        c.step(&handle, true).unwrap();
+        c.step(&handle, false).unwrap();
+        let yaw = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.3);
+        let turned = Isometry3::from_parts(handle.translation, yaw * handle.rotation);
+        let out = c.step(&turned, false).unwrap();
+        let down = out.reference.rotation * Vector3::z();
+        assert!(
+            (down - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-12,
+            "{down}"
+        );
+        let delta = out.reference.rotation * tool.rotation.inverse();
+        assert!((delta.scaled_axis() - Vector3::new(0.0, 0.0, 0.3)).norm() < 1e-12);
     }
 
     proptest! {

@@ -1,0 +1,276 @@
+//! The slave side of Cartesian teleoperation on the CRS A465 (001 Figures
+//! 4.2 and 4.5, the slave half): the master's pose and button → the clutch
+//! with its motion scale ([`Clutch`], §5.6(3)) → the 8-solution inverse
+//! kinematics with the least-motion selection (§2.4, §4.2.1; no feasible
+//! solution means no motion: the reference holds) → per-joint TSMCSPO
+//! ([`CrsTsmcspo`]) with the reference rates `q̇_d = J⁻¹ ẋ_d` through the
+//! damped inverse of the slow loop (200 Hz) → the joint-limit torque safety
+//! of Table 4.3 → the drives. The wrench sent back is the SPO's estimate
+//! `−J^{−T} τ̂_e`, or a force sensor's reading for the KFB comparison.
+//!
+//! Frames: the clutch applies the master's motion since the release in the
+//! shared base frame (`p_s = p_0 + s p_m`, `R_s = R_m R_0`), so the reference
+//! twist is `[s v_m; ω_m]` and the wrench goes back as it is, `[f; m]` (the
+//! same power pairing, up to the scale on the force).
+
+use super::packet::{DownPacket, UpPacket};
+use super::slave::{CrsOutput, CrsTsmcspo, IkTracker, JointReference};
+use super::Twist;
+use crate::clutch::{Clutch, ClutchParams, Phase};
+use crate::error::ControlError;
+use crate::kinematics::crs_a465::{self, Joints};
+use crate::kinematics::dls::Damping;
+use crate::kinematics::limit_safety::{Guard, LimitSafety};
+use crate::kinematics::multirate::{CrsJacobian, Rates, SlowHold};
+use nalgebra::{Isometry3, Vector3};
+
+/// What the slave reflects.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WrenchSource {
+    /// The SPO's sensorless estimate (issue 10: both seeds joined).
+    Estimate,
+    /// A force/torque sensor at the tool (001's KFB).
+    Sensor,
+}
+
+/// Slave-side parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FollowerParams {
+    /// The clutch, its start-up workspace and the motion scale.
+    pub clutch: ClutchParams,
+    /// Loop rates.
+    pub rates: Rates,
+    /// Damping of `J⁻¹` and `J^{−T}` near singularities.
+    pub damping: Damping,
+    /// Table 4.3's limits and holding gains.
+    pub safety: LimitSafety<6>,
+    /// What is sent back.
+    pub source: WrenchSource,
+}
+
+impl Default for FollowerParams {
+    fn default() -> Self {
+        Self {
+            clutch: ClutchParams::default(),
+            rates: Rates::default(),
+            damping: Damping {
+                threshold: 0.02,
+                max: 0.05,
+            },
+            safety: crate::kinematics::limit_safety::crs_a465(),
+            source: WrenchSource::Estimate,
+        }
+    }
+}
+
+/// One slave tick's result.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FollowerOutput {
+    /// Joint torques for the drives (N·m).
+    pub torque: Joints,
+    /// What to send to the master.
+    pub packet: UpPacket,
+    /// The Cartesian reference after the clutch (slave base frame).
+    pub reference: Isometry3<f64>,
+    /// The joint reference the law tracked.
+    pub joint_reference: JointReference,
+    /// The clutch's phase.
+    pub phase: Phase,
+    /// No feasible inverse-kinematics solution this tick: the reference held.
+    pub no_solution: bool,
+    /// Table 4.3's action per joint.
+    pub guard: [Guard; 6],
+    /// The TSMCSPO tick (torque before the safety, `τ̂_e`, the wrench estimate).
+    pub law: CrsOutput,
+}
+
+/// The slave-side law.
+#[derive(Debug, Clone)]
+pub struct CartesianFollower {
+    params: FollowerParams,
+    clutch: Clutch,
+    ik: IkTracker,
+    law: CrsTsmcspo,
+    jacobian: SlowHold<CrsJacobian>,
+    tick: u64,
+}
+
+impl CartesianFollower {
+    /// The law starting with the arm at `q0` (rad): the clutch holds its pose
+    /// until the operator's first release inside the workspace.
+    ///
+    /// # Errors
+    /// [`ControlError::OutOfRange`] for bad clutch parameters or rates.
+    pub fn new(params: FollowerParams, law: CrsTsmcspo, q0: &Joints) -> Result<Self, ControlError> {
+        Ok(Self {
+            clutch: Clutch::new(params.clutch, crs_a465::chain().forward(q0))?,
+            ik: IkTracker::new(*q0),
+            law,
+            jacobian: SlowHold::new(&params.rates)?,
+            params,
+            tick: 0,
+        })
+    }
+
+    /// The clutch's phase.
+    pub fn phase(&self) -> Phase {
+        self.clutch.phase()
+    }
+
+    /// One fast tick: encoder angles `theta` (rad), the latest master packet,
+    /// the torque the drives applied last tick (N·m), a force sensor's
+    /// wrench on the tool if there is one (used with
+    /// [`WrenchSource::Sensor`]), and the period `dt` (s).
+    ///
+    /// # Errors
+    /// [`ControlError::OutOfRange`] for a non-finite master pose.
+    pub fn step(
+        &mut self,
+        theta: &Joints,
+        down: &DownPacket,
+        applied: &Joints,
+        sensor: Option<&Twist>,
+        dt: f64,
+    ) -> Result<FollowerOutput, ControlError> {
+        let damping = self.params.damping;
+        let jac = *self.jacobian.tick(|| CrsJacobian::at(theta, &damping));
+        let clutch = self.clutch.step(&down.pose, down.button)?;
+        let engaged = clutch.phase == Phase::Engaged;
+        let solved = self.ik.solve(&clutch.reference);
+        let position = solved.unwrap_or_else(|| self.ik.previous());
+        let velocity = if engaged && solved.is_some() {
+            let v = Vector3::new(down.twist[0], down.twist[1], down.twist[2])
+                * self.params.clutch.scale;
+            let xd = Twist::from([v.x, v.y, v.z, down.twist[3], down.twist[4], down.twist[5]]);
+            let qd = jac.joint_rates(&xd);
+            if qd.iter().all(|x| x.is_finite()) {
+                qd
+            } else {
+                Joints::zeros()
+            }
+        } else {
+            Joints::zeros()
+        };
+        let reference = JointReference { position, velocity };
+        let law = self.law.step(theta, &reference, applied, &jac, dt);
+        let (torque, guard) = self.params.safety.apply(&law.torque, theta, &law.velocity);
+        let measured = match (self.params.source, sensor) {
+            (WrenchSource::Sensor, Some(s)) => *s,
+            _ => law.wrench,
+        };
+        let wrench = if engaged { measured } else { Twist::zeros() };
+        self.tick += 1;
+        Ok(FollowerOutput {
+            torque,
+            packet: UpPacket {
+                tick: self.tick,
+                wrench,
+                engaged,
+            },
+            reference: clutch.reference,
+            joint_reference: reference,
+            phase: clutch.phase,
+            no_solution: solved.is_none(),
+            guard,
+            law,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cartesian::slave::{tests::nominal, CrsGains};
+    use crate::kinematics::pantograph::PantographParams;
+    use nalgebra::Translation3;
+
+    const DT: f64 = 1e-3;
+
+    fn q0() -> Joints {
+        Joints::from([0.0, 0.4, 0.6, 0.0, 0.8, 0.0])
+    }
+
+    fn follower() -> CartesianFollower {
+        let law = CrsTsmcspo::new(nominal(), CrsGains::standard(DT).unwrap(), &q0(), DT).unwrap();
+        CartesianFollower::new(FollowerParams::default(), law, &q0()).unwrap()
+    }
+
+    fn packet(pose: Isometry3<f64>, button: bool) -> DownPacket {
+        DownPacket {
+            tick: 0,
+            pose,
+            twist: Twist::zeros(),
+            button,
+        }
+    }
+
+    #[test]
+    fn the_slave_holds_until_the_first_release_then_an_unreachable_target_means_no_motion() {
+        let mut f = follower();
+        let home = PantographParams::default().home();
+        let moved = Isometry3::from_parts(
+            Translation3::from(home.translation.vector + Vector3::new(0.05, 0.0, 0.0)),
+            home.rotation,
+        );
+        // Start-up: the master moves, no release yet: the reference is q0.
+        let out = f
+            .step(&q0(), &packet(moved, false), &Joints::zeros(), None, DT)
+            .unwrap();
+        assert_eq!(out.phase, Phase::Startup);
+        assert!((out.joint_reference.position - q0()).norm() < 1e-9);
+        assert_eq!(out.packet.wrench, Twist::zeros());
+        assert!(!out.packet.engaged);
+        // Press and release inside the workspace: engaged, still at q0.
+        f.step(&q0(), &packet(home, true), &Joints::zeros(), None, DT)
+            .unwrap();
+        let out = f
+            .step(&q0(), &packet(home, false), &Joints::zeros(), None, DT)
+            .unwrap();
+        assert_eq!(out.phase, Phase::Engaged);
+        assert!((out.joint_reference.position - q0()).norm() < 1e-9);
+        // Two metres away: no feasible solution, the reference holds.
+        let far = Isometry3::from_parts(
+            Translation3::from(home.translation.vector + Vector3::new(2.0, 0.0, 0.0)),
+            home.rotation,
+        );
+        let out = f
+            .step(&q0(), &packet(far, false), &Joints::zeros(), None, DT)
+            .unwrap();
+        assert!(out.no_solution);
+        assert!((out.joint_reference.position - q0()).norm() < 1e-9);
+        assert_eq!(out.joint_reference.velocity, Joints::zeros());
+    }
+
+    #[test]
+    fn a_sensor_wrench_goes_up_as_it_is_while_engaged() {
+        let params = FollowerParams {
+            source: WrenchSource::Sensor,
+            ..FollowerParams::default()
+        };
+        let law = CrsTsmcspo::new(nominal(), CrsGains::standard(DT).unwrap(), &q0(), DT).unwrap();
+        let mut f = CartesianFollower::new(params, law, &q0()).unwrap();
+        let home = PantographParams::default().home();
+        let sensed = Twist::from([1.0, 2.0, 3.0, 0.1, 0.2, 0.3]);
+        for button in [true, false] {
+            f.step(
+                &q0(),
+                &packet(home, button),
+                &Joints::zeros(),
+                Some(&sensed),
+                DT,
+            )
+            .unwrap();
+        }
+        let out = f
+            .step(
+                &q0(),
+                &packet(home, false),
+                &Joints::zeros(),
+                Some(&sensed),
+                DT,
+            )
+            .unwrap();
+        assert!(out.packet.engaged);
+        assert_eq!(out.packet.wrench, sensed);
+    }
+}
