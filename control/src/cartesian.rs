@@ -10,11 +10,13 @@
 //! * [`leader`]: the master side (forward kinematics with the tip check,
 //!   filtered derivative, the 200 Hz Jacobian, the reflected wrench as
 //!   `τ = Jᵀ F`);
+//! * [`identify`]: the joints' friction fitted from a slow sweep;
 //! * [`follower`]: the slave side (clutch and motion scale, the 8-solution
 //!   inverse kinematics with least-motion selection, TSMCSPO, the joint-limit
 //!   torque safety of Table 4.3, the wrench estimate sent back).
 
 pub mod follower;
+pub mod identify;
 pub mod leader;
 pub mod packet;
 pub mod slave;

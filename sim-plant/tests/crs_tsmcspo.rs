@@ -10,7 +10,7 @@ mod common;
 
 use common::*;
 use nalgebra::{SVector, Vector3};
-use teleop_control::cartesian::slave::{IkTracker, JointReference};
+use teleop_control::cartesian::slave::{CrsNominal, IkTracker, JointReference};
 use teleop_control::kinematics::crs_a465::{self, Joints};
 use teleop_control::kinematics::dls::Damping;
 use teleop_control::kinematics::multirate::{CrsJacobian, Rates, SlowHold};
@@ -51,16 +51,11 @@ fn script(depth: f64) -> CartesianScript {
     }
 }
 
-fn run(depth: f64, friction_known: bool) -> Run {
+fn run(depth: f64, nominal: CrsNominal) -> Run {
     let truth = CrsA465Params::default();
     let q0 = start_joints();
     let mut arm = CrsA465::new(truth, q0);
     arm.set_amplifiers(true);
-    let mut nominal = nominal(&truth);
-    if friction_known {
-        nominal.viscous = truth.viscous;
-        nominal.coulomb = truth.coulomb;
-    }
     let mut law = law(nominal, &q0);
     let mut ik = IkTracker::new(q0);
     let damping = Damping {
@@ -116,14 +111,32 @@ fn run(depth: f64, friction_known: bool) -> Run {
 
 #[test]
 fn tsmcspo_tracks_the_path_and_estimates_the_contact_force() {
-    // The identified model (friction 30 % low, masses 10-12 % off), and as
-    // a baseline in the same run the same model with the true friction.
-    let r = run(0.0005, false);
-    let known = run(0.0005, true);
-    for (label, r) in [("identified model", &r), ("friction known", &known)] {
+    // The identified model (friction 30 % low, masses 10-12 % off); the
+    // same with its friction fitted from a slow sweep of each joint; and, as
+    // a reference, the same with the true friction.
+    let truth = CrsA465Params::default();
+    let r = run(0.0005, nominal(&truth));
+    let swept_model = swept_friction(&truth);
+    let swept = run(0.0005, swept_model);
+    let mut exact = nominal(&truth);
+    exact.viscous = truth.viscous;
+    exact.coulomb = truth.coulomb;
+    let known = run(0.0005, exact);
+    println!(
+        "friction from the sweep: Coulomb {:.2?} (true {:.2?}), viscous {:.2?} (true {:.2?})",
+        swept_model.coulomb.as_slice(),
+        truth.coulomb.as_slice(),
+        swept_model.viscous.as_slice(),
+        truth.viscous.as_slice()
+    );
+    for (label, r) in [
+        ("identified model", &r),
+        ("friction from a sweep", &swept),
+        ("friction known", &known),
+    ] {
         println!(
             "A465 TSMCSPO, {label}: free-motion tool error max {:.3} mm, RMS {:.3} mm; \
-             contact force estimate RMSE {:.2} N = {:.1} % of the {:.1} N peak \
+             contact force estimate RMSE {:.2} N = {:.2} % of the {:.1} N peak \
              (normal alone {:.2} N); {} ticks without an IK solution",
             r.free_max * 1e3,
             r.free_rms * 1e3,
@@ -137,21 +150,28 @@ fn tsmcspo_tracks_the_path_and_estimates_the_contact_force() {
         assert!(r.free_max < 1e-3, "{} m", r.free_max);
         assert!(r.force_peak > 20.0, "no contact: {} N", r.force_peak);
     }
-    // Measured 19 % with the identified friction (the issue's target is
-    // 10 %: not met), 10 % with the friction known: the friction model's
-    // error is most of the estimate's. Bounds a little above the measured.
+    // Measured: 19.1 % of peak with the identified model, 10.05 % with the
+    // friction from the sweep (the issue's target of 10 % just missed), 10.1 % with the
+    // true friction: the friction model's error was most of the estimate's;
+    // what is left is mostly the masses' gravity error. Bounds a little
+    // above the measured.
     assert!(
         r.force_rmse <= 0.22 * r.force_peak,
         "{} N of {} N",
         r.force_rmse,
         r.force_peak
     );
-    assert!(
-        known.force_rmse <= 0.12 * known.force_peak,
-        "{} N of {} N",
-        known.force_rmse,
-        known.force_peak
-    );
+    for r in [&swept, &known] {
+        assert!(
+            r.force_rmse <= 0.11 * r.force_peak,
+            "{} N of {} N",
+            r.force_rmse,
+            r.force_peak
+        );
+    }
+    for i in 0..6 {
+        assert!((swept_model.coulomb[i] - truth.coulomb[i]).abs() < 0.05 * truth.coulomb[i]);
+    }
 }
 
 #[test]
