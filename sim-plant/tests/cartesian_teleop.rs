@@ -80,7 +80,7 @@ fn run(delay_ticks: usize) -> Measured {
     let mut leader = CartesianLeader::new(LeaderParams::default()).unwrap();
     let mut follower = CartesianFollower::new(
         FollowerParams::default(),
-        law(swept_friction(&truth), &q0),
+        law(swept(&truth, true), &q0),
         &q0,
     )
     .unwrap();
@@ -178,7 +178,8 @@ fn teleoperation_with_a_50_ms_delay_tracks_clutches_and_reflects_contact() {
         assert!(m.release_speed < 5e-3, "{}", m.release_speed);
         assert!(m.contact_peak > 10.0, "{}", m.contact_peak);
         assert!(m.reflected_z > 0.2, "{}", m.reflected_z);
-        // Measured 17-18 % (the target is 10 %, not met).
+        // Measured 15-16 % (the target is 10 %, not met in the
+        // bilateral loop).
         assert!(
             m.contact_rmse < 0.25 * m.contact_peak,
             "{} of {}",

@@ -112,12 +112,14 @@ fn run(depth: f64, nominal: CrsNominal) -> Run {
 #[test]
 fn tsmcspo_tracks_the_path_and_estimates_the_contact_force() {
     // The identified model (friction 30 % low, masses 10-12 % off); the
-    // same with its friction fitted from a slow sweep of each joint; and, as
-    // a reference, the same with the true friction.
+    // same with its friction fitted from a slow sweep of each joint; with
+    // the sweep's local gravity correction as well; and, as a reference,
+    // the identified model with the true friction.
     let truth = CrsA465Params::default();
     let r = run(0.0005, nominal(&truth));
-    let swept_model = swept_friction(&truth);
-    let swept = run(0.0005, swept_model);
+    let swept_model = swept(&truth, false);
+    let swept_friction = run(0.0005, swept_model);
+    let both = run(0.0005, swept(&truth, true));
     let mut exact = nominal(&truth);
     exact.viscous = truth.viscous;
     exact.coulomb = truth.coulomb;
@@ -131,7 +133,8 @@ fn tsmcspo_tracks_the_path_and_estimates_the_contact_force() {
     );
     for (label, r) in [
         ("identified model", &r),
-        ("friction from a sweep", &swept),
+        ("friction from a sweep", &swept_friction),
+        ("friction and local gravity from a sweep", &both),
         ("friction known", &known),
     ] {
         println!(
@@ -151,19 +154,18 @@ fn tsmcspo_tracks_the_path_and_estimates_the_contact_force() {
         assert!(r.force_peak > 20.0, "no contact: {} N", r.force_peak);
     }
     // Measured: 19.1 % of peak with the identified model, 10.05 % with the
-    // friction from the sweep (the target of 10 % just missed), 10.1 % with the
-    // true friction: the friction model's error was most of the estimate's;
-    // what is left is mostly the masses' gravity error. Bounds a little
-    // above the measured.
+    // friction from the sweep, 10.1 % with the true friction, 2.9 % with the
+    // sweep's friction and local gravity correction (the target is
+    // 10 %). Bounds a little above the measured.
     assert!(
         r.force_rmse <= 0.22 * r.force_peak,
         "{} N of {} N",
         r.force_rmse,
         r.force_peak
     );
-    for r in [&swept, &known] {
+    for (r, bound) in [(&swept_friction, 0.11), (&known, 0.11), (&both, 0.05)] {
         assert!(
-            r.force_rmse <= 0.11 * r.force_peak,
+            r.force_rmse <= bound * r.force_peak,
             "{} N of {} N",
             r.force_rmse,
             r.force_peak

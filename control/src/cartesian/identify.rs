@@ -1,5 +1,6 @@
-//! Identification of a joint's friction from a slow sweep (issue 6's
-//! identification step, for the A465): while the joint is moved back and
+//! Identification of a joint's friction, and of the gravity model's local
+//! error, from a slow sweep (issue 6's identification step, for the A465):
+//! while the joint is moved back and
 //! forth, the residual torque `r = T_applied − τ_n(q, q̇, q̈_d)` (the drives'
 //! torque less the nominal rigid-body model) is fitted by least squares to
 //!
@@ -7,7 +8,9 @@
 //!
 //! the Coulomb and viscous friction plus a local linear gravity error (the
 //! sweep is small, so the nominal masses' error is close to linear in `q`
-//! over it; `q̄` is the sweep's mean angle). Samples slower than a threshold
+//! over it; `q̄` is the sweep's mean angle), which the nominal model can
+//! then correct near the swept pose
+//! ([`super::slave::CrsNominal::gravity_correction`]). Samples slower than a threshold
 //! are left out: there the smooth friction model and stiction do not
 //! separate.
 
@@ -21,6 +24,12 @@ pub struct FrictionFit {
     pub coulomb: f64,
     /// Viscous friction `B` (N·m·s/rad).
     pub viscous: f64,
+    /// The local gravity error `a` at the sweep's mean angle (N·m).
+    pub offset: f64,
+    /// Its slope `b` with the joint's angle (N·m/rad).
+    pub slope: f64,
+    /// The sweep's mean angle `q̄` (rad).
+    pub mean: f64,
     /// Samples used.
     pub samples: usize,
 }
@@ -59,6 +68,9 @@ pub fn fit_friction(
     Ok(FrictionFit {
         coulomb: x[0],
         viscous: x[1],
+        offset: x[2],
+        slope: x[3],
+        mean,
         samples: n,
     })
 }

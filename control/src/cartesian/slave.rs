@@ -8,7 +8,8 @@
 //! * `J_n(θ)`: the diagonal of the nominal mass matrix plus the rotors'
 //!   reflected inertia `J_r N²` (each joint's own inertia at the pose);
 //! * the known torque added to the actuator mapping (the `gravity` argument
-//!   of [`FollowerController::step`]): nominal gravity `G_n(θ)`, the nominal
+//!   of [`FollowerController::step`]): nominal gravity `G_n(θ)` (with an
+//!   identified local correction, [`CrsNominal::gravity_correction`]), the nominal
 //!   centrifugal and Coriolis torque `h_n(θ, x̂2)` and the nominal Coulomb
 //!   friction at the observer's velocity of the previous tick. So the SPO's
 //!   `ψ` carries the reaction torque, the inertia coupling between joints
@@ -52,6 +53,10 @@ pub struct CrsNominal {
     pub coulomb: Joints,
     /// Largest joint torque the law may command (N·m).
     pub torque_limit: Joints,
+    /// A local correction of the gravity model per joint, `a + b (q − q̄)`
+    /// as columns `[a, b, q̄]` (N·m, N·m/rad, rad), from a sweep
+    /// ([`super::identify`]); zeros for none.
+    pub gravity_correction: [Joints; 3],
 }
 
 impl CrsNominal {
@@ -61,10 +66,12 @@ impl CrsNominal {
     }
 
     /// The nominal torque the mapping adds: `G_n(θ) + h_n(θ, q̇) + F_c,n(q̇)`
-    /// (N·m), `q̇` the observer's velocity.
+    /// plus the gravity correction (N·m), `q̇` the observer's velocity.
     pub fn known_torque(&self, q: &Joints, qdot: &Joints) -> Joints {
         let mut t = self.rigid.inverse_dynamics(q, qdot, &Joints::zeros(), 1.0);
+        let [a, b, mean] = &self.gravity_correction;
         for i in 0..6 {
+            t[i] += a[i] + b[i] * (q[i] - mean[i]);
             let x = qdot[i] / COULOMB_VELOCITY;
             t[i] += self.coulomb[i] * x / (1.0 + x * x).sqrt();
         }
@@ -281,6 +288,7 @@ pub(crate) mod tests {
             viscous: Joints::repeat(2.0),
             coulomb: Joints::repeat(1.0),
             torque_limit: Joints::repeat(150.0),
+            gravity_correction: [Joints::zeros(); 3],
         }
     }
 

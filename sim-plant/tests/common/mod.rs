@@ -49,6 +49,7 @@ pub fn nominal(truth: &CrsA465Params) -> CrsNominal {
         viscous: id.viscous,
         coulomb: id.coulomb,
         torque_limit: id.torque_limit,
+        gravity_correction: [Joints::zeros(); 3],
     }
 }
 
@@ -62,11 +63,12 @@ pub fn rms(errors: &[f64]) -> f64 {
     (errors.iter().map(|e| e * e).sum::<f64>() / errors.len().max(1) as f64).sqrt()
 }
 
-/// The identified nominal model with its friction fitted from a slow sweep
-/// of each joint in turn (±0.1 rad at up to 0.3 rad/s around the start
-/// joints, the rest held), from the encoders, the observer's velocity and
-/// the drives' applied torque only ([`fit_friction`]).
-pub fn swept_friction(truth: &CrsA465Params) -> CrsNominal {
+/// The identified nominal model with its friction, and with `gravity` its
+/// local gravity correction, fitted from a slow sweep of each joint in turn
+/// (±0.1 rad at up to 0.3 rad/s around the start joints, the rest held),
+/// from the encoders, the observer's velocity and the drives' applied torque
+/// only ([`fit_friction`]).
+pub fn swept(truth: &CrsA465Params, gravity: bool) -> CrsNominal {
     let mut n = nominal(truth);
     let q0 = start_joints();
     let damping = Damping {
@@ -103,6 +105,11 @@ pub fn swept_friction(truth: &CrsA465Params) -> CrsNominal {
         let fit = fit_friction(samples.iter().copied(), 0.05).expect("the sweep moves both ways");
         n.coulomb[j] = fit.coulomb;
         n.viscous[j] = fit.viscous;
+        if gravity {
+            n.gravity_correction[0][j] = fit.offset;
+            n.gravity_correction[1][j] = fit.slope;
+            n.gravity_correction[2][j] = fit.mean;
+        }
     }
     n
 }
