@@ -118,28 +118,17 @@ fn dead_pressure_transducer_faults_within_one_tick() {
     assert!(matches!(f, Fault::PressureRate { chamber: 0, .. }), "{f}");
 }
 
-/// Relaxed from 150 ticks (the stuck time plus margin) when the plant got
-/// stiction and spool overlap (issue 6): with the link-2 piston-side reading
-/// frozen, the force loop settles with the joint held by its seals, so neither
-/// "valve open" nor "joint moved" holds; the station faults only when the
-/// joint breaks away, 6767 ticks (6.8 s) after the injection. Held to 8000
-/// here so that the regression stays visible; the fix belongs in the
-/// supervision (a reading bit-identical for the stuck time although the
-/// transducer's noise exceeds one ADC count is stuck, moving or not).
+/// With stiction and spool overlap (issue 6), a frozen link-2 piston-side
+/// reading lets the force loop settle with the joint held by its seals, so
+/// neither "valve open" nor "joint moved" holds: that took 6767 ticks (6.8 s)
+/// to fault, when the joint broke away. The default transducer's noise
+/// (10 kPa on 6.1 kPa counts, 1.6 counts RMS) makes a repeated reading
+/// improbable, so 30 successive equal readings are stuck, still or not
+/// (`stuck_identical_samples`): the fault comes 30 ticks after the injection.
 #[test]
 fn stuck_pressure_transducer_faults_within_the_stuck_time() {
-    let f = check("stuck transducer", Injection::StuckTransducer, "", 8000);
-    // Either the frozen reading itself, or the runaway it causes, is caught.
-    assert!(
-        matches!(
-            f,
-            Fault::PressureStuck { chamber: 0, .. }
-                | Fault::FollowingError { .. }
-                | Fault::Overspeed { .. }
-                | Fault::TorqueSaturated { .. }
-        ),
-        "{f}"
-    );
+    let f = check("stuck transducer", Injection::StuckTransducer, "", 31);
+    assert!(matches!(f, Fault::PressureStuck { chamber: 0, .. }), "{f}");
 }
 
 #[test]

@@ -18,6 +18,8 @@ fn fit_recovers_the_plant_on_a_noise_free_plant() {
     cfg.plant.pressure_sensor.bits = 0;
     cfg.plant.pressure_sensor.noise_std = 0.0;
     cfg.plant.pressure_sensor.time_constant = 0.0;
+    // noise-free transducers: the "30 identical samples" stuck rule does not hold
+    cfg.follower.safety.stuck_identical_samples = 0;
     cfg.nominal.cylinders = cfg.plant.cylinders;
     let id = identify(&cfg).expect("identify");
     let truth = GravityParams::of(&cfg.plant.arm);

@@ -94,6 +94,10 @@ pub struct FollowerController<const N: usize> {
     leader_acceleration: JointVector<N>,
     /// In a controlled stop: the reference is a pose at rest.
     holding: bool,
+    /// `ū` applied since the last tick, to the law's observer and to the
+    /// estimation observer; they are advanced with it at the next tick,
+    /// once the time between the two is known.
+    pending: Option<(JointVector<N>, JointVector<N>)>,
 }
 
 impl<const N: usize> FollowerController<N> {
@@ -130,6 +134,7 @@ impl<const N: usize> FollowerController<N> {
             last_leader_velocity: None,
             leader_acceleration: JointVector::zeros(),
             holding: false,
+            pending: None,
         })
     }
 
@@ -169,6 +174,7 @@ impl<const N: usize> FollowerController<N> {
         self.last_leader_velocity = None;
         self.leader_acceleration = JointVector::zeros();
         self.holding = false;
+        self.pending = None;
     }
 
     /// Enter or leave a controlled (category-1) stop: while holding, the
@@ -193,7 +199,11 @@ impl<const N: usize> FollowerController<N> {
     /// * `actuator`: joint torque the actuators measure they produce (N·m),
     ///   used by both estimates (see below), never by the law;
     /// * `leader`: the latest leader state;
-    /// * `dt`: control period (s).
+    /// * `dt`: true time since the previous tick (s), the control period on
+    ///   time. The observers are advanced over it at the start of the tick,
+    ///   with the `ū` of the previous tick ([`Spo::propagate`]), so a late
+    ///   tick's observers have predicted over the whole gap before they meet
+    ///   its measurement.
     ///
     /// The desired trajectory is the leader's (`x_d = x_m`, `ẋ_d = ẋ_m`) and its
     /// acceleration is the leader's measured acceleration (filtered rate of
@@ -230,6 +240,10 @@ impl<const N: usize> FollowerController<N> {
         leader: &LeaderState<N>,
         dt: f64,
     ) -> FollowerOutput<N> {
+        if let Some((u, u_measured)) = &self.pending {
+            self.spo.propagate(u, dt);
+            self.estimation.propagate(u_measured, dt);
+        }
         let est = self.spo.observe(theta);
         let measured = self.estimation.observe(theta);
         let tau_e = match self.law.estimator {
@@ -303,14 +317,13 @@ impl<const N: usize> FollowerController<N> {
                 (applied - m.damping[j] * est.velocity[j] - gravity[j]) / (inertia[j] * alpha3[j]);
             ubar[j] = if u.is_finite() { u } else { 0.0 };
         }
-        self.spo.advance(&ubar, dt);
         let mut ubar_measured = JointVector::zeros();
         for j in 0..N {
             let u = (actuator[j] - self.model.damping[j] * measured.velocity[j] - gravity[j])
                 / (inertia[j] * alpha3[j]);
             ubar_measured[j] = if u.is_finite() { u } else { 0.0 };
         }
-        self.estimation.advance(&ubar_measured, dt);
+        self.pending = Some((ubar, ubar_measured));
         FollowerOutput {
             torque,
             reaction_torque: tau_e,

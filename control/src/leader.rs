@@ -60,6 +60,9 @@ pub struct LeaderController<const N: usize> {
     model: LeaderModel<N>,
     impedance: TargetImpedance<N>,
     spo: Spo<N>,
+    /// `ū` applied since the last tick; the observer is advanced with it at
+    /// the next tick, over the measured time between the two.
+    pending: Option<JointVector<N>>,
 }
 
 impl<const N: usize> LeaderController<N> {
@@ -78,6 +81,7 @@ impl<const N: usize> LeaderController<N> {
             model,
             impedance,
             spo: Spo::new(spo),
+            pending: None,
         })
     }
 
@@ -89,10 +93,13 @@ impl<const N: usize> LeaderController<N> {
     /// Forget observer state.
     pub fn reset(&mut self) {
         self.spo.reset();
+        self.pending = None;
     }
 
     /// One tick: measured position `theta` (rad) and the latest estimated
-    /// reaction torque from the follower `tau_e` (N·m); period `dt` (s).
+    /// reaction torque from the follower `tau_e` (N·m); `dt` (s), the true
+    /// time since the previous tick, over which the observer is first
+    /// advanced with the previous tick's `ū` ([`crate::spo::Spo::propagate`]).
     ///
     /// Eq 38 (with `k_f τ̂_e` for the printed `k_f ê_e`, ERRATA 9):
     /// `u_m = (B_m − J_m/J_d B_d) θ̂̇ + (J_m/J_d − 1) τ̂_h − J_m/J_d (k_f τ̂_e + K θ̂)`.
@@ -104,6 +111,9 @@ impl<const N: usize> LeaderController<N> {
         tau_e: &JointVector<N>,
         dt: f64,
     ) -> LeaderOutput<N> {
+        if let Some(u) = &self.pending {
+            self.spo.propagate(u, dt);
+        }
         let est = self.spo.observe(theta);
         let tau_h = operator_torque(&self.model.inertia, &est.perturbation);
         let (m, z) = (&self.model, &self.impedance);
@@ -130,7 +140,7 @@ impl<const N: usize> LeaderController<N> {
         let velocity = JointVector::from_fn(|j, _| {
             est.velocity[j] - g.k1[j] * crate::math::sat(est.position_error[j], g.eps0[j])
         });
-        self.spo.advance(&ubar, dt);
+        self.pending = Some(ubar);
         LeaderOutput {
             torque,
             operator_torque: tau_h,

@@ -18,6 +18,11 @@ use crate::error::{ControlError, ObserverCondition};
 use crate::math::sat;
 use crate::JointVector;
 
+/// Longest gap between two samples the observer predicts over (s); a
+/// longer one is cut to it. The runtime powers the loop down on a stall far
+/// shorter (`max_stall`), so this only keeps an absurd gap finite.
+pub const MAX_PREDICTION: f64 = 1.0;
+
 /// Gains of the SPO for `N` joints (eqs 15-19, 34).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SpoGains<const N: usize> {
@@ -29,6 +34,9 @@ pub struct SpoGains<const N: usize> {
     pub eps0: JointVector<N>,
     /// `α3` of eqs 12-18 (1/s^½: `α3²` has units 1/s).
     pub alpha3: JointVector<N>,
+    /// The control period the gains were checked at (s): the longest step
+    /// the observer integrates with its correction ([`Spo::propagate`]).
+    pub period: f64,
 }
 
 impl<const N: usize> SpoGains<N> {
@@ -71,6 +79,7 @@ impl<const N: usize> SpoGains<N> {
             k2,
             eps0,
             alpha3,
+            period: dt,
         };
         for j in 0..N {
             g.check_joint(j, dt)?;
@@ -233,6 +242,54 @@ impl<const N: usize> Spo<N> {
         a.component_mul(&(a.component_mul(&self.x2) - self.x3))
     }
 
+    /// Advance the observer from the previous sample to the next one, `dt`
+    /// (s) of true time apart, with the control variable `ū` that was applied
+    /// meanwhile (eqs 15-17).
+    ///
+    /// A step up to the design period ([`SpoGains::period`]) is one
+    /// [`advance`](Self::advance). A longer one (the loop was late: a host
+    /// stall froze it while the actuators held `ū`) is one `advance` of a
+    /// period, the correction of the last sample applied over the time it
+    /// stands for, then a prediction on the model over the rest of the gap,
+    /// with `ψ̂` held ([`predict`](Self::predict)): no sample arrived there,
+    /// so there is nothing to correct with. Two ways that fail:
+    /// * integrating the gap as one nominal period (the observer's old
+    ///   clamped step) leaves `x̂1` behind the joint by the whole gap's
+    ///   motion; at the next sample `x̃1` is that lag, and the observer reads
+    ///   it as a perturbation: after a 50 ms freeze of the follower at
+    ///   10°/s, `x̃1` is 0.5 of `ε0` and `ψ̂` takes a kick of `k2/ε0·x̃1·dt`
+    ///   that `τ̂_e = −J_n ψ̂` turns into hundreds of N·m on link 2 (the kick
+    ///   that drove the leader's link 2 past its 286.5°/s limit);
+    /// * one Euler step over the whole gap leaves the unit circle (the poles
+    ///   are `1 − λd·dt`, unstable for `λd·dt > 2`: 33 ms at λd = 60 rad/s),
+    ///   and applies the correction `k1 sat(x̃1)` of one sample over the gap.
+    ///
+    /// Gaps are cut to [`MAX_PREDICTION`]; a loop that late has powered down.
+    pub fn propagate(&mut self, ubar: &JointVector<N>, dt: f64) {
+        let h = dt.min(self.gains.period);
+        self.advance(ubar, h);
+        let gap = (dt - h).min(MAX_PREDICTION);
+        if gap > 0.0 {
+            self.predict(ubar, gap);
+        }
+    }
+
+    /// The model's prediction over `t` (s) with `ū` held and no correction:
+    /// `ẋ1 = x2`, `ẋ2 = α3 ū + ψ̂` (eqs 15-16 with `sat(x̃1)` taken as 0,
+    /// integrated exactly for constant `ψ̂`). Without the correction, eqs 17-18
+    /// give `dψ̂/dt = α3(α3 ẋ2 − ẋ3) = 0`: `ψ̂` stays where the last sample left
+    /// it, and `x̂3 = α3 x̂2 − ψ̂/α3` keeps it so.
+    pub fn predict(&mut self, ubar: &JointVector<N>, t: f64) {
+        let psi = self.perturbation();
+        for j in 0..N {
+            let a3 = self.gains.alpha3[j];
+            let accel = a3 * ubar[j] + psi[j];
+            self.x1[j] += t * self.x2[j] + 0.5 * accel * t * t;
+            self.x2[j] += t * accel;
+            self.x3[j] = a3 * self.x2[j] - psi[j] / a3;
+        }
+    }
+
     /// Advance the observer over one period `dt` (s) with the control variable
     /// `ū` applied during it (forward Euler of eqs 15-17, with `sat` of eq 19
     /// on the error taken at [`observe`](Self::observe)).
@@ -340,6 +397,50 @@ mod tests {
         }
         // Euler at λ·dt = 0.002 is within 1 % of the continuous closed form.
         assert!(worst < 0.01 * psi0, "worst deviation {worst}");
+    }
+
+    /// A joint moving at 0.2 rad/s under a constant perturbation; the
+    /// samples stop for 50 ms (a host stall) and resume. Propagated over the
+    /// true 51 ms, the observer meets the next sample where the joint is and
+    /// `ψ̂` stays within 5 % of the perturbation (measured 2.2 %: Euler's
+    /// half-step velocity lag, carried over the gap); advanced by one nominal
+    /// period instead (the old clamped step), it lags the joint by the gap's
+    /// motion, and `ψ̂` is thrown off by 68 times the perturbation.
+    #[test]
+    fn a_gap_between_samples_is_predicted_over_not_read_as_a_perturbation() {
+        let (dt, psi0, v0) = (1e-3, 2.0, 0.2);
+        let g = SpoGains::<1>::from_pole(Vector1::new(60.0), Vector1::new(0.0175), dt).unwrap();
+        let x = |t: f64| v0 * t + 0.5 * psi0 * t * t;
+        let run = |true_gap: bool| {
+            let mut spo = Spo::new(g);
+            let mut t = 0.0;
+            // the observer starts at rest on a moving joint: let it converge
+            for _ in 0..2000 {
+                spo.observe(&Vector1::new(x(t)));
+                spo.advance(&Vector1::new(0.0), dt);
+                t += dt;
+            }
+            spo.observe(&Vector1::new(x(t)));
+            let gap = 0.051;
+            if true_gap {
+                spo.propagate(&Vector1::new(0.0), gap);
+            } else {
+                spo.propagate(&Vector1::new(0.0), dt);
+            }
+            t += gap;
+            let mut worst: f64 = 0.0;
+            for _ in 0..200 {
+                let e = spo.observe(&Vector1::new(x(t)));
+                worst = worst.max((e.perturbation[0] - psi0).abs());
+                spo.propagate(&Vector1::new(0.0), dt);
+                t += dt;
+            }
+            worst
+        };
+        let (predicted, clamped) = (run(true), run(false));
+        println!("worst ψ̂ error after the gap: predicted {predicted}, clamped {clamped} (ψ {psi0})");
+        assert!(predicted < 0.05 * psi0, "predicted over the gap: {predicted}");
+        assert!(clamped > psi0, "one nominal period: {clamped}");
     }
 
     #[test]

@@ -219,9 +219,10 @@ impl FollowerStation {
             actuator[i + 1] =
                 fl.nominal.mount.moment_arm(q[i + 1]) * fl.nominal.pressure_force(pa, pb);
         }
+        // The observers integrate the true gap too (`Spo::propagate`).
         let out = self
             .controller
-            .step(&q, &inertia, &gravity, &actuator, leader, dt);
+            .step(&q, &inertia, &gravity, &actuator, leader, window);
         if let Some(j) = (0..FOLLOWER_JOINTS).find(|&j| !out.torque[j].is_finite()) {
             return Err(Fault::NonFiniteCommand { joint: j });
         }
@@ -290,18 +291,32 @@ impl<const N: usize> LeaderStation<N> {
         self.controller.reset();
     }
 
-    /// One control period: read → check (own sensors and the follower's
-    /// `tau_e`) → eq 38 → check → write.
+    /// One control period `dt` (s), as [`tick_timed`](Self::tick_timed) with
+    /// the true time since the previous tick equal to `dt` (lockstep simulation).
     pub fn tick(
         &mut self,
         hw: &mut impl LeaderHardware<N>,
         tau_e: &JointVector<N>,
         dt: f64,
     ) -> LeaderTick<N> {
+        self.tick_timed(hw, tau_e, dt, dt)
+    }
+
+    /// One control period: read → check (own sensors and the follower's
+    /// `tau_e`) → eq 38 → check → write. The observer integrates the true
+    /// time since the previous tick, `elapsed` (s), but never less than the
+    /// controller's step `dt` (s).
+    pub fn tick_timed(
+        &mut self,
+        hw: &mut impl LeaderHardware<N>,
+        tau_e: &JointVector<N>,
+        dt: f64,
+        elapsed: f64,
+    ) -> LeaderTick<N> {
         let positions = hw.read();
         let result = match self.fault {
             Some(f) => Err(f),
-            None => self.compute(&positions, tau_e, dt),
+            None => self.compute(&positions, tau_e, elapsed.max(dt)),
         };
         if let Err(f) = result {
             self.fault = Some(f);

@@ -145,6 +145,14 @@ pub struct RunawayLimits<const N: usize> {
     pub stuck_spool: f64,
     /// ... or its joint moving at least this fast on average over the freeze (rad/s).
     pub stuck_velocity: f64,
+    /// A reading unchanged over this many successive samples is stuck
+    /// whatever its valve and joint do; 0 = off. Sound only where the
+    /// transducer's noise at the ADC is at least one count: a working one
+    /// then changes its reading at almost every sample (see
+    /// [`RunawaySupervisor::check_pressures`]). Counted in samples, not in
+    /// time: the chance of a repeat is per sample, and one late tick (a host
+    /// stall) is one sample however long it took.
+    pub stuck_identical_samples: u32,
     /// The torque command may stay at its limit this long (s).
     pub saturation_time: f64,
 }
@@ -160,6 +168,8 @@ pub struct RunawaySupervisor<const N: usize, const C: usize> {
     /// the joint angle (rad) when the freeze began, per chamber.
     frozen_open_for: [f64; C],
     frozen_at: [f64; C],
+    /// Successive samples equal to the one before, per chamber.
+    identical: [u32; C],
     saturated_for: [f64; N],
     primed: bool,
     last_position: JointVector<N>,
@@ -176,6 +186,7 @@ impl<const N: usize, const C: usize> RunawaySupervisor<N, C> {
             frozen_for: [0.0; C],
             frozen_open_for: [0.0; C],
             frozen_at: [0.0; C],
+            identical: [0; C],
             saturated_for: [0.0; N],
             primed: false,
             last_position: JointVector::zeros(),
@@ -196,6 +207,7 @@ impl<const N: usize, const C: usize> RunawaySupervisor<N, C> {
         self.velocity = JointVector::zeros();
         self.frozen_for = [0.0; C];
         self.frozen_open_for = [0.0; C];
+        self.identical = [0; C];
         self.saturated_for = [0.0; N];
     }
 
@@ -210,6 +222,21 @@ impl<const N: usize, const C: usize> RunawaySupervisor<N, C> {
     /// `c`). A reading frozen bit for bit for the stuck time is stuck if its
     /// valve was open all along, or if its joint moved at the stuck speed on
     /// average meanwhile: a working transducer cannot hold still then.
+    ///
+    /// Those two need the valve or the joint to work, and with stiction and
+    /// spool overlap a frozen reading can leave both still: the force loop
+    /// settles on the frozen value with the joint held by its seals (on the
+    /// honest plant of issue 6 that took 6.8 s to show, when the joint broke
+    /// away). So a third rule: a reading equal to the one before over
+    /// `stuck_identical_samples` successive samples is stuck, still or not. With noise of `σ` ADC counts on each sample,
+    /// two successive readings of a steady pressure fall in the same count
+    /// with probability `P = E[max(0, 1 − |n1 − n2|)]`, `n1 − n2 ~ N(0, 2σ²)`:
+    /// 0.26 at σ = 1, 0.17 at the default transducer's σ = 1.64 (10 kPa on a
+    /// 6.1 kPa count); `k` successive repeats have probability `P^k`: at σ = 1
+    /// and the default k = 30, 0.26³⁰ ≈ 3·10⁻¹⁸ per chamber and tick (the
+    /// default transducer: 0.17³⁰ ≈ 10⁻²³). Below one count of noise a steady
+    /// pressure may legitimately read the same count for long, so the rule is
+    /// off unless configured (`stuck_identical_samples`).
     ///
     /// # Errors
     /// The first of [`Fault::NonFiniteSensor`], [`Fault::PressureOutOfRange`],
@@ -252,6 +279,7 @@ impl<const N: usize, const C: usize> RunawaySupervisor<N, C> {
                         self.frozen_at[c] = angle;
                     }
                     self.frozen_for[c] += dt;
+                    self.identical[c] = self.identical[c].saturating_add(1);
                     self.frozen_open_for[c] = if open {
                         self.frozen_open_for[c] + dt
                     } else {
@@ -260,11 +288,14 @@ impl<const N: usize, const C: usize> RunawaySupervisor<N, C> {
                 } else {
                     self.frozen_for[c] = 0.0;
                     self.frozen_open_for[c] = 0.0;
+                    self.identical[c] = 0;
                 }
                 let moved = (angle - self.frozen_at[c]).abs();
                 let stuck = self.frozen_open_for[c] > l.stuck_time
                     || (self.frozen_for[c] > l.stuck_time
-                        && moved >= l.stuck_velocity * self.frozen_for[c]);
+                        && moved >= l.stuck_velocity * self.frozen_for[c])
+                    || (l.stuck_identical_samples > 0
+                        && self.identical[c] >= l.stuck_identical_samples);
                 if stuck {
                     return Err(Fault::PressureStuck {
                         chamber: c,

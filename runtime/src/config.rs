@@ -316,6 +316,32 @@ impl SimConfig {
         self.realtime.validate(&c)
     }
 
+    /// `follower.safety.stuck_identical_samples` holds only for transducers whose
+    /// noise is at least one ADC count: refuse it on a quieter simulated one,
+    /// where a steady pressure reads one count for long and would fault.
+    fn check_stuck_rule(&self, c: &Checker<'_>) -> Result<(), ConfigError> {
+        let s = &self.plant.pressure_sensor;
+        let n = self.follower.safety.stuck_identical_samples;
+        let count = s.resolution();
+        let quiet = if count > 0.0 {
+            s.noise_std < count
+        } else {
+            s.noise_std <= 0.0
+        };
+        if n > 0 && quiet {
+            return Err(c.invalid(
+                "follower.safety.stuck_identical_samples",
+                format!(
+                    "{n} samples assumes transducer noise of at least one ADC count, but \
+                     plant.pressure_sensor.noise_std = {} Pa is below one count ({count:.0} Pa): \
+                     set follower.safety.stuck_identical_samples = 0",
+                    s.noise_std
+                ),
+            ));
+        }
+        Ok(())
+    }
+
     fn validate_plant(&self, c: &Checker<'_>) -> Result<(), ConfigError> {
         let p = &self.plant;
         model::validate_arm(c, "plant.arm", &p.arm)?;
@@ -371,6 +397,7 @@ impl SimConfig {
             c.range(k, v, lo, hi)?;
         }
         c.all("plant.joint_damping", &p.joint_damping, 0.0, 1e5)?;
+        self.check_stuck_rule(c)?;
         model::validate_cylinders(c, "plant.cylinders", &p.cylinders)?;
         for (i, (v, s)) in p.valves.iter().zip(&p.seals).enumerate() {
             let key = |k: &str| format!("plant.valves[{i}].{k}");

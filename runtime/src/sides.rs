@@ -103,7 +103,7 @@ impl Side for LeaderSim {
         t: TickInput,
     ) -> Result<LeaderState, teleop_control::station::Fault> {
         let (amplifiers, read) = t.flags;
-        let (now_us, dt) = (t.now_us, t.dt);
+        let (now_us, dt, elapsed) = (t.now_us, t.dt, t.elapsed);
         let device = &mut self.device;
         advance(t.elapsed, self.period, |h| device.step(h));
         // The leader's motors hold nothing: its controlled stop is category 0.
@@ -120,7 +120,9 @@ impl Side for LeaderSim {
         };
         let tau_e = remote.map_or_else(Vector3::zeros, |r| v3(r.reaction_torque));
         let result = if teleoperating {
-            let t = self.station.tick(&mut self.device, &tau_e, dt);
+            let t = self
+                .station
+                .tick_timed(&mut self.device, &tau_e, dt, elapsed);
             state.positions = t.positions.into();
             self.joints.command = t.torque.into();
             match (t.output, t.fault) {

@@ -7,7 +7,14 @@
 //! Issue 7 asks that the leader's torque stay bounded across a 50 ms stall:
 //! with the measured step unclamped, these runs drove link 2's leader motor
 //! into its 20 N·m limit and faulted on the follower's velocity check within
-//! 5-14 s (on the plant before issue 6).
+//! 5-14 s (on the plant before issue 6). With the step clamped to two periods
+//! the observers still met a late tick's measurement having predicted over
+//! only one period, and read the gap's motion as a perturbation: on the
+//! honest plant of issue 6 a follower freeze kicked `τ̂_e` and through it the
+//! leader's link 2 to 286.6°/s after 2.86 s, so these runs had to use the
+//! datasheet plant. The observers now predict over the whole gap
+//! (`teleop_control::spo::Spo::propagate`), and the runs use the default
+//! plant over the whole script, contact included.
 
 use std::sync::OnceLock;
 use teleop_control::impedance::ImpedanceFeedforward;
@@ -47,27 +54,9 @@ fn input(now: f64, elapsed: f64) -> TickInput {
     }
 }
 
-/// The plant these runs hold, relaxed when issue 6 made the default plant
-/// honest: under the default plant a 50 ms freeze of the follower (alone or
-/// with the leader) faults after 2.86 s on the leader's link-2 velocity
-/// (286.6°/s against the 286.5°/s limit; 8 s without encoder noise do not
-/// fault but stray 5.3° and 8.4°). So they run on the datasheet arm with the
-/// mismatch of the plant before issue 6 (+15 % inertia, +30 % damping, −20 %
-/// bulk modulus), noise-free leader encoders and no reflex delay, over the
-/// free-motion part of the script (90 s): against the task-space wall that
-/// plant still faults, at 99-104 s. Making the default plant pass is issue 6's
-/// controller work.
+/// The default (honest) plant of issue 6, with every sensor effect on.
 fn config() -> SimConfig {
-    let mut cfg = SimConfig {
-        plant: teleop_sim::HydraulicArmParams::datasheet(),
-        ..Default::default()
-    };
-    cfg.mismatch.inertia = 0.15;
-    cfg.mismatch.damping = 0.3;
-    cfg.mismatch.bulk_modulus = -0.2;
-    cfg.leader_device.encoder.noise_std = 0.0;
-    cfg.operator.reflex_share = 0.0;
-    cfg
+    SimConfig::default()
 }
 
 /// Run `seconds` of ee-contact; `stall(k)` gives the freeze (s) before tick k.
@@ -139,17 +128,18 @@ fn run(seconds: f64, frozen: Frozen, stall: impl Fn(u64) -> f64) -> Outcome {
     out
 }
 
-/// A 50 ms freeze every 1.37 s over the free-motion part of the script (see
-/// [`config`]), of `frozen`, against the whole script without one.
+/// A 50 ms freeze every 1.37 s over the whole script, of `frozen`, against
+/// the same script without one.
 fn check(frozen: Frozen) {
     static CALM: OnceLock<Outcome> = OnceLock::new();
     // the calm run plays the whole script: the contact sets the largest torque
     let calm = CALM.get_or_init(|| run(140.0, Frozen::Both, |_| 0.0));
-    let s = run(90.0, frozen, |k| if k % 1370 == 1369 { 0.05 } else { 0.0 });
+    let s = run(140.0, frozen, |k| if k % 1370 == 1369 { 0.05 } else { 0.0 });
     println!("no stalls: {calm:?}\n{frozen:?} frozen 50 ms every 1.37 s: {s:?}");
     assert_eq!(s.fault, None, "a stall below the watchdog must not fault");
-    // The release from the wall lags 2.7 deg with or without stalls (issue 6).
-    for (j, limit) in [(1, 5.0), (2, 4.0)] {
+    // Measured on the default plant: at most 0.87 deg (the base, catching up
+    // after a freeze of both loops); without stalls 0.75 deg.
+    for (j, limit) in [(0, 2.0), (1, 2.0), (2, 2.0)] {
         assert!(
             s.max_error_deg[j] <= limit,
             "joint {j}: the follower strays {:.2} deg from the leader (limit {limit})",

@@ -101,14 +101,15 @@ pub enum Fault {
         /// Limit (Pa/s).
         limit: f64,
     },
-    /// A chamber pressure did not change at all while its valve was driven open:
-    /// a stuck transducer.
+    /// A chamber pressure did not change at all while its valve was driven
+    /// open or its joint moved, or for longer than its noise allows: a stuck
+    /// transducer.
     PressureStuck {
         /// Chamber.
         chamber: usize,
         /// The frozen reading (Pa).
         value: f64,
-        /// How long it was frozen with the valve open (s).
+        /// How long it was frozen (s).
         seconds: f64,
     },
     /// The commanded joint torque stayed at its limit for longer than allowed.
@@ -222,7 +223,7 @@ impl core::fmt::Display for Fault {
                 seconds,
             } => write!(
                 f,
-                "{} pressure frozen at {:.3} MPa for {:.3} s while its valve was open or its joint moved (stuck transducer)",
+                "{} pressure frozen bit for bit at {:.3} MPa for {:.3} s, while its valve was open, its joint moved, or longer than its noise allows (stuck transducer)",
                 chamber_name(chamber),
                 value * 1e-6,
                 seconds

@@ -13,6 +13,7 @@ fn sup() -> RunawaySupervisor<1, 2> {
         stuck_time: 0.05,
         stuck_spool: 0.2,
         stuck_velocity: 0.02,
+        stuck_identical_samples: 0,
         saturation_time: 0.1,
     })
 }
@@ -65,6 +66,57 @@ fn pressure_band_rate_and_stuck() {
     }
     let (i, e) = stuck.expect("stuck transducer on a moving joint not detected");
     assert!((49..=53).contains(&i), "after {i} ticks: {e}");
+}
+
+/// The "identical samples" rule: a reading repeated 30 times faults with the
+/// valve shut and the joint still; a working transducer with one count of
+/// noise on a steady pressure never repeats that long; a late tick counts
+/// as one sample.
+#[test]
+fn a_reading_repeated_past_its_noise_is_stuck_still_or_not() {
+    let mut s = sup();
+    s.limits.stuck_identical_samples = 30;
+    let dt = 1e-3;
+    let mut stuck = None;
+    for i in 0..100 {
+        // one 51 ms tick among them: one sample, however long
+        let h = if i == 5 { 0.051 } else { dt };
+        if let Err(e) = s.check_pressures(&[5e6, 3e6], &[0.0], &[0.0], h) {
+            stuck = Some((i, e));
+            break;
+        }
+    }
+    let (i, e) = stuck.expect("a reading repeated 30 times was not caught");
+    assert_eq!(i, 30, "after {i} samples");
+    assert!(matches!(e, Fault::PressureStuck { chamber: 0, .. }), "{e}");
+    // one count (6.1 kPa) of Gaussian noise on a steady 5 MPa, quantised:
+    // 10^5 samples, no fault (a repeat of 30 has probability ~1e-18)
+    let mut s = sup();
+    s.limits.stuck_identical_samples = 30;
+    // xorshift64*: a uniform in (0, 1) without a dependency
+    let mut state = 0x9E37_79B9_7F4A_7C15u64;
+    let mut uniform = move || {
+        state ^= state >> 12;
+        state ^= state << 25;
+        state ^= state >> 27;
+        ((state.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    };
+    let count = 25e6 / 4095.0;
+    let mut longest = 0;
+    let mut run = 0;
+    let mut last = 0.0;
+    for _ in 0..100_000 {
+        // Box-Muller from two uniforms: one count RMS
+        let (u1, u2) = (uniform(), uniform());
+        let n = (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos();
+        let v = ((5e6 + n * count) / count).round() * count;
+        run = if v == last { run + 1 } else { 0 };
+        longest = longest.max(run);
+        last = v;
+        s.check_pressures(&[v, v - 2e6], &[0.0], &[0.0], dt)
+            .unwrap_or_else(|e| panic!("a working transducer faulted: {e}"));
+    }
+    assert!(longest < 15, "longest repeat {longest}");
 }
 
 #[test]

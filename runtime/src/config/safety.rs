@@ -45,6 +45,15 @@ pub struct FollowerSafetyConfig {
     pub stuck_spool: f64,
     /// ... or the joint moving at least this fast (deg/s), 0.01 ..= 100. Default 1.
     pub stuck_velocity_deg_s: f64,
+    /// A reading equal bit for bit to the one before over this many
+    /// successive samples is stuck, whatever the valve and the joint do:
+    /// 0 (off) or 5 ..= 10000. Default 30 (30 ms at 1 kHz). Set it only
+    /// where each transducer's noise at the ADC is at least one count (the
+    /// default simulated one: 10 kPa on 6.1 kPa counts); below that a steady
+    /// pressure may read one count for long, so set 0 and rely on the rules
+    /// above. A simulated plant with quieter transducers is refused with the
+    /// rule on. Why 30 is safe: `teleop_control::supervision`, `SAFETY.md`.
+    pub stuck_identical_samples: u32,
     /// The torque command may sit at its limit this long (ms), 1 ..= 60000. Default 500.
     pub max_saturation_ms: f64,
 }
@@ -60,6 +69,7 @@ impl Default for FollowerSafetyConfig {
             stuck_ms: 100.0,
             stuck_spool: 0.2,
             stuck_velocity_deg_s: 1.0,
+            stuck_identical_samples: 30,
             max_saturation_ms: 500.0,
         }
     }
@@ -103,6 +113,14 @@ impl FollowerSafetyConfig {
             0.01,
             100.0,
         )?;
+        if self.stuck_identical_samples != 0 {
+            c.range(
+                &k("stuck_identical_samples"),
+                f64::from(self.stuck_identical_samples),
+                5.0,
+                10_000.0,
+            )?;
+        }
         c.range(
             &k("max_saturation_ms"),
             self.max_saturation_ms,
@@ -122,6 +140,7 @@ impl FollowerSafetyConfig {
             stuck_time: self.stuck_ms * 1e-3,
             stuck_spool: self.stuck_spool,
             stuck_velocity: self.stuck_velocity_deg_s.to_radians(),
+            stuck_identical_samples: self.stuck_identical_samples,
             saturation_time: self.max_saturation_ms * 1e-3,
         }
     }
