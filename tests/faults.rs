@@ -124,7 +124,8 @@ fn dead_pressure_transducer_faults_within_one_tick() {
 /// to fault, when the joint broke away. The default transducer's noise
 /// (10 kPa on 6.1 kPa counts, 1.6 counts RMS) makes a repeated reading
 /// improbable, so 30 successive equal readings are stuck, still or not
-/// (`stuck_identical_samples`): the fault comes 30 ticks after the injection.
+/// (`stuck_identical_samples`): the fault comes at most 30 ticks after the
+/// injection (28 measured: the count starts at the reading's last change).
 #[test]
 fn stuck_pressure_transducer_faults_within_the_stuck_time() {
     let f = check("stuck transducer", Injection::StuckTransducer, "", 31);

@@ -438,8 +438,13 @@ mod tests {
             worst
         };
         let (predicted, clamped) = (run(true), run(false));
-        println!("worst ψ̂ error after the gap: predicted {predicted}, clamped {clamped} (ψ {psi0})");
-        assert!(predicted < 0.05 * psi0, "predicted over the gap: {predicted}");
+        println!(
+            "worst ψ̂ error after the gap: predicted {predicted}, clamped {clamped} (ψ {psi0})"
+        );
+        assert!(
+            predicted < 0.05 * psi0,
+            "predicted over the gap: {predicted}"
+        );
         assert!(clamped > psi0, "one nominal period: {clamped}");
     }
 
