@@ -1,6 +1,6 @@
-//! The control tick does not allocate: both stations and both plants, and
-//! a daemon's whole control loop with recording on, run under a counting
-//! global allocator.
+//! The control tick does not allocate: both stations and both plants, a
+//! daemon's whole control loop with recording on, and the `external`
+//! backend's exchange with a driver, run under a counting global allocator.
 //!
 //! Only allocations made by the test's own thread are counted (the test
 //! harness's threads may allocate at any time).
@@ -249,6 +249,57 @@ fn daemon_control_loop_does_not_allocate() {
         after - before,
         0,
         "the control loop allocated {} times",
+        after - before
+    );
+}
+
+#[test]
+fn the_external_exchange_does_not_allocate() {
+    use std::os::unix::net::UnixDatagram;
+    use teleop_runtime::hardware::frame::{CommandFrame, SensorFrame};
+    use teleop_runtime::hardware::{Calibration, External};
+    let dir = std::env::temp_dir().join(format!("teleop-no-alloc-hw-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let driver = UnixDatagram::bind(dir.join("driver.sock")).unwrap();
+    driver.set_nonblocking(true).unwrap();
+    let cal = Calibration::identity([-200.0; 3], [200.0; 3], [10.0; 3]);
+    let mut ext =
+        External::open(&dir.join("driver.sock"), &dir.join("daemon.sock"), cal, 2).unwrap();
+    ext.set_enable(true);
+    let answer = |seq: u64| {
+        let mut b = [0u8; 64];
+        while let Ok((n, from)) = driver.recv_from(&mut b) {
+            CommandFrame::decode(&b[..n]).unwrap();
+            let f = SensorFrame {
+                flags: teleop_runtime::hardware::frame::sensor_flags::AMP_READY,
+                driver_seq: seq,
+                counts: [seq as i64, 0, 0],
+                ..SensorFrame::default()
+            };
+            let mut out = [0u8; 144];
+            let k = f.encode(&mut out);
+            driver.send_to_addr(&out[..k], &from).unwrap();
+        }
+    };
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    for seq in 1..2000 {
+        // The driver's side runs in this thread too: only the daemon's share is counted.
+        COUNTING.with(|c| c.set(true));
+        let health = ext.poll();
+        ext.write_si([0.1, 0.2, 0.3]);
+        COUNTING.with(|c| c.set(false));
+        if seq > 2 {
+            assert_eq!(health, Ok(()));
+        }
+        answer(seq);
+    }
+    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    assert_eq!(ext.latest().driver_seq, 1998);
+    std::fs::remove_dir_all(&dir).ok();
+    assert_eq!(
+        after - before,
+        0,
+        "the exchange allocated {} times",
         after - before
     );
 }

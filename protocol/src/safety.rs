@@ -42,6 +42,58 @@ pub enum Fault {
     SendQueueFull,
     /// The handshake found the sides configured differently.
     ParameterMismatch(Mismatch),
+    /// The hardware driver or the machine itself (`HARDWARE.md`).
+    Hardware(HardwareFault),
+}
+
+/// What the hardware reported, or failed to report (`HARDWARE.md`). Every
+/// one stops in category 0: the sensors or the drives cannot be trusted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HardwareFault {
+    /// No new sensor frame from the driver for this many control periods.
+    DriverStalled {
+        /// Consecutive periods without a frame.
+        periods: u32,
+    },
+    /// The hardware e-stop input is pressed: latched until it is released
+    /// and the operator switches on again; nothing on the network clears it.
+    EmergencyStop,
+    /// The driver reports its amplifier not ready (drive fault, no power,
+    /// or the driver's own watchdog dropped the enable line).
+    AmplifierNotReady,
+    /// A joint's encoder reading wrapped: outside its calibrated range at
+    /// power-up, or a jump of more than half a revolution between periods.
+    EncoderWrapped {
+        /// Joint index.
+        joint: u8,
+    },
+    /// A sensor frame that is malformed (size, magic, version, a
+    /// non-finite pressure).
+    BadFrame,
+}
+
+impl core::fmt::Display for HardwareFault {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            HardwareFault::DriverStalled { periods } => write!(
+                f,
+                "driver stalled: no sensor frame for {periods} control periods"
+            ),
+            HardwareFault::EmergencyStop => write!(
+                f,
+                "hardware e-stop pressed (latched: release it, then switch on again)"
+            ),
+            HardwareFault::AmplifierNotReady => write!(
+                f,
+                "the driver reports the amplifier not ready (drive fault or its watchdog dropped the enable line)"
+            ),
+            HardwareFault::EncoderWrapped { joint } => write!(
+                f,
+                "joint {joint}'s encoder wrapped (outside its calibrated range at power-up, or a jump of over half a revolution): the joint is refused; recalibrate"
+            ),
+            HardwareFault::BadFrame => write!(f, "malformed sensor frame from the driver"),
+        }
+    }
 }
 
 /// How a fault stops the machine, in IEC 60204-1 terms (see `SAFETY.md`).
@@ -69,7 +121,8 @@ impl Fault {
             | Fault::DeadlineOverrun
             | Fault::ControlFault
             | Fault::Stalled { .. }
-            | Fault::ParameterMismatch(_) => StopCategory::Zero,
+            | Fault::ParameterMismatch(_)
+            | Fault::Hardware(_) => StopCategory::Zero,
         }
     }
 }
@@ -91,6 +144,7 @@ impl core::fmt::Display for Fault {
                 write!(f, "the partner stopped reading (send queue full)")
             }
             Fault::ParameterMismatch(m) => write!(f, "configuration mismatch: {m}"),
+            Fault::Hardware(h) => write!(f, "{h}"),
         }
     }
 }
@@ -121,6 +175,9 @@ pub enum Refused {
     /// The follower's Read needs leader and follower close to each other.
     #[error("leader and follower are not aligned; move the leader to the follower's pose first")]
     NotAligned,
+    /// The hardware is not ready (driver, e-stop, amplifier, encoders).
+    #[error("the hardware is not ready: {0}")]
+    Hardware(HardwareFault),
 }
 
 /// A change the daemon logs (one structured event each).

@@ -144,6 +144,8 @@ pub enum LogEvent {
     },
     /// A controlled (category-1) stop finished; the amplifiers are now off.
     ControlledStopDone,
+    /// The hardware (driver, e-stop, amplifier, encoders) faulted.
+    Hardware(teleop_protocol::safety::HardwareFault),
 }
 
 /// Joint values shown in `/status` (SI).

@@ -28,7 +28,8 @@ pub use control::{
     OperatorConfig, PdConfig, RunConfig,
 };
 pub use daemon::{
-    is_host_port, AuthConfig, FollowerDaemonConfig, LeaderDaemonConfig, LinkConfig, OnLeaderStop,
+    is_host_port, AuthConfig, FollowerDaemonConfig, HardwareConfig, LeaderDaemonConfig, LinkConfig,
+    OnLeaderStop,
 };
 pub use model::NominalConfig;
 pub use realtime::{RealtimeConfig, RealtimeMode, Scheduling};

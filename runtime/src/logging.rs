@@ -94,6 +94,9 @@ fn emit(side: &'static str, e: LogEvent) {
             late_ms = ms,
             "control tick started {ms} ms late"
         ),
+        LogEvent::Hardware(h) => {
+            error!(side, event = "fault", cause = %h, "hardware: {h}; amplifiers off")
+        }
         LogEvent::ControlledStopDone => info!(
             side,
             event = "amplifiers",

@@ -2,8 +2,9 @@
 //! machine, the station tick, and the wait-free exchange with the network and
 //! the operator endpoint.
 //!
-//! Per tick: drain what the network and the operator sent → apply it to the
-//! safety machine → check the loop's own timing and the partner's freshness →
+//! Per tick: take the hardware's readings and check it (a driver that
+//! answers, e-stop released: [`Side::poll_hardware`]) → drain what the
+//! network and the operator sent → apply it to the safety machine → check the loop's own timing and the partner's freshness →
 //! power the amplifiers as it says → run the station (teleoperate, hold under
 //! control, or safe state) → hand this tick's state to the network → publish
 //! a status snapshot. A panic in the tick is caught: the amplifiers are
@@ -30,7 +31,7 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use teleop_protocol::safety::{Command, Fault, Refused, Safety, StopCategory};
+use teleop_protocol::safety::{Command, Fault, HardwareFault, Refused, Safety, StopCategory};
 use teleop_protocol::CloseCode;
 
 /// Timing of the control loop.
@@ -82,6 +83,7 @@ pub struct Node<S: Side> {
     teleoperating: bool,
     hold_until_us: Option<u64>,
     station_fault: Option<teleop_control::station::Fault>,
+    hardware: Option<HardwareFault>,
     ack: (u64, Option<Refused>),
     panicked: bool,
     miss_streak: u32,
@@ -111,6 +113,7 @@ impl<S: Side> Node<S> {
             teleoperating: false,
             hold_until_us: None,
             station_fault: None,
+            hardware: None,
             ack: (0, None),
             panicked: false,
             miss_streak: 0,
@@ -306,7 +309,12 @@ impl<S: Side> Node<S> {
         }
         while let Ok(req) = self.ports.commands.pop() {
             let result = match req.command {
-                OperatorCommand::SwitchOn => self.safety.command(Command::SwitchOn),
+                // Nothing clears a hardware condition but the hardware:
+                // the e-stop released, the driver answering again.
+                OperatorCommand::SwitchOn => match self.hardware {
+                    Some(h) => Err(Refused::Hardware(h)),
+                    None => self.safety.command(Command::SwitchOn),
+                },
                 OperatorCommand::SwitchOff => {
                     self.ports.signals.request_switch_off();
                     self.hold_until_us = None;
@@ -331,7 +339,35 @@ impl<S: Side> Node<S> {
         self.log_changes();
     }
 
+    /// Take the hardware's readings; a new condition powers down at once
+    /// (category 0) and latches its cause, without closing the link.
+    fn poll_hardware(&mut self, now_us: u64) {
+        match self.side.poll_hardware() {
+            Ok(()) => self.hardware = None,
+            Err(h) => {
+                // The same condition lasting is one fault, not one per tick.
+                let same = matches!(
+                    (self.hardware, h),
+                    (
+                        Some(HardwareFault::DriverStalled { .. }),
+                        HardwareFault::DriverStalled { .. }
+                    )
+                ) || self.hardware == Some(h);
+                self.hardware = Some(h);
+                if !same {
+                    self.log(LogEvent::Hardware(h));
+                    self.hold_until_us = None;
+                    self.raise(Fault::Hardware(h), now_us);
+                    self.hold_until_us = None;
+                    self.side.set_amplifiers(false);
+                    self.log_changes();
+                }
+            }
+        }
+    }
+
     fn tick(&mut self, now_us: u64, dt: f64, elapsed: f64) {
+        self.poll_hardware(now_us);
         self.drain_inputs(now_us);
         let teleop = self.safety.teleoperating();
         if teleop != self.teleoperating {

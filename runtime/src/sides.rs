@@ -1,12 +1,11 @@
-//! The two sides with simulated hardware (`backend = "sim"`): the stations of
-//! `teleop-control` driving the plants of `teleop-sim` in real time.
-//!
-//! A real driver implements the station's hardware trait
-//! (`LeaderHardware` / `FollowerHardware`) instead of the simulated plant.
+//! The two sides: the stations of `teleop-control` driving the plants of
+//! `teleop-sim` in real time (`backend = "sim"`), or a driver process
+//! (`backend = "external"`, [`crate::hardware`]).
 
-use crate::assemble::{follower_plant, follower_station, leader_plant, leader_station, v3};
+use crate::assemble::{follower_station, leader_station, v3};
 use crate::bridge::{Joints, Partner, Truth};
 use crate::config::{ConfigError, SimConfig};
+use crate::hardware::{self, advance, FollowerBackend, LeaderBackend};
 use crate::node::{Mode, Side, TickInput};
 use crate::scenario::Scenario;
 use nalgebra::Vector3;
@@ -15,29 +14,13 @@ use teleop_control::station::{
     FollowerActuation, FollowerHardware, FollowerStation, LeaderHardware, LeaderStation,
 };
 use teleop_protocol::message::{FollowerState, LeaderState};
-use teleop_protocol::safety::{Refused, Side as SafetySide};
-use teleop_sim::{HydraulicArm, LeaderDevice};
-
-/// The longest real-time gap a simulated plant is advanced over at once (s);
-/// longer freezes are cut to it (the loop has powered down by then).
-const MAX_ADVANCE_S: f64 = 5.0;
-
-/// Advance a simulated plant by the true time `elapsed` (s) since the
-/// previous tick, in steps no longer than `period` (s), so that a stall of
-/// the control loop lets the plant move on as a real one would.
-fn advance(elapsed: f64, period: f64, mut step: impl FnMut(f64)) {
-    let elapsed = elapsed.clamp(0.0, MAX_ADVANCE_S);
-    let n = (elapsed / period).ceil().max(1.0);
-    for _ in 0..n as u32 {
-        step(elapsed / n);
-    }
-}
+use teleop_protocol::safety::{HardwareFault, Refused, Side as SafetySide};
 
 /// The leader: impedance station and simulated leader device with the operator's hand.
 pub struct LeaderSim {
     station: LeaderStation<3>,
     period: f64,
-    device: LeaderDevice,
+    device: LeaderBackend,
     inertia: Vector3<f64>,
     joints: Joints,
     truth: Truth,
@@ -49,15 +32,11 @@ impl LeaderSim {
     /// # Errors
     /// [`ConfigError`] for unstable gains or bad parameters.
     pub fn new(cfg: &SimConfig, scenario: &Scenario, file: &str) -> Result<Self, ConfigError> {
-        // Both arms start where the script stands at its start time.
-        let start = scenario
-            .trajectory
-            .sample(cfg.leader_daemon.script_start_s)
-            .0;
-        let mut device = leader_plant(cfg, scenario, start);
-        device.run_script(false);
-        device.set_script_rate(cfg.leader_daemon.script_rate);
-        device.seek_script(cfg.leader_daemon.script_start_s);
+        let device = if cfg.leader_daemon.backend == "external" {
+            LeaderBackend::External(Box::new(hardware::open_external(cfg, true, file)?))
+        } else {
+            LeaderBackend::Sim(Box::new(hardware::sim_leader(cfg, scenario)))
+        };
         Ok(Self {
             station: leader_station(cfg, file)?,
             period: cfg.period(),
@@ -95,6 +74,10 @@ impl Side for LeaderSim {
 
     fn check_read(&self, _: Option<&FollowerState>) -> Result<(), Refused> {
         Ok(())
+    }
+
+    fn poll_hardware(&mut self) -> Result<(), HardwareFault> {
+        self.device.poll()
     }
 
     fn tick(
@@ -160,9 +143,11 @@ impl Side for LeaderSim {
         });
         self.truth.time_us = now_us;
         self.truth.teleoperating = teleoperating;
-        self.truth.positions = self.device.position().into();
-        self.truth.tau_h = self.device.hand_torque().into();
-        self.truth.script_time_s = self.device.script_time();
+        if let Some((q, tau_h, script)) = self.device.truth() {
+            self.truth.positions = q.into();
+            self.truth.tau_h = tau_h.into();
+            self.truth.script_time_s = script;
+        }
         result.map(|()| state)
     }
 
@@ -176,7 +161,7 @@ impl Side for LeaderSim {
     }
 
     fn truth(&self) -> Option<Truth> {
-        Some(self.truth)
+        self.device.truth().map(|_| self.truth)
     }
 }
 
@@ -186,7 +171,7 @@ pub struct FollowerSim {
     period: f64,
     controlled_stop: std::time::Duration,
     hold: Option<Vector3<f64>>,
-    arm: HydraulicArm,
+    arm: FollowerBackend,
     inertia: Vector3<f64>,
     max_misalignment: f64,
     joints: Joints,
@@ -199,9 +184,7 @@ impl FollowerSim {
     /// # Errors
     /// [`ConfigError`] for unstable gains or bad parameters.
     pub fn new(cfg: &SimConfig, scenario: &Scenario, file: &str) -> Result<Self, ConfigError> {
-        // The simulated arm starts where the operator's script stands at its
-        // start time, as the leader does (real hardware is wherever it is).
-        let start = scenario.trajectory.sample(cfg.follower_script_start_s()).0;
+        let start = hardware::sim_follower_start(cfg, scenario);
         let station = follower_station(cfg, start, file)?;
         Ok(Self {
             period: cfg.period(),
@@ -211,7 +194,11 @@ impl FollowerSim {
             hold: None,
             inertia: station.controller().model().inertia,
             station,
-            arm: follower_plant(cfg, scenario, start),
+            arm: if cfg.follower_daemon.backend == "external" {
+                FollowerBackend::External(Box::new(hardware::open_external(cfg, false, file)?))
+            } else {
+                FollowerBackend::Sim(Box::new(hardware::sim_follower(cfg, scenario)))
+            },
             max_misalignment: cfg.follower_daemon.max_misalignment_deg.to_radians(),
             joints: Joints::default(),
             truth: Truth::default(),
@@ -240,6 +227,11 @@ impl Side for FollowerSim {
         if on {
             self.station.clear_fault();
         }
+        self.arm.set_teleoperating(on);
+    }
+
+    fn poll_hardware(&mut self) -> Result<(), HardwareFault> {
+        self.arm.poll()
     }
 
     fn check_read(&self, remote: Option<&LeaderState>) -> Result<(), Refused> {
@@ -345,9 +337,11 @@ impl Side for FollowerSim {
         });
         self.truth.time_us = now_us;
         self.truth.teleoperating = teleoperating;
-        self.truth.positions = self.arm.position().into();
         self.truth.tau_e_hat = state.reaction_torque;
-        self.truth.tau_e = self.arm.contact_torque().into();
+        if let Some((q, tau_e)) = self.arm.truth() {
+            self.truth.positions = q.into();
+            self.truth.tau_e = tau_e.into();
+        }
         result.map(|()| state)
     }
 
@@ -361,6 +355,6 @@ impl Side for FollowerSim {
     }
 
     fn truth(&self) -> Option<Truth> {
-        Some(self.truth)
+        self.arm.truth().map(|_| self.truth)
     }
 }

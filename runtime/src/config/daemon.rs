@@ -85,12 +85,68 @@ pub fn is_host_port(addr: &str) -> bool {
         && port.parse::<u16>().is_ok_and(|p| p > 0)
 }
 
+/// `[leader_daemon.hardware]` / `[follower_daemon.hardware]`: the
+/// `external` backend's driver (`HARDWARE.md`).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct HardwareConfig {
+    /// The driver's Unix datagram socket (the driver binds it); default
+    /// `teleop-leader-driver.sock` / `teleop-follower-driver.sock` in the
+    /// temporary directory.
+    pub driver_socket: PathBuf,
+    /// The daemon's own socket, which the driver answers; absent: the
+    /// driver's path with `.daemon` appended.
+    pub daemon_socket: Option<PathBuf>,
+    /// Per-joint calibration (`teleop calibrate` writes it); absent: a
+    /// 20-bit encoder zeroed at the joint's zero, commands in SI units.
+    pub calibration_file: Option<PathBuf>,
+    /// Consecutive control periods without a new sensor frame that put the
+    /// daemon in its safe state ("driver stalled"), 1 ..= 100.
+    pub stall_periods: u32,
+}
+
+impl Default for HardwareConfig {
+    /// A `[*.hardware]` table that names no socket: `teleop-driver.sock`
+    /// in the temporary directory (each side's own default applies only when
+    /// the whole table is absent).
+    fn default() -> Self {
+        Self::side("")
+    }
+}
+
+impl HardwareConfig {
+    fn side(name: &str) -> Self {
+        Self {
+            driver_socket: std::env::temp_dir().join(if name.is_empty() {
+                "teleop-driver.sock".to_string()
+            } else {
+                format!("teleop-{name}-driver.sock")
+            }),
+            daemon_socket: None,
+            calibration_file: None,
+            stall_periods: 2,
+        }
+    }
+
+    /// The daemon's own socket path.
+    pub fn daemon_socket(&self) -> PathBuf {
+        self.daemon_socket.clone().unwrap_or_else(|| {
+            let mut p = self.driver_socket.clone().into_os_string();
+            p.push(".daemon");
+            PathBuf::from(p)
+        })
+    }
+}
+
 /// The leader daemon.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LeaderDaemonConfig {
-    /// Hardware backend: only `"sim"` (leader device and operator model) today.
+    /// Hardware backend: `"sim"` (leader device and operator model in this
+    /// process) or `"external"` (a driver process, `[leader_daemon.hardware]`).
     pub backend: String,
+    /// The `external` backend's driver.
+    pub hardware: HardwareConfig,
     /// Address the leader listens on for the follower.
     pub listen: String,
     /// Local operator endpoint (HTTP).
@@ -140,6 +196,7 @@ impl Default for LeaderDaemonConfig {
     fn default() -> Self {
         Self {
             backend: "sim".into(),
+            hardware: HardwareConfig::side("leader"),
             listen: "127.0.0.1:7700".into(),
             operator: "127.0.0.1:7701".into(),
             operator_token_file: None,
@@ -161,8 +218,11 @@ impl Default for LeaderDaemonConfig {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct FollowerDaemonConfig {
-    /// Hardware backend: only `"sim"` (hydraulic arm and environment) today.
+    /// Hardware backend: `"sim"` (hydraulic arm and environment in this
+    /// process) or `"external"` (a driver process, `[follower_daemon.hardware]`).
     pub backend: String,
+    /// The `external` backend's driver.
+    pub hardware: HardwareConfig,
     /// Leader address to connect to.
     pub connect: String,
     /// Local operator endpoint (HTTP).
@@ -206,6 +266,7 @@ impl Default for FollowerDaemonConfig {
     fn default() -> Self {
         Self {
             backend: "sim".into(),
+            hardware: HardwareConfig::side("follower"),
             connect: "127.0.0.1:7700".into(),
             operator: "127.0.0.1:7702".into(),
             operator_token_file: None,
@@ -282,12 +343,18 @@ impl super::SimConfig {
             ("leader_daemon.backend", &ld.backend),
             ("follower_daemon.backend", &fd.backend),
         ] {
-            if backend != "sim" {
+            if backend != "sim" && backend != "external" {
                 return Err(c.invalid(
                     key,
-                    format!("unknown backend {backend:?}; only \"sim\" is built in"),
+                    format!("unknown backend {backend:?}; choose \"sim\" or \"external\""),
                 ));
             }
+        }
+        for (key, hw) in [
+            ("leader_daemon.hardware.stall_periods", &ld.hardware),
+            ("follower_daemon.hardware.stall_periods", &fd.hardware),
+        ] {
+            c.range(key, f64::from(hw.stall_periods), 1.0, 100.0)?;
         }
         for (key, name) in [
             ("leader_daemon.scenario", &ld.scenario),

@@ -3,7 +3,7 @@
 
 use crate::bridge::{Joints, Truth};
 use std::time::Duration;
-use teleop_protocol::safety::{Refused, Side as SafetySide};
+use teleop_protocol::safety::{HardwareFault, Refused, Side as SafetySide};
 
 /// What a side's hardware does this tick.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -48,6 +48,15 @@ pub trait Side: Send + 'static {
     /// # Errors
     /// The reason it is refused.
     fn check_read(&self, remote: Option<&Self::Remote>) -> Result<(), Refused>;
+    /// Take the hardware's newest readings and check its condition (a
+    /// driver that answers, e-stop released, amplifier ready, encoders
+    /// sane), at the start of every tick; a simulated plant is always fine.
+    ///
+    /// # Errors
+    /// What is wrong; the control thread powers down on it (category 0).
+    fn poll_hardware(&mut self) -> Result<(), HardwareFault> {
+        Ok(())
+    }
     /// One control period. `dt` (s) is the step the controller integrates
     /// (the measured period, clamped to what its observers tolerate);
     /// `elapsed` (s) is the true time since the previous tick, by which a

@@ -362,6 +362,7 @@ pub fn event_json(e: &LogEvent) -> (&'static str, String, Option<String>) {
             format!("tick started {ms} ms late"),
             Some("stall".into()),
         ),
+        LogEvent::Hardware(h) => ("fault", "hardware fault".into(), Some(h.to_string())),
         LogEvent::ControlledStopDone => (
             "controlled-stop",
             "controlled stop done: pose held, amplifiers off".into(),

@@ -1,0 +1,258 @@
+//! The daemon's end of the `external` backend: one Unix datagram socket to
+//! a driver process; each tick the latest sensor frame is taken (without
+//! blocking) and one command frame is sent. `HARDWARE.md` says why a socket
+//! and not shared memory, and what the driver must do.
+//!
+//! Per tick: [`External::poll`] drains the socket and checks the driver's
+//! health (a new frame within `stall_periods`, e-stop released, amplifier
+//! ready, encoders not wrapped); the station reads the calibrated sensors
+//! and writes its command, which goes out at once with the amplifier-enable
+//! line. Two syscalls or so per tick; no allocation, no lock.
+
+use super::calibration::{Calibration, JOINTS};
+use super::frame::{
+    command_flags, sensor_flags, CommandFrame, FrameTruth, SensorFrame, SENSOR_TRUTH_BYTES,
+};
+use nalgebra::Vector3;
+use std::io;
+use std::os::unix::net::{SocketAddr, UnixDatagram};
+use std::path::{Path, PathBuf};
+use teleop_control::station::{
+    FollowerActuation, FollowerHardware, FollowerSensors, LeaderHardware,
+};
+use teleop_protocol::safety::HardwareFault;
+
+/// `CLOCK_MONOTONIC` (ns); 0 if it could not be read (it cannot fail on Linux).
+fn now_ns() -> u64 {
+    crate::clock::monotonic_ns().map_or(0, |n| u64::try_from(n).unwrap_or(0))
+}
+
+/// The daemon's socket to one driver.
+#[derive(Debug)]
+pub struct External {
+    socket: UnixDatagram,
+    driver: SocketAddr,
+    own_path: PathBuf,
+    calibration: Calibration,
+    stall_periods: u32,
+    quiet: u32,
+    seen: bool,
+    bad: bool,
+    latest: SensorFrame,
+    last_counts: Option<[i64; JOINTS]>,
+    wrapped: Option<u8>,
+    positions: Vector3<f64>,
+    seq: u64,
+    enable: bool,
+    teleoperating: bool,
+    buf: [u8; SENSOR_TRUTH_BYTES + 1],
+}
+
+impl External {
+    /// Bind `own` (a stale socket file there is removed) and address the
+    /// driver at `driver`; a driver that is not there yet is fine (the
+    /// daemon reports "driver stalled" until it answers).
+    ///
+    /// # Errors
+    /// If the socket cannot be bound.
+    pub fn open(
+        driver: &Path,
+        own: &Path,
+        calibration: Calibration,
+        stall_periods: u32,
+    ) -> io::Result<Self> {
+        let _ = std::fs::remove_file(own);
+        let socket = UnixDatagram::bind(own)?;
+        socket.set_nonblocking(true)?;
+        Ok(Self {
+            socket,
+            driver: SocketAddr::from_pathname(driver)?,
+            own_path: own.to_path_buf(),
+            calibration,
+            stall_periods: stall_periods.max(1),
+            quiet: 0,
+            seen: false,
+            bad: false,
+            latest: SensorFrame::default(),
+            last_counts: None,
+            wrapped: None,
+            positions: Vector3::zeros(),
+            seq: 0,
+            enable: false,
+            teleoperating: false,
+            buf: [0; SENSOR_TRUTH_BYTES + 1],
+        })
+    }
+
+    /// Take every frame waiting, keep the newest, and check the hardware.
+    ///
+    /// # Errors
+    /// The first of: a malformed frame, the driver stalled, the e-stop
+    /// pressed, a wrapped encoder, the amplifier not ready.
+    pub fn poll(&mut self) -> Result<(), HardwareFault> {
+        let mut fresh = false;
+        self.bad = false;
+        while let Ok(n) = self.socket.recv(&mut self.buf) {
+            match SensorFrame::decode(&self.buf[..n]) {
+                Ok(f) if !self.seen || f.driver_seq > self.latest.driver_seq => {
+                    self.latest = f;
+                    self.seen = true;
+                    fresh = true;
+                }
+                // A driver that restarted counts from 0 again.
+                Ok(f) if f.driver_seq < self.latest.driver_seq / 2 => {
+                    self.latest = f;
+                    fresh = true;
+                }
+                Ok(_) => {}
+                Err(_) => self.bad = true,
+            }
+        }
+        if fresh {
+            self.quiet = 0;
+            self.take_counts();
+        } else {
+            self.quiet = self.quiet.saturating_add(1);
+        }
+        self.health()
+    }
+
+    fn take_counts(&mut self) {
+        let counts = self.latest.counts;
+        for j in 0..JOINTS {
+            let angle = self.calibration.angle(j, counts[j]);
+            let wrapped = match self.last_counts {
+                None => !self.calibration.in_range(j, angle),
+                Some(before) => self.calibration.jumps(j, before[j], counts[j]),
+            };
+            if wrapped && self.wrapped.is_none() {
+                self.wrapped = Some(j as u8);
+            }
+            self.positions[j] = angle;
+        }
+        self.last_counts = Some(counts);
+    }
+
+    /// The hardware's condition now, without polling.
+    ///
+    /// # Errors
+    /// As [`External::poll`].
+    pub fn health(&self) -> Result<(), HardwareFault> {
+        let flags = self.latest.flags;
+        if !self.seen && self.quiet < self.stall_periods {
+            // Just started: the driver's first answer is on its way.
+            return Ok(());
+        }
+        if self.bad {
+            Err(HardwareFault::BadFrame)
+        } else if self.quiet >= self.stall_periods {
+            Err(HardwareFault::DriverStalled {
+                periods: self.quiet,
+            })
+        } else if flags & sensor_flags::ESTOP != 0 {
+            Err(HardwareFault::EmergencyStop)
+        } else if let Some(joint) = self.wrapped {
+            Err(HardwareFault::EncoderWrapped { joint })
+        } else if flags & sensor_flags::AMP_READY == 0
+            || (self.enable && flags & sensor_flags::WATCHDOG != 0)
+        {
+            Err(HardwareFault::AmplifierNotReady)
+        } else {
+            Ok(())
+        }
+    }
+
+    /// The amplifier-enable line; switching it off sends a frame at once.
+    pub fn set_enable(&mut self, on: bool) {
+        let was = self.enable;
+        self.enable = on;
+        if was && !on {
+            self.send([0.0; JOINTS]);
+        }
+    }
+
+    /// Tell the driver whether teleoperation runs (information only).
+    pub fn set_teleoperating(&mut self, on: bool) {
+        self.teleoperating = on;
+    }
+
+    /// Calibrated joint angles of the newest frame (rad).
+    pub fn positions(&self) -> Vector3<f64> {
+        self.positions
+    }
+
+    /// The newest frame as received.
+    pub fn latest(&self) -> &SensorFrame {
+        &self.latest
+    }
+
+    /// The simulator's truth of the newest frame, if the driver sends it.
+    pub fn truth(&self) -> Option<FrameTruth> {
+        self.latest.truth
+    }
+
+    /// Send SI commands (N·m, or normalised spool) through the calibration;
+    /// zero whenever the enable line is off.
+    pub fn write_si(&mut self, si: [f64; JOINTS]) {
+        let command = if self.enable {
+            [0, 1, 2].map(|j| self.calibration.command(j, si[j]))
+        } else {
+            [0.0; JOINTS]
+        };
+        self.send(command);
+    }
+
+    fn send(&mut self, command: [f64; JOINTS]) {
+        self.seq += 1;
+        let mut flags = 0;
+        if self.enable {
+            flags |= command_flags::AMP_ENABLE;
+        }
+        if self.teleoperating {
+            flags |= command_flags::TELEOPERATING;
+        }
+        let frame = CommandFrame {
+            flags,
+            daemon_seq: self.seq,
+            daemon_time_ns: now_ns(),
+            command,
+        };
+        // A driver that is not there (yet, or any more) shows as stalled;
+        // a full socket buffer means it is not reading, the same.
+        let _absent = self.socket.send_to_addr(&frame.encode(), &self.driver);
+    }
+}
+
+impl Drop for External {
+    fn drop(&mut self) {
+        if self.enable {
+            self.enable = false;
+            self.send([0.0; JOINTS]);
+        }
+        let _ = std::fs::remove_file(&self.own_path);
+    }
+}
+
+impl LeaderHardware<3> for External {
+    fn read(&mut self) -> Vector3<f64> {
+        self.positions
+    }
+
+    fn write(&mut self, torque: &Vector3<f64>) {
+        self.write_si([torque[0], torque[1], torque[2]]);
+    }
+}
+
+impl FollowerHardware for External {
+    fn read(&mut self) -> FollowerSensors {
+        let p = self.latest.pressures;
+        FollowerSensors {
+            positions: self.positions,
+            pressures: [[p[0], p[1]], [p[2], p[3]]],
+        }
+    }
+
+    fn write(&mut self, c: &FollowerActuation) {
+        self.write_si([c.base_torque, c.spool[0], c.spool[1]]);
+    }
+}
