@@ -40,6 +40,7 @@ use teleop_runtime::record::{self, Recorder, SessionInfo, Source};
 use teleop_runtime::stats::Summary;
 
 pub mod crypto;
+pub mod external;
 pub mod recording_cost;
 mod reference;
 use reference::reference;
@@ -59,6 +60,9 @@ pub struct BenchOptions {
     /// this many pairs of phases without and with both daemons recording
     /// (into a temporary MCAP file); 0 = none.
     pub record_rounds: usize,
+    /// `--backend external`: also measure the `external` backend against
+    /// `sim` ([`external`]) and run the daemon phase again on mock drivers.
+    pub external: bool,
 }
 
 /// p50, p99, p99.9 and max (µs); all `null` when there were no samples.
@@ -129,6 +133,9 @@ pub struct BenchReport {
     /// `--record`: the recording's cost, in interleaved rounds.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub recorded: Option<recording_cost::Recorded>,
+    /// `--backend external`: its cost against `sim`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub external: Option<external::ExternalCost>,
 }
 
 async fn wait_for(what: &str, secs: f64, mut cond: impl FnMut() -> bool) -> Result<()> {
@@ -298,6 +305,27 @@ pub fn run(rt: &tokio::runtime::Runtime, opts: &BenchOptions) -> Result<BenchRep
     } else {
         None
     };
+    let external = if opts.external {
+        eprintln!("external backend: mock-driver round trips against the sim plant step, then the daemons on mock drivers, {} s", opts.seconds);
+        let mut cost = external::measure(&opts.config, opts.seconds)?;
+        let dir = std::env::temp_dir().join(format!("teleop-bench-drivers-{}", std::process::id()));
+        std::fs::create_dir_all(&dir)?;
+        let mut cfg = opts.config.clone();
+        let phase = crate::mock_driver::Drivers::start(&mut cfg, &dir).and_then(|drivers| {
+            let r = rt.block_on(daemons(&cfg, opts.seconds, None));
+            drop(drivers);
+            r
+        });
+        let _ = std::fs::remove_dir_all(&dir);
+        let (el, ef, efaults) = phase?;
+        for why in &efaults {
+            eprintln!("warning: teleoperation on mock drivers stopped: {why}");
+        }
+        cost.daemons = Some((timing(&el), timing(&ef)));
+        Some(cost)
+    } else {
+        None
+    };
     let mut applied = r.applied.clone();
     for s in [&l, &f] {
         if let Some(rt) = &s.realtime {
@@ -329,6 +357,7 @@ pub fn run(rt: &tokio::runtime::Runtime, opts: &BenchOptions) -> Result<BenchRep
         reference: r.timing,
         crypto,
         recorded,
+        external,
     })
 }
 
@@ -421,6 +450,9 @@ impl BenchReport {
         out += "reference round trip: 32-byte echo; daemons': state frame to the partner's echo of its timestamp\n";
         if let Some(rec) = &self.recorded {
             out += &rec.table();
+        }
+        if let Some(e) = &self.external {
+            out += &e.table();
         }
         let c = &self.crypto;
         out += &format!(

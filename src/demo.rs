@@ -30,6 +30,18 @@ pub struct DemoOptions {
     pub config: SimConfig,
     /// Keep the recording here (else it goes to a temporary file, removed after the report).
     pub record: Option<PathBuf>,
+    /// Hardware of both daemons.
+    pub backend: Backend,
+}
+
+/// Hardware of both daemons (`HARDWARE.md`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Backend {
+    /// Simulated plants in the daemons' processes.
+    #[default]
+    Sim,
+    /// Each daemon drives a `teleop mock-driver` process over its socket.
+    External,
 }
 
 /// What the demo prints (the report of its own recording).
@@ -134,6 +146,16 @@ async fn run_in(
     cfg.leader_daemon.script_rate = opts.script_rate;
     cfg.leader_daemon.script_start_s = opts.script_start;
     cfg.validate("<demo>")?;
+    let _drivers = match opts.backend {
+        Backend::Sim => None,
+        Backend::External => {
+            eprintln!(
+                "starting two mock drivers (teleop mock-driver) in {}",
+                dir.display()
+            );
+            Some(crate::mock_driver::Drivers::start(&mut cfg, dir)?)
+        }
+    };
 
     // The demo's report is the report of its own recording.
     let path = opts.record.clone().unwrap_or_else(|| dir.join("demo.mcap"));

@@ -3,10 +3,12 @@
 //! against the plants of `teleop-sim`, and its reports.
 
 pub mod bench;
+pub mod calibrate;
 pub mod compare;
 pub mod demo;
 pub mod identify;
 pub mod kinematics;
+pub mod mock_driver;
 pub mod netem;
 pub mod plot;
 pub mod recording;

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use teleop::config::{Scheduling, SimConfig};
 use teleop::{identify, plot, scenario};
 
+mod hw_cmd;
 mod sim_cmd;
 use sim_cmd::{run_sim, SimArgs};
 
@@ -28,6 +29,10 @@ enum Command {
     Sim(SimArgs),
     /// Fit the follower's gravity parameters by least squares from a slow sweep of the simulated plant through its sensors, and write them as a [nominal] file.
     Identify(IdentifyArgs),
+    /// The reference hardware driver (HARDWARE.md): this project's simulated plant behind the `external` backend's socket.
+    MockDriver(hw_cmd::MockDriverArgs),
+    /// Record a side's encoder zero offsets from a pose the operator holds, and write its calibration file.
+    Calibrate(hw_cmd::CalibrateArgs),
     /// Time the daemons' control loops and link against a bare-thread reference, back to back.
     Bench(BenchArgs),
     /// Forward kinematics, all eight inverse solutions and the Jacobian of the CRS A465 (001 chapter 2).
@@ -77,6 +82,9 @@ struct DemoArgs {
     /// Keep the demo's MCAP recording (both sides) in this file (RECORDING.md); the report is made from it either way.
     #[arg(long, value_name = "FILE.mcap")]
     record: Option<PathBuf>,
+    /// Hardware of both daemons: `sim` in their processes, or `external`: two `teleop mock-driver` processes (HARDWARE.md).
+    #[arg(long, value_enum, default_value = "sim")]
+    backend: teleop::demo::Backend,
 }
 
 #[derive(clap::Args)]
@@ -119,6 +127,9 @@ struct BenchArgs {
     /// Pairs of phases for `--record`, 1 ..= 20 (the verdict is the median over them).
     #[arg(long, default_value_t = 3, requires = "record")]
     rounds: usize,
+    /// `external`: also measure the external backend's exchange with `teleop mock-driver` processes against `sim`'s plant step, and the daemons on mock drivers.
+    #[arg(long, value_enum, default_value = "sim")]
+    backend: teleop::demo::Backend,
 }
 
 #[derive(clap::Args)]
@@ -155,6 +166,8 @@ fn run() -> Result<()> {
         Command::Identify(args) => run_identify(args),
         Command::Demo(args) => run_demo(args),
         Command::Bench(args) => run_bench(args),
+        Command::MockDriver(args) => hw_cmd::run_mock_driver(args),
+        Command::Calibrate(args) => hw_cmd::run_calibrate(args),
         Command::Kinematics(args) => {
             print!("{}", teleop::kinematics::run(&args)?);
             Ok(())
@@ -239,6 +252,7 @@ fn run_demo(args: DemoArgs) -> Result<()> {
         script_start: args.script_start,
         config,
         record: args.record,
+        backend: args.backend,
     };
     let report = rt.block_on(teleop::demo::run(opts))?;
     if args.json {
@@ -266,6 +280,7 @@ fn run_bench(args: BenchArgs) -> Result<()> {
         seconds: args.seconds,
         config,
         record_rounds: if args.record { args.rounds } else { 0 },
+        external: args.backend == teleop::demo::Backend::External,
     };
     let report = teleop::bench::run(&rt, &opts)?;
     if args.json {

@@ -1,0 +1,322 @@
+//! `teleop mock-driver --side leader|follower`: the reference driver of the
+//! `external` backend (`HARDWARE.md`). It runs this project's simulated
+//! plant, built by the same code as `backend = "sim"`
+//! ([`teleop_runtime::hardware::sim_leader`] / [`sim_follower`]), behind the
+//! driver's socket, and implements what `HARDWARE.md` asks of a driver:
+//! one sensor frame per command frame, the amplifier-enable line dropped
+//! when no command frame came within its watchdog (and kept off until a
+//! frame with the enable bit clear re-arms it), the e-stop input.
+//!
+//! Per command frame: apply it (enable line, commands), advance the plant
+//! by the time since the previous step, read the sensors, answer. The
+//! options `--mirror` and `--wrap` make the simulated hardware wrong in the
+//! two ways calibration must catch.
+
+use crate::config::SimConfig;
+use anyhow::{Context, Result};
+use nalgebra::Vector3;
+use std::f64::consts::TAU;
+use std::os::unix::net::{SocketAddr, UnixDatagram};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+use teleop_control::station::{FollowerActuation, FollowerHardware, LeaderHardware};
+use teleop_runtime::hardware::calibration::DEFAULT_COUNTS_PER_REV;
+use teleop_runtime::hardware::frame::{
+    command_flags, sensor_flags, CommandFrame, FrameTruth, SensorFrame, COMMAND_BYTES,
+    SENSOR_TRUTH_BYTES,
+};
+use teleop_runtime::hardware::{self, advance, sim_follower};
+use teleop_sim::{HydraulicArm, LeaderDevice};
+
+/// Mock driver settings.
+#[derive(Debug, Clone)]
+pub struct MockOptions {
+    /// Which side's plant.
+    pub leader: bool,
+    /// Configuration (plant, scenario, `[*_daemon.hardware]`).
+    pub config: SimConfig,
+    /// Socket to bind (default: the side's `hardware.driver_socket`).
+    pub socket: Option<PathBuf>,
+    /// Drop the enable line after this long without a command frame (ms);
+    /// default: the daemon's `max_stall_ms`, the lateness it tolerates itself.
+    pub watchdog_ms: f64,
+    /// Joints mounted mirrored: counts and actuator the other way round.
+    pub mirror: Vec<usize>,
+    /// Joints whose single-turn encoder wrapped at power-up (one revolution off).
+    pub wrap: Vec<usize>,
+    /// The e-stop input reads pressed while this file exists.
+    pub estop_file: Option<PathBuf>,
+    /// Encoder counts per revolution of the simulated hardware.
+    pub counts_per_rev: f64,
+}
+
+impl MockOptions {
+    /// Defaults for `config` and a side.
+    pub fn new(config: SimConfig, leader: bool) -> Self {
+        Self {
+            leader,
+            watchdog_ms: config.max_stall_ms(),
+            config,
+            socket: None,
+            mirror: Vec::new(),
+            wrap: Vec::new(),
+            estop_file: None,
+            counts_per_rev: DEFAULT_COUNTS_PER_REV,
+        }
+    }
+}
+
+enum Plant {
+    Leader(Box<LeaderDevice>),
+    Follower(Box<HydraulicArm>),
+}
+
+impl Plant {
+    fn apply(&mut self, enable: bool, si: [f64; 3], teleoperating: bool) {
+        match self {
+            Plant::Leader(d) => {
+                d.set_amplifiers(enable);
+                d.run_script(teleoperating);
+                d.write(&Vector3::from(si));
+            }
+            Plant::Follower(a) => {
+                a.set_amplifiers(enable);
+                a.write(&FollowerActuation {
+                    base_torque: si[0],
+                    spool: [si[1], si[2]],
+                });
+            }
+        }
+    }
+
+    fn step(&mut self, h: f64) {
+        match self {
+            Plant::Leader(d) => d.step(h),
+            Plant::Follower(a) => a.step(h),
+        }
+    }
+
+    /// (encoder angles, pressures, truth).
+    fn read(&mut self) -> (Vector3<f64>, [f64; 4], FrameTruth) {
+        match self {
+            Plant::Leader(d) => {
+                let q = LeaderHardware::read(d.as_mut());
+                let truth = FrameTruth {
+                    script_time_s: d.script_time(),
+                    positions: d.position().into(),
+                    torque: d.hand_torque().into(),
+                };
+                (q, [0.0; 4], truth)
+            }
+            Plant::Follower(a) => {
+                let s = FollowerHardware::read(a.as_mut());
+                let [[p0, p1], [p2, p3]] = s.pressures;
+                let truth = FrameTruth {
+                    script_time_s: 0.0,
+                    positions: a.position().into(),
+                    torque: a.contact_torque().into(),
+                };
+                (s.positions, [p0, p1, p2, p3], truth)
+            }
+        }
+    }
+}
+
+/// Run the driver until killed.
+///
+/// # Errors
+/// If the scenario is unknown or the socket cannot be bound.
+pub fn run(opts: &MockOptions) -> Result<()> {
+    let cfg = &opts.config;
+    let (name, scenario) = if opts.leader {
+        ("leader", &cfg.leader_daemon.scenario)
+    } else {
+        ("follower", &cfg.follower_daemon.scenario)
+    };
+    let sc = crate::demo::find_scenario(scenario)?;
+    let mut plant = if opts.leader {
+        Plant::Leader(Box::new(hardware::sim_leader(cfg, &sc)))
+    } else {
+        Plant::Follower(Box::new(sim_follower(cfg, &sc)))
+    };
+    let path = opts.socket.clone().unwrap_or_else(|| {
+        hardware::hardware_config(cfg, opts.leader)
+            .driver_socket
+            .clone()
+    });
+    let _ = std::fs::remove_file(&path);
+    let socket =
+        UnixDatagram::bind(&path).with_context(|| format!("binding {}", path.display()))?;
+    let watchdog = Duration::from_secs_f64(opts.watchdog_ms.clamp(0.1, 60_000.0) * 1e-3);
+    socket.set_read_timeout(Some(watchdog))?;
+    match teleop_runtime::realtime::apply(&cfg.realtime, "mock-driver") {
+        Ok(a) => eprintln!("mock-driver: real-time set-up: {}", a.describe()),
+        Err(e) => eprintln!("mock-driver: real-time set-up refused: {e}"),
+    }
+    let sign = |j: usize| if opts.mirror.contains(&j) { -1.0 } else { 1.0 };
+    let cpr = opts.counts_per_rev;
+    let wrap = |j: usize| {
+        if opts.wrap.contains(&j) {
+            cpr as i64
+        } else {
+            0
+        }
+    };
+    eprintln!(
+        "mock-driver: {name} plant ({scenario}) on {}, watchdog {:.1} ms",
+        path.display(),
+        watchdog.as_secs_f64() * 1e3
+    );
+    let period = cfg.period();
+    let mut buf = [0u8; COMMAND_BYTES + 1];
+    let mut out = [0u8; SENSOR_TRUTH_BYTES];
+    let mut peer: Option<SocketAddr> = None;
+    let (mut enabled, mut tripped, mut seq, mut echo) = (false, false, 0u64, 0u64);
+    let mut last_command = Instant::now();
+    let mut last_step = Instant::now();
+    loop {
+        let estop = opts.estop_file.as_ref().is_some_and(|p| p.exists());
+        match socket.recv_from(&mut buf) {
+            Ok((n, from)) => match CommandFrame::decode(&buf[..n]) {
+                Ok(c) => {
+                    peer = Some(from);
+                    last_command = Instant::now();
+                    echo = c.daemon_seq;
+                    if tripped && !c.enable() {
+                        tripped = false;
+                        eprintln!("mock-driver: re-armed by a command with enable off");
+                    }
+                    enabled = c.enable() && !tripped && !estop;
+                    let si = [0, 1, 2].map(|j| sign(j) * c.command[j]);
+                    let teleop = c.flags & command_flags::TELEOPERATING != 0;
+                    plant.apply(enabled, if enabled { si } else { [0.0; 3] }, teleop);
+                }
+                Err(e) => {
+                    eprintln!("mock-driver: command frame refused: {e}");
+                    continue;
+                }
+            },
+            Err(_) => {
+                if enabled {
+                    let silent = last_command.elapsed().as_secs_f64() * 1e3;
+                    eprintln!(
+                        "mock-driver: no command frame for {silent:.1} ms (watchdog {:.1} ms): amplifier-enable dropped",
+                        watchdog.as_secs_f64() * 1e3
+                    );
+                    tripped = true;
+                }
+                enabled = false;
+                plant.apply(false, [0.0; 3], false);
+            }
+        }
+        if estop && enabled {
+            enabled = false;
+            plant.apply(false, [0.0; 3], false);
+        }
+        let now = Instant::now();
+        advance((now - last_step).as_secs_f64(), period, |h| plant.step(h));
+        last_step = now;
+        let (q, pressures, truth) = plant.read();
+        let mut flags = 0;
+        if !estop {
+            flags |= sensor_flags::AMP_READY;
+        }
+        if estop {
+            flags |= sensor_flags::ESTOP;
+        }
+        if enabled {
+            flags |= sensor_flags::AMP_ENABLED;
+        }
+        if tripped {
+            flags |= sensor_flags::WATCHDOG;
+        }
+        seq += 1;
+        let frame = SensorFrame {
+            flags,
+            driver_seq: seq,
+            driver_time_ns: teleop_runtime::clock::monotonic_ns().unwrap_or(0) as u64,
+            echo_seq: echo,
+            counts: [0, 1, 2].map(|j| (sign(j) * q[j] * cpr / TAU).round() as i64 + wrap(j)),
+            pressures,
+            truth: Some(truth),
+        };
+        let n = frame.encode(&mut out);
+        if let Some(p) = &peer {
+            // A daemon that is gone is the watchdog's business.
+            let _gone = socket.send_to_addr(&out[..n], p);
+        }
+    }
+}
+
+/// Two `teleop mock-driver` processes, one per side, for `teleop demo
+/// --backend external` and `teleop bench --backend external`; killed when
+/// dropped.
+pub struct Drivers(Vec<std::process::Child>);
+
+impl Drivers {
+    /// Switch both daemons of `cfg` to `external` with driver sockets in
+    /// `dir`, write the configuration there and start one mock driver per
+    /// side (this executable, `teleop mock-driver`); returns once both sockets exist.
+    ///
+    /// # Errors
+    /// If the configuration cannot be written, a driver cannot be started,
+    /// or its socket does not appear within 10 s.
+    pub fn start(cfg: &mut SimConfig, dir: &std::path::Path) -> Result<Self> {
+        cfg.leader_daemon.backend = "external".into();
+        cfg.follower_daemon.backend = "external".into();
+        cfg.leader_daemon.hardware.driver_socket = dir.join("leader-driver.sock");
+        cfg.follower_daemon.hardware.driver_socket = dir.join("follower-driver.sock");
+        // A driver process on a shared host is descheduled now and then as
+        // the daemons' own loops are: it gets the stall limit the daemons
+        // apply to themselves (`realtime.max_stall_ms`), not the 2 periods
+        // meant for a driver on a real-time host.
+        let periods = (cfg.max_stall_ms() / cfg.run.period_ms)
+            .ceil()
+            .clamp(1.0, 100.0) as u32;
+        for hw in [
+            &mut cfg.leader_daemon.hardware,
+            &mut cfg.follower_daemon.hardware,
+        ] {
+            hw.stall_periods = hw.stall_periods.max(periods);
+        }
+        eprintln!(
+            "driver stall limit {} periods (the daemons' own stall limit, realtime.max_stall_ms; HARDWARE.md §6)",
+            cfg.follower_daemon.hardware.stall_periods
+        );
+        let file = dir.join("drivers.toml");
+        std::fs::write(&file, toml::to_string(cfg)?)?;
+        let exe = std::env::current_exe().context("this executable")?;
+        let mut drivers = Self(Vec::new());
+        for side in ["leader", "follower"] {
+            let child = std::process::Command::new(&exe)
+                .args(["mock-driver", "--side", side, "--config"])
+                .arg(&file)
+                .stdin(std::process::Stdio::null())
+                .spawn()
+                .with_context(|| format!("starting {} mock-driver", exe.display()))?;
+            drivers.0.push(child);
+        }
+        let until = Instant::now() + Duration::from_secs(10);
+        for hw in [&cfg.leader_daemon.hardware, &cfg.follower_daemon.hardware] {
+            while !hw.driver_socket.exists() {
+                if Instant::now() > until {
+                    anyhow::bail!(
+                        "no mock driver at {} after 10 s",
+                        hw.driver_socket.display()
+                    );
+                }
+                std::thread::sleep(Duration::from_millis(10));
+            }
+        }
+        Ok(drivers)
+    }
+}
+
+impl Drop for Drivers {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
