@@ -10,26 +10,32 @@
 //!    its `τ̂_e`;
 //! 3. metrics are taken on the true states, then both plants integrate over `dt`.
 //!
-//! Each direction of the link delays its messages by `[sim_link]` (about
-//! 1 ms plus jitter by default; all zero: the follower gets the leader state
-//! of the same tick, the leader the follower's of the tick before).
+//! Each direction of the link is the impairment model of `[sim_link]`
+//! ([`link`]: about 1 ms plus jitter by default; all zero: the follower gets
+//! the leader's packet of the same tick, the leader the follower's of the
+//! tick before), and every packet that has arrived is handed to the station,
+//! in arrival order.
 //!
-//! The stations are the same per-tick code the daemons run.
+//! The stations, with the scheme's pair of laws (`scheme = …`), are the
+//! same per-tick code the daemons run.
+
+pub mod link;
 
 use crate::config::{ConfigError, SimConfig};
 pub use crate::report::WALL_JOINT;
 use crate::report::{Metrics, MismatchReport, Report};
 use crate::scenario::Scenario;
 use crate::series::Series;
+use link::SimLink;
 use nalgebra::Vector3;
 use std::time::Instant;
-use teleop_control::follower::LeaderState;
+use teleop_control::scheme::bilateral::{Downlink, Scheme, Uplink};
 use teleop_control::station::{Fault, FollowerStation, LeaderStation};
 use teleop_runtime::assemble::{
     follower_plant, follower_station, leader_plant, leader_station, true_arm, v3,
 };
 use teleop_runtime::bridge::{Joints, Truth};
-use teleop_sim::network::DelayStage;
+use teleop_sim::ft_sensor::{ForceSensor, ForceSensorParams};
 use teleop_sim::{HydraulicArm, LeaderDevice};
 
 /// Everything a run needs, built from a validated configuration and a scenario.
@@ -43,8 +49,10 @@ pub struct Setup {
     follower_inertia: Vector3<f64>,
     metrics: Metrics,
     mismatch: MismatchReport,
-    downlink: DelayStage<LeaderState<3>>,
-    uplink: DelayStage<Vector3<f64>>,
+    downlink: SimLink<Downlink<3>>,
+    uplink: SimLink<Uplink<3>>,
+    /// The follower's force/torque sensor (KFB only).
+    sensor: Option<ForceSensor>,
 }
 
 /// How far the true arm is from the nominal model in the report's terms,
@@ -75,6 +83,25 @@ pub fn mismatch_report(cfg: &SimConfig, q0: Vector3<f64>) -> MismatchReport {
     }
 }
 
+/// One direction of the link, its delay `delay_ms` (ms) from
+/// `sim_link.<key>`, seeded with the run's seed plus `offset`.
+fn sim_link<T: Copy>(
+    cfg: &SimConfig,
+    delay_ms: f64,
+    key: &str,
+    file: &str,
+    offset: u64,
+) -> Result<SimLink<T>, ConfigError> {
+    let params = cfg.sim_link.impairment(delay_ms);
+    SimLink::new(params, cfg.period(), cfg.run.seed.wrapping_add(offset)).map_err(|e| {
+        ConfigError::Invalid {
+            file: file.into(),
+            key: format!("sim_link.{key}"),
+            message: e.to_string(),
+        }
+    })
+}
+
 /// A run that ended early.
 #[derive(Debug, thiserror::Error)]
 #[error("{side} station went to its safe state at t = {time:.3} s: {fault}")]
@@ -95,32 +122,37 @@ impl Setup {
     pub fn new(cfg: &SimConfig, scenario: &Scenario, file: &str) -> Result<Self, ConfigError> {
         let q0 = scenario.start;
         let follower = follower_station(cfg, q0, file)?;
-        let leader = leader_station(cfg, file)?;
+        let leader = leader_station(cfg, q0, file)?;
         let follower_inertia = follower.controller().model().inertia;
         let leader_inertia = v3(cfg.nominal.leader_inertia);
         let mut device = leader_plant(cfg, scenario, q0);
         let mut arm = follower_plant(cfg, scenario, q0);
         let (dt, l, seed) = (cfg.period(), &cfg.sim_link, cfg.run.seed);
-        let at_rest = LeaderState {
-            position: q0,
-            velocity: Vector3::zeros(),
-            operator_torque: Vector3::zeros(),
-        };
-        let ms = 1e-3;
-        let downlink = DelayStage::new(
-            at_rest,
-            l.leader_to_follower_ms * ms,
-            l.jitter_ms * ms,
-            dt,
-            seed.wrapping_add(2),
-        );
-        let uplink = DelayStage::new(
-            Vector3::zeros(),
-            l.follower_to_leader_ms * ms,
-            l.jitter_ms * ms,
-            dt,
-            seed.wrapping_add(3),
-        );
+        let downlink = sim_link(
+            cfg,
+            l.leader_to_follower_ms,
+            "leader_to_follower_ms",
+            file,
+            2,
+        )?;
+        let uplink = sim_link(
+            cfg,
+            l.follower_to_leader_ms,
+            "follower_to_leader_ms",
+            file,
+            3,
+        )?;
+        let s = &cfg.schemes.kfb.sensor;
+        let sensor = (cfg.scheme == Scheme::Kfb).then(|| {
+            ForceSensor::new(
+                ForceSensorParams {
+                    bias: v3(s.bias),
+                    noise_std: v3(s.noise_std),
+                    bandwidth_hz: s.bandwidth_hz,
+                },
+                seed.wrapping_add(4),
+            )
+        });
         // `teleop sim` starts with the operator procedure done: link up,
         // amplifiers switched on, Read pressed on both sides.
         device.set_amplifiers(true);
@@ -137,6 +169,7 @@ impl Setup {
             mismatch: mismatch_report(cfg, q0),
             downlink,
             uplink,
+            sensor,
         })
     }
 
@@ -157,19 +190,25 @@ impl Setup {
             time: t,
             fault: f.unwrap_or(Fault::NonFiniteCommand { joint: 0 }),
         };
-        let tau_e_hat = self.uplink.receive(t);
-        let lt = self.leader.tick(&mut self.device, &tau_e_hat, self.dt);
+        let leader = &mut self.leader;
+        self.uplink.deliver(t, |p| leader.receive(p));
+        let (lt, down) = self.leader.step(&mut self.device, self.dt, self.dt);
         let lo = lt.output.ok_or_else(|| fault("leader", lt.fault))?;
-        let state = LeaderState {
-            position: lt.positions,
-            velocity: lo.velocity,
-            operator_torque: lo.operator_torque,
-        };
-        self.downlink.send(t, state);
-        let state = self.downlink.receive(t);
-        let ft = self.follower.tick(&mut self.arm, &state, self.dt);
+        self.downlink.send(t, down);
+        let follower = &mut self.follower;
+        self.downlink.deliver(t, |p| follower.receive(p));
+        let contact = self.arm.contact_torque();
+        let sensed = self.sensor.as_mut().map(|s| s.read(&contact, self.dt));
+        let (ft, up) = self
+            .follower
+            .step(&mut self.arm, sensed.as_ref(), self.dt, self.dt);
         let fo = ft.output.ok_or_else(|| fault("follower", ft.fault))?;
-        self.uplink.send(t, fo.reaction_torque);
+        self.uplink.send(t, up);
+        let state = self
+            .follower
+            .law()
+            .map_or(lt.positions, |l| l.held().position);
+        let channel = self.channel();
         let joints = |positions: Vector3<f64>, partner: Vector3<f64>| Joints {
             positions: positions.into(),
             following_error: (positions - partner).into(),
@@ -184,7 +223,7 @@ impl Setup {
             .into();
         leader_joints.command = lt.torque.into();
         leader_joints.estimated_torque = lo.operator_torque.into();
-        let mut follower_joints = joints(ft.sensors.positions, state.position);
+        let mut follower_joints = joints(ft.sensors.positions, state);
         follower_joints.velocities = fo.estimate.velocity.into();
         follower_joints.perturbation = fo.estimate.perturbation.into();
         follower_joints.perturbation_torque = self
@@ -205,10 +244,25 @@ impl Setup {
             tau_e_hat: fo.reaction_torque,
             tau_e: self.arm.contact_torque(),
             tau_h: self.device.hand_torque(),
+            channel,
         };
         self.device.step(self.dt);
         self.arm.step(self.dt);
         Ok(sample)
+    }
+
+    /// The channel's energies as the two passivity observers see them.
+    fn channel(&self) -> ChannelSample {
+        let energies = |o: Option<&teleop_control::scheme::passivity::PassivityObserver>| {
+            o.map_or((0.0, 0.0), |o| (o.observed(), o.local().net_input()))
+        };
+        let (lo, ln) = energies(self.leader.law().map(|l| l.observer()));
+        let (fo, fnet) = energies(self.follower.law().map(|l| l.observer()));
+        ChannelSample {
+            leader_observed: lo,
+            follower_observed: fo,
+            energy: ln + fnet,
+        }
     }
 
     /// Run `scenario` to its end; record a [`Series`] if `record`.
@@ -280,6 +334,21 @@ pub struct TickSample {
     pub leader_joints: Joints,
     /// The follower station's view.
     pub follower_joints: Joints,
+    /// The channel's passivity observers.
+    pub channel: ChannelSample,
+}
+
+/// The passivity observers of one tick (J).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ChannelSample {
+    /// The leader's observed energy `E_in,follower(t − T) − E_out,leader`.
+    pub leader_observed: f64,
+    /// The follower's observed energy.
+    pub follower_observed: f64,
+    /// The energy the two devices have put into the channel, net of what it
+    /// gave them (both ports' full histories, no delay): below zero, the
+    /// channel has generated energy.
+    pub energy: f64,
 }
 
 impl TickSample {

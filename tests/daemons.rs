@@ -331,6 +331,7 @@ fn non_finite_and_out_of_range_values_on_the_wire_trip_the_safe_state() {
         reaction_torque: [0.0; 3],
         amplifiers: true,
         read: false,
+        scheme: teleop_protocol::SchemeData::default(),
     };
     // From now on the fake follower says its amplifiers are on, as a real
     // one would: a drop of that bit powers the leader down.

@@ -207,6 +207,7 @@ fn daemon_control_loop_does_not_allocate() {
         reaction_torque: [5.0; 3],
         amplifiers: true,
         read: true,
+        scheme: teleop_protocol::SchemeData::default(),
     };
     in_tx.push(Inbound::LinkUp).unwrap();
     in_tx.push(Inbound::Remote(partner)).unwrap();

@@ -332,6 +332,55 @@ impl<const N: usize> FollowerController<N> {
             saturated,
         }
     }
+
+    /// One tick of another scheme's law ([`crate::scheme::bilateral`]): the
+    /// same two observers as [`step`](Self::step), but the joint torque is
+    /// `law(estimate, τ̂_e) + G_n(θ)` (N·m), clamped to the limit, in place
+    /// of the tracking law. `τ̂_e` is eq 47 from the estimation observer.
+    /// A non-finite torque is passed on for the station to fault on.
+    pub fn step_torque(
+        &mut self,
+        theta: &JointVector<N>,
+        inertia: &JointVector<N>,
+        gravity: &JointVector<N>,
+        actuator: &JointVector<N>,
+        dt: f64,
+        law: impl FnOnce(&SpoEstimate<N>, &JointVector<N>) -> JointVector<N>,
+    ) -> FollowerOutput<N> {
+        let est = self.spo.observe(theta);
+        let measured = self.estimation.observe(theta);
+        let tau_e = match self.law.estimator {
+            EstimatorKind::Spo => reaction_torque(inertia, &measured.perturbation),
+            EstimatorKind::Pressure => actuator - gravity,
+        };
+        let wanted = law(&est, &tau_e) + gravity;
+        let alpha3 = self.spo.gains().alpha3;
+        let m = self.model;
+        let mut torque = JointVector::zeros();
+        let mut ubar = JointVector::zeros();
+        let mut ubar_measured = JointVector::zeros();
+        let mut saturated = false;
+        for j in 0..N {
+            let lim = m.torque_limit[j];
+            let applied = wanted[j].clamp(-lim, lim);
+            saturated |= applied != wanted[j];
+            torque[j] = applied;
+            let scale = inertia[j] * alpha3[j];
+            let u = (applied - m.damping[j] * est.velocity[j] - gravity[j]) / scale;
+            ubar[j] = if u.is_finite() { u } else { 0.0 };
+            let u = (actuator[j] - m.damping[j] * measured.velocity[j] - gravity[j]) / scale;
+            ubar_measured[j] = if u.is_finite() { u } else { 0.0 };
+        }
+        self.spo.advance(&ubar, dt);
+        self.estimation.advance(&ubar_measured, dt);
+        FollowerOutput {
+            torque,
+            reaction_torque: tau_e,
+            estimate: est,
+            sliding: JointVector::zeros(),
+            saturated,
+        }
+    }
 }
 
 #[cfg(test)]

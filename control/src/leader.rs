@@ -149,6 +149,47 @@ impl<const N: usize> LeaderController<N> {
             saturated,
         }
     }
+
+    /// One tick of another scheme's law ([`crate::scheme::bilateral`]): the
+    /// same observer as [`step`](Self::step), but the motor torque is
+    /// `law(estimate, τ̂_h)` (N·m) in place of eq 38, clamped to the limit;
+    /// the observer is advanced with the torque applied, as in `step`.
+    pub fn step_torque(
+        &mut self,
+        theta: &JointVector<N>,
+        dt: f64,
+        law: impl FnOnce(&SpoEstimate<N>, &JointVector<N>) -> JointVector<N>,
+    ) -> LeaderOutput<N> {
+        let est = self.spo.observe(theta);
+        let tau_h = operator_torque(&self.model.inertia, &est.perturbation);
+        let wanted = law(&est, &tau_h);
+        let m = &self.model;
+        let mut torque = JointVector::zeros();
+        let mut ubar = JointVector::zeros();
+        let mut saturated = false;
+        for j in 0..N {
+            let u = wanted[j];
+            let lim = m.torque_limit[j];
+            let applied = if u.is_finite() { u.clamp(-lim, lim) } else { u };
+            saturated |= applied != u;
+            torque[j] = applied;
+            let alpha3 = self.spo.gains().alpha3[j];
+            let ub = (applied - m.damping[j] * est.velocity[j]) / (m.inertia[j] * alpha3);
+            ubar[j] = if ub.is_finite() { ub } else { 0.0 };
+        }
+        let g = self.spo.gains();
+        let velocity = JointVector::from_fn(|j, _| {
+            est.velocity[j] - g.k1[j] * crate::math::sat(est.position_error[j], g.eps0[j])
+        });
+        self.spo.advance(&ubar, dt);
+        LeaderOutput {
+            torque,
+            operator_torque: tau_h,
+            velocity,
+            estimate: est,
+            saturated,
+        }
+    }
 }
 
 #[cfg(test)]

@@ -7,8 +7,10 @@
 //! * [`kfb`]: kinesthetic-force-based (eq 4.1, Table 4.1) and four-channel (§1.5.4);
 //! * [`wave_integral`], [`csm`]: the lossy-network variants (eqs 1.11-1.16);
 //! * [`model_mediated`]: an on-line contact model sent instead of forces;
-//! * [`passivity`]: the time-domain passivity observer and controller.
+//! * [`passivity`]: the time-domain passivity observer and controller;
+//! * [`bilateral`]: the laws above as one pair per scheme behind one interface.
 
+pub mod bilateral;
 pub mod csm;
 pub mod filter;
 pub mod kfb;

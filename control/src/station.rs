@@ -13,10 +13,13 @@ use crate::arm::ArmParams;
 use crate::follower::{FollowerController, FollowerOutput, LeaderState};
 use crate::hydraulic::ForceLoop;
 use crate::leader::{LeaderController, LeaderOutput};
+use crate::scheme::bilateral::{FollowerLaw, LeaderLaw};
 use crate::supervision::RunawaySupervisor;
 pub use crate::supervision::{Fault, JointLimits, RemoteVariable, RunawayLimits};
 use crate::JointVector;
 use nalgebra::Vector3;
+
+mod law;
 
 /// Number of follower joints (base, link 2, end effector).
 pub const FOLLOWER_JOINTS: usize = 3;
@@ -89,6 +92,7 @@ pub struct FollowerStation {
     last_spool: [f64; 2],
     last_base_torque: f64,
     fault: Option<Fault>,
+    law: Option<FollowerLaw<FOLLOWER_JOINTS>>,
 }
 
 impl FollowerStation {
@@ -109,6 +113,7 @@ impl FollowerStation {
             last_spool: [0.0; 2],
             last_base_torque: 0.0,
             fault: None,
+            law: None,
         }
     }
 
@@ -122,6 +127,9 @@ impl FollowerStation {
     pub fn clear_fault(&mut self) {
         self.fault = None;
         self.controller.reset();
+        if let Some(law) = self.law.as_mut() {
+            law.reset();
+        }
         self.supervisor.reset();
         self.last_spool = [0.0; 2];
         self.last_base_torque = 0.0;
@@ -166,6 +174,16 @@ impl FollowerStation {
             Some(f) => Err(f),
             None => self.compute(&sensors, leader, dt, elapsed),
         };
+        self.finish(hw, sensors, result)
+    }
+
+    /// Latch a failure, write the command (or the safe one) and report.
+    fn finish(
+        &mut self,
+        hw: &mut impl FollowerHardware,
+        sensors: FollowerSensors,
+        result: Result<(FollowerOutput<FOLLOWER_JOINTS>, FollowerActuation), Fault>,
+    ) -> FollowerTick {
         if let Err(f) = result {
             self.fault = Some(f);
         }
@@ -191,6 +209,29 @@ impl FollowerStation {
         dt: f64,
         elapsed: f64,
     ) -> Result<(FollowerOutput<FOLLOWER_JOINTS>, FollowerActuation), Fault> {
+        self.check(s, leader, dt, elapsed)?;
+        let q = s.positions;
+        let (inertia, gravity, actuator) = self.model_at(s);
+        // The observers integrate the true gap too (`Spo::propagate`).
+        let out = self.controller.step(
+            &q,
+            &inertia,
+            &gravity,
+            &actuator,
+            leader,
+            elapsed.max(dt),
+        );
+        self.actuate(s, out, elapsed)
+    }
+
+    /// The sensor, remote-data and motion checks of every tick.
+    fn check(
+        &mut self,
+        s: &FollowerSensors,
+        leader: &LeaderState<FOLLOWER_JOINTS>,
+        dt: f64,
+        elapsed: f64,
+    ) -> Result<(), Fault> {
         self.limits.check_positions(&s.positions)?;
         let [[p0, p1], [p2, p3]] = s.pressures;
         let q = s.positions;
@@ -206,7 +247,13 @@ impl FollowerStation {
         )?;
         self.limits
             .check_leader(&leader.position, &leader.velocity, &leader.operator_torque)?;
-        self.supervisor.check_motion(&q, &leader.position, window)?;
+        self.supervisor.check_motion(&q, &leader.position, window)
+    }
+
+    /// Nominal inertia diagonal and gravity at the measured pose, and the
+    /// torque the actuators measure they deliver (N·m).
+    fn model_at(&self, s: &FollowerSensors) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
+        let q = s.positions;
         let gravity = self.nominal_arm.gravity(&q);
         let mass = self.nominal_arm.mass_matrix(&q);
         let inertia = Vector3::new(mass[(0, 0)], mass[(1, 1)], mass[(2, 2)]);
@@ -219,10 +266,17 @@ impl FollowerStation {
             actuator[i + 1] =
                 fl.nominal.mount.moment_arm(q[i + 1]) * fl.nominal.pressure_force(pa, pb);
         }
-        // The observers integrate the true gap too (`Spo::propagate`).
-        let out = self
-            .controller
-            .step(&q, &inertia, &gravity, &actuator, leader, window);
+        (inertia, gravity, actuator)
+    }
+
+    /// Check the controller's torque and turn it into valve and motor commands.
+    fn actuate(
+        &mut self,
+        s: &FollowerSensors,
+        out: FollowerOutput<FOLLOWER_JOINTS>,
+        elapsed: f64,
+    ) -> Result<(FollowerOutput<FOLLOWER_JOINTS>, FollowerActuation), Fault> {
+        let q = s.positions;
         if let Some(j) = (0..FOLLOWER_JOINTS).find(|&j| !out.torque[j].is_finite()) {
             return Err(Fault::NonFiniteCommand { joint: j });
         }
@@ -268,6 +322,7 @@ pub struct LeaderStation<const N: usize> {
     controller: LeaderController<N>,
     limits: JointLimits<N>,
     fault: Option<Fault>,
+    law: Option<LeaderLaw<N>>,
 }
 
 impl<const N: usize> LeaderStation<N> {
@@ -277,47 +332,16 @@ impl<const N: usize> LeaderStation<N> {
             controller,
             limits,
             fault: None,
+            law: None,
         }
     }
 
-    /// The latched fault, if any.
-    pub fn fault(&self) -> Option<Fault> {
-        self.fault
-    }
-
-    /// Clear a latched fault and restart the observer (operator action).
-    pub fn clear_fault(&mut self) {
-        self.fault = None;
-        self.controller.reset();
-    }
-
-    /// One control period `dt` (s), as [`tick_timed`](Self::tick_timed) with
-    /// the true time since the previous tick equal to `dt` (lockstep simulation).
-    pub fn tick(
+    fn finish(
         &mut self,
         hw: &mut impl LeaderHardware<N>,
-        tau_e: &JointVector<N>,
-        dt: f64,
+        positions: JointVector<N>,
+        result: Result<LeaderOutput<N>, Fault>,
     ) -> LeaderTick<N> {
-        self.tick_timed(hw, tau_e, dt, dt)
-    }
-
-    /// One control period: read → check (own sensors and the follower's
-    /// `tau_e`) → eq 38 → check → write. The observer integrates the true
-    /// time since the previous tick, `elapsed` (s), but never less than the
-    /// controller's step `dt` (s).
-    pub fn tick_timed(
-        &mut self,
-        hw: &mut impl LeaderHardware<N>,
-        tau_e: &JointVector<N>,
-        dt: f64,
-        elapsed: f64,
-    ) -> LeaderTick<N> {
-        let positions = hw.read();
-        let result = match self.fault {
-            Some(f) => Err(f),
-            None => self.compute(&positions, tau_e, elapsed.max(dt)),
-        };
         if let Err(f) = result {
             self.fault = Some(f);
         }
@@ -332,6 +356,50 @@ impl<const N: usize> LeaderStation<N> {
             positions,
             fault: self.fault,
         }
+    }
+
+    /// The latched fault, if any.
+    pub fn fault(&self) -> Option<Fault> {
+        self.fault
+    }
+
+    /// Clear a latched fault and restart the observer (operator action).
+    pub fn clear_fault(&mut self) {
+        self.fault = None;
+        self.controller.reset();
+        if let Some(law) = self.law.as_mut() {
+            law.reset();
+        }
+    }
+
+    /// One control period: read → check (own sensors and the follower's
+    /// `tau_e`) → eq 38 → check → write, as [`tick_timed`](Self::tick_timed)
+    /// with the true time since the previous tick equal to `dt` (lockstep).
+    pub fn tick(
+        &mut self,
+        hw: &mut impl LeaderHardware<N>,
+        tau_e: &JointVector<N>,
+        dt: f64,
+    ) -> LeaderTick<N> {
+        self.tick_timed(hw, tau_e, dt, dt)
+    }
+
+    /// One control period as [`tick`](Self::tick); the observer integrates
+    /// the true time since the previous tick, `elapsed` (s), but never less
+    /// than the controller's step `dt` (s).
+    pub fn tick_timed(
+        &mut self,
+        hw: &mut impl LeaderHardware<N>,
+        tau_e: &JointVector<N>,
+        dt: f64,
+        elapsed: f64,
+    ) -> LeaderTick<N> {
+        let positions = hw.read();
+        let result = match self.fault {
+            Some(f) => Err(f),
+            None => self.compute(&positions, tau_e, elapsed.max(dt)),
+        };
+        self.finish(hw, positions, result)
     }
 
     fn compute(

@@ -12,7 +12,7 @@ def ex(name):
     return bytes(int(h, 16) for h in m.group(1).split())
 keys = ex('public-keys'); leader_pub = keys[:32]
 hello_f, hello_l = ex('hello')[4:], ex('leader-hello')[4:]
-prologue = b'teleop/3' + hello_f + hello_l
+prologue = b'teleop/4' + hello_f + hello_l
 assert prologue == ex('prologue')
 i = NoiseConnection.from_name(b'Noise_IK_25519_ChaChaPoly_BLAKE2s')
 i.set_as_initiator()
@@ -51,8 +51,19 @@ def varint(n):
         out += bytes([b | (0x80 if n else 0)])
         if not n:
             return out
-canonical = varint(1000) + bytes([3]) + varint(20) + b''.join(
-    struct.pack('<d', v) for v in [0.02] * 3 + [0.06] * 3 + [0.8] * 3 + [0.5] * 3)
+def f64s(values):
+    return b''.join(struct.pack('<d', v) for v in values)
+canonical = (varint(1000) + bytes([3]) + varint(20)
+             + f64s([0.02] * 3 + [0.06] * 3 + [0.8] * 3 + [0.5] * 3)
+             + bytes([0]) + f64s([100.0] * 3 + [10.0] * 3 + [10.0] * 3))
 assert ex('parameters-canonical') == canonical, "parameters-canonical"
 assert ex('parameters-digest') == hashlib.sha256(canonical).digest(), "parameters-digest"
-print("PROTOCOL.md §8 reproduced by python noiseprotocol: public keys, prologue, noise-1, noise-2, identity-request, identity, parameters-canonical, parameters-digest")
+# §2 and §2.1: the leader state of §8 from its stated values, then sealed
+# as the leader's frame 5 (leader → follower is the responder's sending key).
+state = (bytes([8]) + varint(1000) + varint(900) + varint(40)
+         + f64s([0.5, 0.0, 0.25] + [0.0] * 3 + [1.5, 0.0, 0.0]) + bytes([1, 1])
+         + varint(5) + f64s([0.0] * 3 + [0.25, 0.0, 0.0] + [0.0] * 3 + [0.125]
+                            + [0.0] * 6) + bytes([0, 0, 0]))
+assert len(state) == 212 and ex('leader-state-plaintext') == state, "leader-state-plaintext"
+assert ex('sealed-leader-state') == seal(r, 5, state), "sealed-leader-state"
+print("PROTOCOL.md §8 reproduced by python noiseprotocol: public keys, prologue, noise-1, noise-2, identity-request, identity, parameters-canonical, parameters-digest, leader-state-plaintext, sealed-leader-state")

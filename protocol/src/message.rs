@@ -42,6 +42,34 @@ pub fn valid_identity(name: &str) -> bool {
 pub const IDENTITY_RULE: &str =
     "an identity is 1 to 64 characters, each an ASCII letter, digit, '-', '_' or '.'";
 
+/// The bilateral scheme's data in every state frame (`PROTOCOL.md` §2): a
+/// superset of what the schemes exchange; each uses its part and sends the
+/// rest as zero.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct SchemeData {
+    /// The sender's tick number, from 1; 0 = not to be used (sent while the
+    /// sender is not running its scheme). The CSM time index.
+    pub index: u64,
+    /// The follower's velocity as its scheme uses it (rad/s); the leader
+    /// sends zeros (its velocity is `LeaderState::velocities`).
+    pub velocity: [f64; 3],
+    /// Wave data: the filtered wave `u` (√W) under `wave`, its integral
+    /// (√W·s) under `wave-integral`, the sum of waves (√W) under `csm`.
+    pub wave: [f64; 3],
+    /// The integral of `½u²` (J) under `wave-integral`, ≥ 0.
+    pub wave_energy: [f64; 3],
+    /// Energy the sender's device has put into the channel (J), ≥ 0: the
+    /// passivity observer's input.
+    pub energy_in: f64,
+    /// Model-mediated contact model per joint (follower; the leader sends
+    /// zeros): stiffness (N·m/rad), ≥ 0.
+    pub contact_stiffness: [f64; 3],
+    /// Contact surface position (rad).
+    pub contact_surface: [f64; 3],
+    /// Side of the contact: +1 met moving in +q, −1 in −q, 0 no contact.
+    pub contact_side: [i8; 3],
+}
+
 /// What the leader sends each tick (SI units).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct LeaderState {
@@ -63,6 +91,8 @@ pub struct LeaderState {
     pub amplifiers: bool,
     /// Read has been pressed on the leader.
     pub read: bool,
+    /// The scheme's data.
+    pub scheme: SchemeData,
 }
 
 /// What the follower sends each tick (SI units).
@@ -78,12 +108,15 @@ pub struct FollowerState {
     pub positions: [f64; 3],
     /// Perturbation estimates ψ̂ (rad/s²).
     pub perturbation: [f64; 3],
-    /// Estimated reaction torque τ̂_e (N·m).
+    /// Reaction torque the leader reflects (N·m): the estimate τ̂_e, or
+    /// under `kfb` the force/torque sensor's reading.
     pub reaction_torque: [f64; 3],
     /// Follower amplifiers are on.
     pub amplifiers: bool,
     /// Read has been pressed on the follower.
     pub read: bool,
+    /// The scheme's data.
+    pub scheme: SchemeData,
 }
 
 /// A Noise handshake message: its bytes, encoded as a postcard byte string

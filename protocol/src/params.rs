@@ -26,6 +26,50 @@ pub struct SessionParameters {
     pub target_damping: [f64; 3],
     /// Target stiffness `K` (N·m/rad).
     pub target_stiffness: [f64; 3],
+    /// The bilateral scheme, as its index in [`SCHEMES`].
+    pub scheme: u8,
+    /// The schemes' coupling stiffness `K_p` (N·m/rad): PEB's equal gains
+    /// at both ends (eq 1.3 of 001), four-channel's motion channels.
+    pub coupling_kp: [f64; 3],
+    /// The coupling damping `K_d` (N·m·s/rad).
+    pub coupling_kd: [f64; 3],
+    /// Wave impedance `b` (N·m·s/rad): the wave transforms at both ends
+    /// must share it for the channel to be passive.
+    pub wave_impedance: [f64; 3],
+}
+
+/// The scheme names, in the order of their codes in
+/// [`SessionParameters::scheme`] (`PROTOCOL.md` §3.5).
+pub const SCHEMES: [&str; 8] = [
+    "tsmcspo-impedance",
+    "peb",
+    "kfb",
+    "four-channel",
+    "wave",
+    "wave-integral",
+    "csm",
+    "model-mediated",
+];
+
+/// A value of a parameter, as a mismatch shows it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Value {
+    /// A number, in the configuration's unit.
+    Number(f64),
+    /// A scheme code ([`SCHEMES`]).
+    Scheme(u8),
+}
+
+impl core::fmt::Display for Value {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match *self {
+            Value::Number(x) => write!(f, "{x}"),
+            Value::Scheme(c) => match SCHEMES.get(usize::from(c)) {
+                Some(name) => write!(f, "\"{name}\""),
+                None => write!(f, "unknown scheme {c}"),
+            },
+        }
+    }
 }
 
 /// The first key at which two parameter sets differ.
@@ -36,9 +80,9 @@ pub struct Mismatch {
     /// Joint index for per-joint keys.
     pub joint: Option<u8>,
     /// Our value, in the configuration's unit.
-    pub ours: f64,
+    pub ours: Value,
     /// The peer's value.
-    pub theirs: f64,
+    pub theirs: Value,
 }
 
 impl core::fmt::Display for Mismatch {
@@ -60,8 +104,8 @@ impl SessionParameters {
     /// digest the handshake binds (`PROTOCOL.md` §3.5): a receiver computes
     /// it from the values it decoded, never from the bytes it received.
     pub fn digest(&self) -> [u8; 32] {
-        let mut buf = [0u8; 128];
-        // 4 + 1 + 4 + 12 × 8 bytes at most: always fits.
+        let mut buf = [0u8; 256];
+        // 5 + 1 + 5 + 21 × 8 + 1 bytes at most: always fits.
         let bytes = postcard::to_slice(self, &mut buf).map_or(&[][..], |b| &*b);
         Sha256::digest(bytes).into()
     }
@@ -73,18 +117,24 @@ impl SessionParameters {
             (a != b).then_some(Mismatch {
                 key,
                 joint: None,
-                ours: a,
-                theirs: b,
+                ours: Value::Number(a),
+                theirs: Value::Number(b),
             })
         };
         let vector = |key, a: &[f64; 3], b: &[f64; 3]| {
             (0..3).find(|&j| a[j] != b[j]).map(|j| Mismatch {
                 key,
                 joint: Some(j as u8),
-                ours: a[j],
-                theirs: b[j],
+                ours: Value::Number(a[j]),
+                theirs: Value::Number(b[j]),
             })
         };
+        let scheme = (self.scheme != theirs.scheme).then_some(Mismatch {
+            key: "scheme",
+            joint: None,
+            ours: Value::Scheme(self.scheme),
+            theirs: Value::Scheme(theirs.scheme),
+        });
         scalar(
             "run.period_ms",
             f64::from(self.period_us) * 1e-3,
@@ -120,6 +170,16 @@ impl SessionParameters {
                 &theirs.target_stiffness,
             )
         })
+        .or(scheme)
+        .or_else(|| vector("schemes.kp", &self.coupling_kp, &theirs.coupling_kp))
+        .or_else(|| vector("schemes.kd", &self.coupling_kd, &theirs.coupling_kd))
+        .or_else(|| {
+            vector(
+                "schemes.wave.impedance",
+                &self.wave_impedance,
+                &theirs.wave_impedance,
+            )
+        })
     }
 }
 
@@ -136,6 +196,10 @@ mod tests {
             target_inertia: [0.06, 0.06, 0.04],
             target_damping: [0.8, 0.8, 0.5],
             target_stiffness: [0.5; 3],
+            scheme: 0,
+            coupling_kp: [100.0; 3],
+            coupling_kd: [10.0; 3],
+            wave_impedance: [10.0; 3],
         }
     }
 
@@ -157,5 +221,12 @@ mod tests {
             a.first_difference(&c).unwrap().to_string(),
             "`run.period_ms` differs: 1 here, 2 on the peer"
         );
+        let mut d = a;
+        d.scheme = 4;
+        assert_eq!(
+            a.first_difference(&d).unwrap().to_string(),
+            "`scheme` differs: \"tsmcspo-impedance\" here, \"wave\" on the peer"
+        );
+        assert_ne!(a.digest(), d.digest());
     }
 }

@@ -1,7 +1,7 @@
 //! Data validity (000 §4.1): every variable is checked against configured
 //! ranges before it is sent and again when it is received.
 
-use crate::message::{FollowerState, LeaderState};
+use crate::message::{FollowerState, LeaderState, SchemeData};
 
 /// Allowed ranges (SI).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -73,6 +73,30 @@ impl Limits {
         within(variable, v, |_| -max, |_| max)
     }
 
+    /// The scheme data: every value finite, energies and stiffnesses not
+    /// negative, velocities within the velocity bound, sides in {−1, 0, 1}.
+    fn scheme(&self, d: &SchemeData) -> Result<(), Violation> {
+        let inf = f64::INFINITY;
+        Self::symmetric("scheme.velocity", &d.velocity, self.velocity_max)?;
+        within("scheme.wave", &d.wave, |_| -inf, |_| inf)?;
+        within("scheme.wave_energy", &d.wave_energy, |_| 0.0, |_| inf)?;
+        within("scheme.energy_in", &[d.energy_in; 3], |_| 0.0, |_| inf)?;
+        within(
+            "scheme.contact_stiffness",
+            &d.contact_stiffness,
+            |_| 0.0,
+            |_| inf,
+        )?;
+        within(
+            "scheme.contact_surface",
+            &d.contact_surface,
+            |_| -inf,
+            |_| inf,
+        )?;
+        let side = d.contact_side.map(f64::from);
+        within("scheme.contact_side", &side, |_| -1.0, |_| 1.0)
+    }
+
     /// Check a leader state.
     ///
     /// # Errors
@@ -84,7 +108,8 @@ impl Limits {
             "operator_torque",
             &s.operator_torque,
             self.operator_torque_max,
-        )
+        )?;
+        self.scheme(&s.scheme)
     }
 
     /// Check a follower state.
@@ -98,6 +123,7 @@ impl Limits {
             "reaction_torque",
             &s.reaction_torque,
             self.reaction_torque_max,
-        )
+        )?;
+        self.scheme(&s.scheme)
     }
 }

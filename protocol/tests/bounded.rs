@@ -69,7 +69,9 @@ fn a_4_gb_length_prefix_is_refused_without_allocating() {
     assert_eq!(bytes, 0, "the decoder allocated {bytes} bytes");
     assert_eq!(d.capacity(), cap);
     // A connection in every state before the channel closes on it too, and
-    // allocates only its close notice and events (far less than a frame).
+    // allocates only its close notice and its event queue (a few events,
+    // each the size of a state frame with its scheme data: 1.1 kB in all,
+    // bounded here at 2 kB, against the 4 GB announced).
     for role in [Role::Leader, Role::Follower] {
         let mut c = match role {
             Role::Leader => Connection::server(cfg(role, AuthMode::Keyed), EL, PUZZLE, 0),
@@ -77,7 +79,7 @@ fn a_4_gb_length_prefix_is_refused_without_allocating() {
         };
         let bytes = allocated_by(|| c.handle_bytes(&[0xff, 0xff, 0xff, 0xff, 1, 2, 3], 0));
         println!("{role:?}: 4 GB prefix refused after allocating {bytes} bytes");
-        assert!(bytes < 1024, "{role:?}: {bytes} bytes");
+        assert!(bytes < 2048, "{role:?}: {bytes} bytes");
         let evs = events(&mut c);
         assert_eq!(closed_code(&evs), Some(CloseCode::ProtocolViolation));
     }

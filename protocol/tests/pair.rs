@@ -29,6 +29,7 @@ fn keyed_handshake_then_encrypted_states_flow_both_ways() {
         reaction_torque: [3.0; 3],
         amplifiers: true,
         read: false,
+        scheme: teleop_protocol::SchemeData::default(),
     };
     f.send(&Message::FollowerState(fs)).unwrap();
     // the plaintext does not appear on the wire

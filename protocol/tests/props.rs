@@ -51,6 +51,13 @@ fn message() -> impl Strategy<Value = Message> {
                         operator_torque,
                         amplifiers,
                         read,
+                        scheme: teleop_protocol::SchemeData {
+                            index: time_us,
+                            wave: velocities,
+                            wave_energy: operator_torque,
+                            energy_in: positions[0],
+                            ..Default::default()
+                        },
                     })
                 }
             ),
@@ -73,6 +80,14 @@ fn message() -> impl Strategy<Value = Message> {
                         reaction_torque,
                         amplifiers,
                         read,
+                        scheme: teleop_protocol::SchemeData {
+                            index: echo_time_us,
+                            velocity: perturbation,
+                            contact_stiffness: reaction_torque,
+                            contact_surface: positions,
+                            contact_side: [-1, 0, 1],
+                            ..Default::default()
+                        },
                     })
                 }
             ),

@@ -57,7 +57,14 @@ fn transcript() -> (Vec<Vec<u8>>, Vec<Vec<u8>>) {
         }
     }
     assert!(l.is_authorised() && f.is_authorised());
-    let state = teleop_protocol::LeaderState {
+    l.send(&Message::LeaderState(leader_state())).unwrap();
+    from_l.push(l.poll_transmit().unwrap());
+    (from_l, from_f)
+}
+
+/// The leader state of the last example.
+fn leader_state() -> teleop_protocol::LeaderState {
+    teleop_protocol::LeaderState {
         time_us: 1000,
         echo_time_us: 900,
         echo_delay_us: 40,
@@ -66,10 +73,13 @@ fn transcript() -> (Vec<Vec<u8>>, Vec<Vec<u8>>) {
         operator_torque: [1.5, 0.0, 0.0],
         amplifiers: true,
         read: true,
-    };
-    l.send(&Message::LeaderState(state)).unwrap();
-    from_l.push(l.poll_transmit().unwrap());
-    (from_l, from_f)
+        scheme: teleop_protocol::SchemeData {
+            index: 5,
+            wave: [0.25, 0.0, 0.0],
+            energy_in: 0.125,
+            ..Default::default()
+        },
+    }
 }
 
 #[test]
@@ -89,8 +99,13 @@ fn document_examples_match_the_implementation() {
     .concat();
     let prologue = noise::prologue(&f[0][4..], &l[0][4..]);
     let params = cfg(Role::Follower, AuthMode::Keyed).parameters;
-    let mut buf = [0u8; 128];
+    let mut buf = [0u8; 256];
     let canonical = postcard::to_slice(&params, &mut buf).unwrap().to_vec();
+    let mut pbuf = [0u8; 512];
+    let plaintext = Message::LeaderState(leader_state())
+        .encode(&mut pbuf)
+        .unwrap()
+        .to_vec();
     let mut failed = Vec::new();
     for (name, bytes) in [
         ("public-keys", keys),
@@ -106,6 +121,7 @@ fn document_examples_match_the_implementation() {
         ("parameters-canonical", canonical),
         ("parameters-digest", params.digest().to_vec()),
         ("authorised", l[5].clone()),
+        ("leader-state-plaintext", plaintext),
         ("sealed-leader-state", l[6].clone()),
     ] {
         if example(name) != bytes {

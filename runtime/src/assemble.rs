@@ -13,6 +13,10 @@ use teleop_control::hydraulic::ForceLoop;
 use teleop_control::impedance::TargetImpedance;
 use teleop_control::law::PdGains;
 use teleop_control::leader::{LeaderController, LeaderModel};
+use teleop_control::scheme::bilateral::{FollowerLaw, LeaderLaw, Scheme, SchemeSettings};
+use teleop_control::scheme::model_mediated::EstimatorSettings;
+use teleop_control::scheme::passivity::PassivityLimits;
+use teleop_control::scheme::{kfb, peb, wave};
 use teleop_control::spo::SpoGains;
 use teleop_control::station::{FollowerStation, JointLimits, LeaderStation};
 use teleop_control::tsmc::TsmcGains;
@@ -147,6 +151,8 @@ pub fn follower_station(
         nominal,
         bandwidth: f.force_loop_bandwidth,
     });
+    let law = FollowerLaw::new(scheme_settings(cfg, file)?, q0)
+        .map_err(|e| control_error(&c, "schemes", e))?;
     // τ̂_h received from the leader must stay within what a hand can apply.
     Ok(FollowerStation::new(
         controller,
@@ -154,15 +160,21 @@ pub fn follower_station(
         force_loops,
         joint_limits(cfg, 500.0),
         f.safety.limits(),
-    ))
+    )
+    .with_law(law))
 }
 
 /// The leader station for a configuration: nominal inertia and damping of
-/// the device from `[nominal]`.
+/// the device from `[nominal]`, and the scheme's law holding the follower
+/// at `start` (rad) until its first packet.
 ///
 /// # Errors
 /// [`ConfigError`] if gains are unstable or a parameter is out of range.
-pub fn leader_station(cfg: &SimConfig, file: &str) -> Result<LeaderStation<3>, ConfigError> {
+pub fn leader_station(
+    cfg: &SimConfig,
+    start: Vector3<f64>,
+    file: &str,
+) -> Result<LeaderStation<3>, ConfigError> {
     let c = Checker { file };
     let model = LeaderModel {
         inertia: v3(cfg.nominal.leader_inertia),
@@ -178,7 +190,111 @@ pub fn leader_station(cfg: &SimConfig, file: &str) -> Result<LeaderStation<3>, C
         .torque_limit
         .iter()
         .fold(0.0f64, |a, &b| a.max(b));
-    Ok(LeaderStation::new(ctl, joint_limits(cfg, 2.0 * max)))
+    let law = LeaderLaw::new(scheme_settings(cfg, file)?, start)
+        .map_err(|e| control_error(&c, "schemes", e))?;
+    Ok(LeaderStation::new(ctl, joint_limits(cfg, 2.0 * max)).with_law(law))
+}
+
+/// The gains both ends of a scheme must share, presets resolved: the
+/// coupling `(K_p, K_d)` and the wave impedance and filter cut-offs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Coupling {
+    /// `K_p` (N·m/rad).
+    pub kp: Vector3<f64>,
+    /// `K_d` (N·m·s/rad).
+    pub kd: Vector3<f64>,
+    /// Wave impedance `b` (N·m·s/rad).
+    pub wave_impedance: Vector3<f64>,
+    /// Leader's outgoing-wave cut-off (rad/s).
+    pub master_cutoff: Vector3<f64>,
+    /// Follower's outgoing-wave cut-off (rad/s).
+    pub slave_cutoff: Vector3<f64>,
+}
+
+/// [`Coupling`] of a (validated) configuration. The bandwidth design uses
+/// the nominal arm's inertia at the zero pose, which neither side's start
+/// pose changes, so both daemons compute the same (the handshake compares it).
+pub fn coupling(cfg: &SimConfig) -> Coupling {
+    let sc = &cfg.schemes;
+    let m0 = cfg.nominal.arm.mass_matrix(&Vector3::zeros());
+    let pd = PdGains {
+        bandwidth: v3(sc.bandwidth),
+        damping_ratio: sc.damping_ratio,
+    };
+    let designed = |j: usize| pd.gains(j, m0[(j, j)]);
+    let mut kp = sc
+        .kp
+        .map_or_else(|| Vector3::from_fn(|j, _| designed(j).0), v3);
+    let mut kd = sc
+        .kd
+        .map_or_else(|| Vector3::from_fn(|j, _| designed(j).1), v3);
+    if sc.preset.is_some() {
+        let (p, d) = kfb::table4_1();
+        kp = p.fixed_rows::<3>(0).into_owned();
+        kd = d.fixed_rows::<3>(0).into_owned();
+    }
+    if cfg.scheme == Scheme::Peb && sc.peb.preset.is_some() {
+        let (ki, kpi) = peb::table4_2();
+        kp = ki.fixed_rows::<3>(0).into_owned();
+        kd = kpi.fixed_rows::<3>(0).into_owned();
+    }
+    let w = &sc.wave;
+    let mut out = Coupling {
+        kp,
+        kd,
+        wave_impedance: w.impedance.map_or(kd, v3),
+        master_cutoff: v3(w.master_cutoff),
+        slave_cutoff: v3(w.slave_cutoff),
+    };
+    if w.preset.is_some() {
+        let (b, m, s) = wave::table4_4();
+        out.wave_impedance = b.fixed_rows::<3>(0).into_owned();
+        out.master_cutoff = m.fixed_rows::<3>(0).into_owned();
+        out.slave_cutoff = s.fixed_rows::<3>(0).into_owned();
+    }
+    out
+}
+
+/// The scheme and its gains from `scheme`, `[schemes]` and `[passivity]`.
+///
+/// # Errors
+/// [`ConfigError`] for a parameter out of range.
+pub fn scheme_settings(cfg: &SimConfig, file: &str) -> Result<SchemeSettings<3>, ConfigError> {
+    let c = Checker { file };
+    let sc = &cfg.schemes;
+    let k = coupling(cfg);
+    let mm = &sc.model_mediated;
+    let p = &cfg.passivity;
+    let settings = SchemeSettings {
+        scheme: cfg.scheme,
+        force_gain: v3(cfg.leader.force_gain),
+        velocity_filter: sc.velocity_filter_ms * 1e-3,
+        kp: k.kp,
+        kd: k.kd,
+        peb_form: sc.peb.form,
+        remote_force: sc.four_channel.remote_force,
+        local_force: sc.four_channel.local_force,
+        wave_impedance: k.wave_impedance,
+        master_cutoff: k.master_cutoff,
+        slave_cutoff: k.slave_cutoff,
+        convergence: sc.wave_integral.convergence_ms * 1e-3,
+        estimator: EstimatorSettings {
+            threshold: mm.threshold,
+            forgetting: mm.forgetting,
+            max_stiffness: mm.max_stiffness,
+            max_stiffness_rate: mm.max_stiffness_rate,
+            min_samples: mm.min_samples,
+        },
+        passivity: PassivityLimits {
+            tolerance: p.tolerance,
+            max_streak: p.max_streak,
+        },
+        passivity_controller: p.controller.then_some(p.max_damping),
+    };
+    settings
+        .validate()
+        .map_err(|e| control_error(&c, "schemes", e))?;
+    Ok(settings)
 }
 
 /// The true arm's parameters: `[plant]` scaled by `[mismatch]`, with its

@@ -167,6 +167,22 @@ pub struct Joints {
     pub following_error: [f64; 3],
     /// The partner's latest valid state, `None` while the link is down or stale.
     pub partner: Option<Partner>,
+    /// The scheme's passivity observer at this side's port.
+    pub passivity: Option<Passivity>,
+}
+
+/// One side's time-domain passivity observer (Hannaford & Ryu), J.
+#[derive(Debug, Clone, Copy, Default, Serialize, PartialEq)]
+pub struct Passivity {
+    /// Observed energy `E_in,partner(t − T) − E_out,here(t)`: negative means
+    /// the channel has given this side more than the partner put in.
+    pub observed_j: f64,
+    /// The lowest observed energy since start.
+    pub lowest_j: f64,
+    /// Energy this side's device has put into the channel.
+    pub input_j: f64,
+    /// Energy the channel has given this side's device.
+    pub output_j: f64,
 }
 
 /// What this side last received from its partner (SI).
@@ -316,6 +332,8 @@ pub struct JointsReport {
     pub following_error_deg: [f64; 3],
     /// The partner's latest state as received, `None` without one.
     pub partner: Option<PartnerReport>,
+    /// The scheme's passivity observer at this side's port (J).
+    pub passivity: Option<Passivity>,
 }
 
 /// [`Partner`] for display.
@@ -360,6 +378,7 @@ impl StatusReport {
                     amplifiers: p.amplifiers,
                     read: p.read,
                 }),
+                passivity: s.joints.passivity,
             },
             realtime: None,
             link_auth: None,

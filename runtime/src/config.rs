@@ -22,6 +22,7 @@ mod daemon;
 mod model;
 mod realtime;
 mod safety;
+mod scheme;
 mod sim_link;
 pub use control::{
     EnvironmentConfig, FollowerConfig, LeaderConfig, MismatchConfig, ObserverConfig,
@@ -34,6 +35,10 @@ pub use daemon::{
 pub use model::NominalConfig;
 pub use realtime::{RealtimeConfig, RealtimeMode, Scheduling};
 pub use safety::FollowerSafetyConfig;
+pub use scheme::{
+    FourChannelConfig, KfbConfig, ModelMediatedConfig, PassivityConfig, PebConfig, SchemesConfig,
+    SensorConfig, WaveConfig, WaveIntegralConfig,
+};
 pub use sim_link::SimLinkConfig;
 
 /// A configuration error, naming the file and the key.
@@ -85,6 +90,12 @@ pub enum ConfigError {
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SimConfig {
+    /// The bilateral scheme both stations run (both daemons must agree).
+    pub scheme: teleop_control::scheme::bilateral::Scheme,
+    /// The schemes' gains.
+    pub schemes: SchemesConfig,
+    /// The passivity observer and controller.
+    pub passivity: PassivityConfig,
     /// Timing and seed.
     pub run: RunConfig,
     /// Follower (TSMCSPO) controller.
@@ -274,6 +285,18 @@ impl SimConfig {
         self.nominal.validate(&c)?;
         self.validate_plant(&c)?;
         self.sim_link.validate(&c)?;
+        self.schemes.validate(&c)?;
+        self.passivity.validate(&c)?;
+        let scheme = teleop_control::scheme::bilateral::Scheme::TsmcspoImpedance;
+        if self.scheme != scheme && self.leader.force_gain.iter().any(|&k| k <= 0.0) {
+            return Err(c.invalid(
+                "leader.force_gain",
+                format!(
+                    "scheme {:?} scales the channel's torques by it: every joint's must be > 0",
+                    self.scheme.name()
+                ),
+            ));
+        }
         let d = &self.leader_device;
         c.all("leader_device.inertia", &d.inertia, 1e-5, 10.0)?;
         c.all("leader_device.damping", &d.damping, 0.0, 100.0)?;

@@ -2,6 +2,8 @@
 //! `teleop-sim` in real time (`backend = "sim"`), or a driver process
 //! (`backend = "external"`, [`crate::hardware`]).
 
+mod packets;
+
 use crate::assemble::{follower_station, leader_station, v3};
 use crate::bridge::{Joints, Partner, Truth};
 use crate::config::{ConfigError, SimConfig};
@@ -10,11 +12,24 @@ use crate::node::{Mode, Side, TickInput};
 use crate::scenario::Scenario;
 use nalgebra::Vector3;
 use teleop_control::follower;
+use teleop_control::scheme::bilateral::Scheme;
+use teleop_control::scheme::passivity::PassivityObserver;
 use teleop_control::station::{
     FollowerActuation, FollowerHardware, FollowerStation, LeaderHardware, LeaderStation,
 };
 use teleop_protocol::message::{FollowerState, LeaderState};
 use teleop_protocol::safety::{HardwareFault, Refused, Side as SafetySide};
+use teleop_sim::ft_sensor::{ForceSensor, ForceSensorParams};
+
+/// What `/status` shows of a passivity observer.
+fn passivity(o: Option<&PassivityObserver>) -> Option<crate::bridge::Passivity> {
+    o.map(|o| crate::bridge::Passivity {
+        observed_j: o.observed(),
+        lowest_j: o.lowest(),
+        input_j: o.local().input,
+        output_j: o.local().output,
+    })
+}
 
 /// The leader: impedance station and simulated leader device with the operator's hand.
 pub struct LeaderSim {
@@ -32,13 +47,19 @@ impl LeaderSim {
     /// # Errors
     /// [`ConfigError`] for unstable gains or bad parameters.
     pub fn new(cfg: &SimConfig, scenario: &Scenario, file: &str) -> Result<Self, ConfigError> {
+        // Where the scheme's law starts: where the script stands at its
+        // start time (the simulated device starts there too).
+        let start = scenario
+            .trajectory
+            .sample(cfg.leader_daemon.script_start_s)
+            .0;
         let device = if cfg.leader_daemon.backend == "external" {
             LeaderBackend::External(Box::new(hardware::open_external(cfg, true, file)?))
         } else {
             LeaderBackend::Sim(Box::new(hardware::sim_leader(cfg, scenario)))
         };
         Ok(Self {
-            station: leader_station(cfg, file)?,
+            station: leader_station(cfg, start, file)?,
             period: cfg.period(),
             device,
             inertia: v3(cfg.nominal.leader_inertia),
@@ -100,17 +121,19 @@ impl Side for LeaderSim {
             operator_torque: [0.0; 3],
             amplifiers,
             read,
+            scheme: teleop_protocol::SchemeData::default(),
         };
-        let tau_e = remote.map_or_else(Vector3::zeros, |r| v3(r.reaction_torque));
         let result = if teleoperating {
-            let t = self
-                .station
-                .tick_timed(&mut self.device, &tau_e, dt, elapsed);
+            if let Some(r) = remote {
+                self.station.receive(&packets::uplink(r));
+            }
+            let (t, down) = self.station.step(&mut self.device, dt, elapsed);
             state.positions = t.positions.into();
+            state.scheme = packets::leader_data(&down);
             self.joints.command = t.torque.into();
             match (t.output, t.fault) {
                 (Some(o), _) => {
-                    state.velocities = o.velocity.into();
+                    state.velocities = down.velocity.into();
                     state.operator_torque = o.operator_torque.into();
                     self.joints.estimated_torque = state.operator_torque;
                     self.joints.velocities = o.estimate.velocity.into();
@@ -131,6 +154,7 @@ impl Side for LeaderSim {
             Ok(())
         };
         self.joints.positions = state.positions;
+        self.joints.passivity = passivity(self.station.law().map(|l| l.observer()));
         self.joints.following_error = match remote {
             Some(r) => [0, 1, 2].map(|j| state.positions[j] - r.positions[j]),
             None => [0.0; 3],
@@ -174,6 +198,8 @@ pub struct FollowerSim {
     arm: FollowerBackend,
     inertia: Vector3<f64>,
     max_misalignment: f64,
+    /// The force/torque sensor (KFB only).
+    sensor: Option<ForceSensor>,
     joints: Joints,
     truth: Truth,
 }
@@ -186,7 +212,19 @@ impl FollowerSim {
     pub fn new(cfg: &SimConfig, scenario: &Scenario, file: &str) -> Result<Self, ConfigError> {
         let start = hardware::sim_follower_start(cfg, scenario);
         let station = follower_station(cfg, start, file)?;
+        let s = &cfg.schemes.kfb.sensor;
+        let sensor = (cfg.scheme == Scheme::Kfb).then(|| {
+            ForceSensor::new(
+                ForceSensorParams {
+                    bias: v3(s.bias),
+                    noise_std: v3(s.noise_std),
+                    bandwidth_hz: s.bandwidth_hz,
+                },
+                cfg.run.seed.wrapping_add(4),
+            )
+        });
         Ok(Self {
+            sensor,
             period: cfg.period(),
             controlled_stop: std::time::Duration::from_secs_f64(
                 cfg.follower_daemon.controlled_stop_ms * 1e-3,
@@ -260,25 +298,17 @@ impl Side for FollowerSim {
         let (now_us, dt, elapsed) = (t.now_us, t.dt, t.elapsed);
         let arm = &mut self.arm;
         advance(t.elapsed, self.period, |h| arm.step(h));
-        let target = match (t.mode, remote) {
-            (Mode::Teleoperate, Some(r)) => Some(follower::LeaderState {
-                position: v3(r.positions),
-                velocity: v3(r.velocities),
-                operator_torque: v3(r.operator_torque),
-            }),
-            // Category-1 stop: hold the pose of the first held tick, at rest,
-            // under the same controller.
-            (Mode::Hold, _) => {
-                let here = Vector3::from(self.joints.positions);
-                let hold = *self.hold.get_or_insert(here);
-                Some(follower::LeaderState {
-                    position: hold,
-                    velocity: Vector3::zeros(),
-                    operator_torque: Vector3::zeros(),
-                })
+        // Category-1 stop: hold the pose of the first held tick, at rest,
+        // under TSMCSPO whatever the scheme.
+        let hold = (t.mode == Mode::Hold).then(|| {
+            let here = Vector3::from(self.joints.positions);
+            let hold = *self.hold.get_or_insert(here);
+            follower::LeaderState {
+                position: hold,
+                velocity: Vector3::zeros(),
+                operator_torque: Vector3::zeros(),
             }
-            _ => None,
-        };
+        });
         if t.mode != Mode::Hold {
             self.hold = None;
         }
@@ -292,19 +322,43 @@ impl Side for FollowerSim {
             reaction_torque: [0.0; 3],
             amplifiers,
             read,
+            scheme: teleop_protocol::SchemeData::default(),
         };
         let teleoperating = t.mode == Mode::Teleoperate;
-        let result = match target {
-            Some(leader) => {
-                let t = self.station.tick_timed(&mut self.arm, &leader, dt, elapsed);
+        let tick = match (hold, t.mode, remote) {
+            (Some(leader), ..) => {
+                Some(self.station.tick_timed(&mut self.arm, &leader, dt, elapsed))
+            }
+            (None, Mode::Teleoperate, Some(r)) => {
+                self.station.receive(&packets::downlink(r));
+                // The simulated F/T sensor reads the simulator's contact
+                // torque; a driver without ground truth has no sensor here.
+                let contact = self.arm.truth().map(|(_, c)| c);
+                let sensed = match (self.sensor.as_mut(), contact) {
+                    (Some(s), Some(c)) => Some(s.read(&c, dt)),
+                    _ => None,
+                };
+                let (tick, up) = self
+                    .station
+                    .step(&mut self.arm, sensed.as_ref(), dt, elapsed);
+                state.scheme = packets::follower_data(&up);
+                state.reaction_torque = up.reaction_torque.into();
+                Some(tick)
+            }
+            _ => None,
+        };
+        let result = match tick {
+            Some(t) => {
                 state.positions = t.sensors.positions.into();
                 self.joints.command = [0.0; 3];
                 match (t.output, t.fault) {
                     (Some(o), _) => {
                         self.joints.command = o.torque.into();
                         state.perturbation = o.estimate.perturbation.into();
-                        state.reaction_torque = o.reaction_torque.into();
-                        self.joints.estimated_torque = state.reaction_torque;
+                        if state.scheme.index == 0 {
+                            state.reaction_torque = o.reaction_torque.into();
+                        }
+                        self.joints.estimated_torque = o.reaction_torque.into();
                         self.joints.velocities = o.estimate.velocity.into();
                         self.joints.perturbation = o.estimate.perturbation.into();
                         self.joints.perturbation_torque =
@@ -317,13 +371,14 @@ impl Side for FollowerSim {
                     ),
                 }
             }
-            _ => {
+            None => {
                 state.positions = self.arm.read().positions.into();
                 self.arm.write(&FollowerActuation::SAFE);
                 self.joints.command = [0.0; 3];
                 Ok(())
             }
         };
+        self.joints.passivity = passivity(self.station.law().map(|l| l.observer()));
         self.joints.positions = state.positions;
         self.joints.following_error = match remote {
             Some(r) => [0, 1, 2].map(|j| state.positions[j] - r.positions[j]),

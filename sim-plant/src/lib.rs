@@ -12,6 +12,7 @@ pub mod dynamics;
 pub mod encoder;
 pub mod environment;
 pub mod friction;
+pub mod ft_sensor;
 pub mod hydraulic_arm;
 pub mod impairment;
 pub mod integrate;

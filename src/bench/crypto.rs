@@ -74,8 +74,9 @@ pub fn measure() -> anyhow::Result<CryptoTiming> {
         operator_torque: [1.5, -0.5, 0.25],
         amplifiers: true,
         read: true,
+        scheme: teleop_protocol::SchemeData::default(),
     });
-    let mut frames = vec![[0u8; 128]; FRAMES as usize];
+    let mut frames = vec![[0u8; 512]; FRAMES as usize];
     let mut len = 0;
     let (mut seal, mut open, mut wall) = (Vec::new(), Vec::new(), Vec::new());
     let n = f64::from(FRAMES);

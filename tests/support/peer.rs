@@ -90,6 +90,7 @@ impl Peer {
             reaction_torque: [0.0; 3],
             amplifiers: false,
             read: false,
+            scheme: teleop_protocol::SchemeData::default(),
         });
         Peer {
             stream,

@@ -121,6 +121,15 @@ pub enum Fault {
         /// How long it stayed saturated (s).
         seconds: f64,
     },
+    /// The passivity observer of the scheme's channel stayed negative for
+    /// longer than allowed (`[passivity] max_streak`): the channel has
+    /// handed this side more energy than the other side put in.
+    Passivity {
+        /// Observed energy (J, negative).
+        energy: f64,
+        /// Consecutive negative ticks.
+        ticks: u32,
+    },
 }
 
 const CHAMBERS: [&str; 4] = [
@@ -235,6 +244,10 @@ impl core::fmt::Display for Fault {
             } => write!(
                 f,
                 "joint {joint} torque command held at its limit {limit:.0} N·m for {seconds:.3} s"
+            ),
+            Fault::Passivity { energy, ticks } => write!(
+                f,
+                "channel not passive: observed energy {energy:.3} J below zero for {ticks} ticks"
             ),
         }
     }

@@ -73,6 +73,10 @@ pub fn cfg(role: Role, auth: AuthMode) -> Config {
             target_inertia: [0.06; 3],
             target_damping: [0.8; 3],
             target_stiffness: [0.5; 3],
+            scheme: 0,
+            coupling_kp: [100.0; 3],
+            coupling_kd: [10.0; 3],
+            wave_impedance: [10.0; 3],
         },
     }
 }
@@ -138,6 +142,7 @@ pub fn idle_follower_state() -> FollowerState {
         reaction_torque: [0.0; 3],
         amplifiers: false,
         read: false,
+        scheme: teleop_protocol::SchemeData::default(),
     }
 }
 
@@ -151,5 +156,6 @@ pub fn leader_state(x: f64) -> LeaderState {
         operator_torque: [1.0; 3],
         amplifiers: true,
         read: true,
+        scheme: teleop_protocol::SchemeData::default(),
     }
 }

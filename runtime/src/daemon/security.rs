@@ -171,6 +171,7 @@ pub(super) fn protocol_config(
 /// What both sides must share, from the configuration (compared in the handshake).
 pub fn session_parameters(cfg: &SimConfig) -> teleop_protocol::params::SessionParameters {
     let l = &cfg.leader;
+    let k = crate::assemble::coupling(cfg);
     teleop_protocol::params::SessionParameters {
         period_us: (cfg.period() * 1e6).round() as u32,
         joints: 3,
@@ -179,5 +180,9 @@ pub fn session_parameters(cfg: &SimConfig) -> teleop_protocol::params::SessionPa
         target_inertia: l.target_inertia,
         target_damping: l.target_damping,
         target_stiffness: l.target_stiffness,
+        scheme: cfg.scheme.code(),
+        coupling_kp: k.kp.into(),
+        coupling_kd: k.kd.into(),
+        wave_impedance: k.wave_impedance.into(),
     }
 }

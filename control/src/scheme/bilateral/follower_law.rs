@@ -1,0 +1,229 @@
+//! The follower's half of every scheme.
+
+use super::channel::{Port, WaveLink};
+use super::{Downlink, PebVariant, Scheme, SchemeSettings, Uplink};
+use crate::error::ControlError;
+use crate::follower::LeaderState;
+use crate::scheme::kfb::{FourChannel, KfbSlave};
+use crate::scheme::model_mediated::{ContactEstimator, JointContact};
+use crate::scheme::passivity::PassivityObserver;
+use crate::scheme::peb::{PdCoupling, PebForm, VelocityPi};
+use crate::scheme::wave::{WaveSlave, WaveTransform};
+use crate::JointVector;
+
+/// What the follower does this tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FollowerCommand<const N: usize> {
+    /// Track this reference through TSMCSPO (`FollowerController`).
+    Track(LeaderState<N>),
+    /// Apply this joint torque (N·m, gravity not included) through the
+    /// valve force loops.
+    Torque(JointVector<N>),
+}
+
+/// What the follower's law is given each tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FollowerInput<const N: usize> {
+    /// Encoder positions (rad).
+    pub position: JointVector<N>,
+    /// The SPO's reaction-torque estimate `τ̂_e` of this tick (N·m).
+    pub reaction_torque: JointVector<N>,
+    /// The force/torque sensor's reading as joint torque (N·m), if fitted.
+    pub sensed_torque: Option<JointVector<N>>,
+    /// Period (s).
+    pub dt: f64,
+}
+
+/// The follower's law of a scheme: [`receive`](Self::receive) each packet
+/// from the leader, then per tick [`command`](Self::command) and
+/// [`packet`](Self::packet) (see [`super::LeaderLaw`] for why two calls).
+#[derive(Debug, Clone, Copy)]
+pub struct FollowerLaw<const N: usize> {
+    settings: SchemeSettings<N>,
+    held: Downlink<N>,
+    port: Port<N>,
+    waves: WaveLink<N>,
+    slave: WaveSlave<N>,
+    pi: VelocityPi<N>,
+    kfb: KfbSlave<N>,
+    estimator: ContactEstimator<N>,
+    contact: [JointContact; N],
+    /// Channel torque of this tick (channel → device, N·m).
+    channel: JointVector<N>,
+    wave: JointVector<N>,
+    /// The reaction torque of this tick's packet (N·m).
+    reflected: JointVector<N>,
+}
+
+impl<const N: usize> FollowerLaw<N> {
+    /// The law for `settings`, holding the leader at rest at `start` (rad)
+    /// until its first packet.
+    ///
+    /// # Errors
+    /// [`ControlError::OutOfRange`] for a parameter out of range.
+    pub fn new(settings: SchemeSettings<N>, start: JointVector<N>) -> Result<Self, ControlError> {
+        settings.validate()?;
+        let transform = WaveTransform::impedance(&settings.wave_impedance)?;
+        let form = match settings.peb_form {
+            PebVariant::PositionCorrected => PebForm::PositionCorrected,
+            _ => PebForm::VelocityPi,
+        };
+        let tau_c = JointVector::repeat(settings.velocity_filter);
+        Ok(Self {
+            settings,
+            held: Downlink::at_rest(start),
+            port: Port::new(&settings),
+            waves: WaveLink::new(settings.convergence),
+            slave: WaveSlave::new(transform, settings.slave_cutoff),
+            pi: VelocityPi::new(settings.kp, settings.kd, form),
+            kfb: KfbSlave::new(settings.kp, settings.kd, tau_c),
+            estimator: ContactEstimator::new(settings.estimator),
+            contact: [JointContact::default(); N],
+            channel: JointVector::zeros(),
+            wave: JointVector::zeros(),
+            reflected: JointVector::zeros(),
+        })
+    }
+
+    /// The scheme.
+    pub fn scheme(&self) -> Scheme {
+        self.settings.scheme
+    }
+
+    /// The passivity observer of the follower's port.
+    pub fn observer(&self) -> &PassivityObserver {
+        &self.port.observer
+    }
+
+    /// The newest packet from the leader.
+    pub fn held(&self) -> &Downlink<N> {
+        &self.held
+    }
+
+    /// The leader's state as the tracking law and the supervision see it.
+    pub fn reference(&self) -> LeaderState<N> {
+        LeaderState {
+            position: self.held.position,
+            velocity: self.held.velocity,
+            operator_torque: self.held.operator_torque,
+        }
+    }
+
+    /// Teleoperation (re)starts with both arms aligned: restart the local
+    /// filters, eq 4.3's integral and the contact model.
+    pub fn reset(&mut self) {
+        self.port.reset();
+        self.slave.reset();
+        self.pi.reset();
+        self.kfb.reset();
+        self.estimator.reset();
+    }
+
+    /// The state of an index-0 packet, keeping the newest index seen.
+    fn stateless(p: &Downlink<N>, index: u64) -> Downlink<N> {
+        Downlink {
+            index,
+            position: p.position,
+            velocity: p.velocity,
+            operator_torque: p.operator_torque,
+            ..Downlink::at_rest(p.position)
+        }
+    }
+
+    /// A packet from the leader (every one that arrives, in arrival order):
+    /// as [`super::LeaderLaw::receive`].
+    pub fn receive(&mut self, p: &Downlink<N>) {
+        if p.index == 0 {
+            // The other side is not running its law: its state, no scheme data.
+            self.held = Self::stateless(p, self.held.index);
+            return;
+        }
+        let s = self.settings.scheme;
+        self.waves.receive(s, &p.wave, &p.wave_energy, p.index);
+        self.port.observer.receive(p.energy_in);
+        if p.index > self.held.index {
+            self.held = *p;
+        }
+    }
+
+    /// This tick's command.
+    pub fn command(&mut self, input: &FollowerInput<N>) -> FollowerCommand<N> {
+        let st = self.settings;
+        let (q, dt) = (&input.position, input.dt);
+        let v = self.port.sense(q, dt);
+        let h = self.held;
+        let coupling = PdCoupling {
+            kp: st.kp,
+            kd: st.kd,
+        };
+        self.reflected = input.reaction_torque;
+        let torque = match st.scheme {
+            Scheme::TsmcspoImpedance => return FollowerCommand::Track(self.reference()),
+            Scheme::Peb => match st.peb_form {
+                PebVariant::Pd => coupling.torque((q, &v), (&h.position, &h.velocity)),
+                _ => self.pi.step((&h.position, &h.velocity), (q, &v), dt),
+            },
+            Scheme::Kfb => {
+                self.reflected = input.sensed_torque.unwrap_or(input.reaction_torque);
+                self.kfb.step(&h.position, q, dt)
+            }
+            Scheme::FourChannel => FourChannel {
+                motion: coupling,
+                remote_force: JointVector::repeat(st.remote_force),
+                local_force: JointVector::repeat(st.local_force),
+            }
+            .slave(
+                (q, &v),
+                (&h.position, &h.velocity),
+                &h.operator_torque.component_div(&st.force_gain),
+                &input.reaction_torque,
+            ),
+            Scheme::Wave | Scheme::WaveIntegral | Scheme::Csm => {
+                let incoming = self.waves.incoming(st.scheme, &h.wave, dt);
+                let (gain, offset) = self.pi.affine(&v, dt);
+                let s = self.slave.step_affine(&gain, &offset, &incoming, dt);
+                self.pi.commit(&s.velocity, &v, dt);
+                self.wave = s.wave;
+                s.force
+            }
+            Scheme::ModelMediated => {
+                self.contact = self.estimator.step(q, &input.reaction_torque, dt);
+                self.kfb.step(&h.position, q, dt)
+            }
+        };
+        self.channel = self.port.passive(&torque, dt);
+        FollowerCommand::Torque(self.channel)
+    }
+
+    /// This tick's packet, after the station has run: the follower's
+    /// position (rad), the velocity to send (rad/s; `None`: the law's
+    /// filtered rate) and, under `tsmcspo-impedance`, the controller's `τ̂_e`
+    /// of this tick (N·m), which is also the port's channel torque there
+    /// (the power the channel delivers to the environment side).
+    pub fn packet(
+        &mut self,
+        q: &JointVector<N>,
+        velocity: Option<&JointVector<N>>,
+        tracked_reaction: Option<&JointVector<N>>,
+        dt: f64,
+    ) -> Uplink<N> {
+        let s = self.settings.scheme;
+        if let Some(r) = tracked_reaction {
+            self.reflected = *r;
+            self.channel = *r;
+        }
+        let v = self.port.velocity;
+        let index = self.port.account(&self.channel, &v, dt);
+        let (wave, wave_energy) = self.waves.outgoing(s, &self.wave, dt);
+        Uplink {
+            index,
+            position: *q,
+            velocity: velocity.copied().unwrap_or(v),
+            reaction_torque: self.reflected,
+            wave,
+            wave_energy,
+            contact: self.contact,
+            energy_in: self.port.observer.local().input,
+        }
+    }
+}

@@ -1,0 +1,161 @@
+//! Hand-derived cases of the two laws back to back, no network.
+
+use super::*;
+use crate::scheme::model_mediated::EstimatorSettings;
+use crate::scheme::passivity::PassivityLimits;
+use nalgebra::Vector1;
+
+type V = Vector1<f64>;
+const DT: f64 = 1e-3;
+
+fn settings(scheme: Scheme) -> SchemeSettings<1> {
+    SchemeSettings {
+        scheme,
+        force_gain: V::new(0.5),
+        velocity_filter: 0.002,
+        kp: V::new(200.0),
+        kd: V::new(5.0),
+        peb_form: PebVariant::Pd,
+        remote_force: 1.0,
+        local_force: 0.0,
+        wave_impedance: V::new(5.0),
+        master_cutoff: V::new(f64::INFINITY),
+        slave_cutoff: V::new(f64::INFINITY),
+        convergence: 0.005,
+        estimator: EstimatorSettings {
+            threshold: 1.0,
+            forgetting: 0.999,
+            max_stiffness: 1e4,
+            max_stiffness_rate: 1e9,
+            min_samples: 20,
+        },
+        passivity: PassivityLimits {
+            tolerance: 1e-9,
+            max_streak: 0,
+        },
+        passivity_controller: None,
+    }
+}
+
+fn input(q: f64, tau_e: f64) -> FollowerInput<1> {
+    FollowerInput {
+        position: V::new(q),
+        reaction_torque: V::new(tau_e),
+        sensed_torque: None,
+        dt: DT,
+    }
+}
+
+fn torque(c: FollowerCommand<1>) -> f64 {
+    match c {
+        FollowerCommand::Torque(t) => t[0],
+        FollowerCommand::Track(_) => panic!("expected a torque"),
+    }
+}
+
+#[test]
+fn impedance_reflects_the_held_reaction_torque_unchanged() {
+    let mut l = LeaderLaw::new(settings(Scheme::TsmcspoImpedance), V::zeros()).unwrap();
+    let mut p = Uplink::at_rest(V::zeros());
+    p.index = 1;
+    p.reaction_torque = V::new(0.1 + 0.2);
+    l.receive(&p);
+    match l.command(&V::zeros(), &V::zeros(), DT) {
+        LeaderCommand::Impedance { reaction_torque } => {
+            assert_eq!(reaction_torque[0].to_bits(), (0.1f64 + 0.2).to_bits());
+        }
+        LeaderCommand::Torque(_) => panic!("eq 38 expected"),
+    }
+    let mut f = FollowerLaw::new(settings(Scheme::TsmcspoImpedance), V::new(0.3)).unwrap();
+    assert!(matches!(
+        f.command(&input(0.0, 0.0)),
+        FollowerCommand::Track(r) if r.position[0] == 0.3
+    ));
+}
+
+#[test]
+fn an_older_or_repeated_packet_is_not_held() {
+    let mut f = FollowerLaw::new(settings(Scheme::Peb), V::zeros()).unwrap();
+    let mut p = Downlink::at_rest(V::new(0.2));
+    p.index = 5;
+    f.receive(&p);
+    let mut old = Downlink::at_rest(V::new(0.1));
+    old.index = 4;
+    f.receive(&old);
+    assert_eq!(f.held().position[0], 0.2);
+}
+
+/// Eq 1.3 of 001 through both laws: with equal gains, both ends at rest and
+/// each holding the other's exact position, the leader renders `k_f` times
+/// the opposite of the follower's torque.
+#[test]
+fn peb_torques_are_equal_and_opposite() {
+    let (qm, qs) = (0.3, 0.1);
+    let mut l = LeaderLaw::new(settings(Scheme::Peb), V::new(qs)).unwrap();
+    let mut f = FollowerLaw::new(settings(Scheme::Peb), V::new(qm)).unwrap();
+    for _ in 0..3 {
+        let tm = match l.command(&V::new(qm), &V::zeros(), DT) {
+            LeaderCommand::Torque(t) => t[0],
+            LeaderCommand::Impedance { .. } => panic!(),
+        };
+        let ts = torque(f.command(&input(qs, 0.0)));
+        assert!((tm / 0.5 + ts).abs() < 1e-12, "{tm} {ts}");
+        assert!((ts - 200.0 * (qm - qs)).abs() < 1e-9);
+        l.packet(&V::new(qm), None, &V::zeros(), DT);
+        f.packet(&V::new(qs), None, None, DT);
+    }
+}
+
+/// KFB reflects the sensor when one is fitted, and the slave is a spring
+/// to the transmitted position (eq 4.1 at rest).
+#[test]
+fn kfb_reflects_the_sensor() {
+    let mut f = FollowerLaw::new(settings(Scheme::Kfb), V::new(0.2)).unwrap();
+    let mut i = input(0.1, 7.0);
+    i.sensed_torque = Some(V::new(3.0));
+    let t = torque(f.command(&i));
+    assert!((t - 200.0 * 0.1).abs() < 1e-9);
+    let up = f.packet(&V::new(0.1), None, None, DT);
+    assert_eq!(up.reaction_torque[0], 3.0);
+    let mut l = LeaderLaw::new(settings(Scheme::Kfb), V::zeros()).unwrap();
+    l.receive(&Uplink { index: 1, ..up });
+    match l.command(&V::zeros(), &V::zeros(), DT) {
+        LeaderCommand::Torque(t) => assert_eq!(t[0], -0.5 * 3.0),
+        LeaderCommand::Impedance { .. } => panic!(),
+    }
+}
+
+/// The two wave laws back to back with a delay of `delay` ticks and
+/// random-ish inputs: the channel's net energy never goes below zero (the
+/// sum of both ports' outputs never exceeds their inputs), for plain waves
+/// and the wave integral.
+#[test]
+fn wave_laws_keep_the_channel_passive_under_delay() {
+    for scheme in [Scheme::Wave, Scheme::WaveIntegral, Scheme::Csm] {
+        for delay in [1usize, 50, 200, 1000] {
+            let mut l = LeaderLaw::new(settings(scheme), V::zeros()).unwrap();
+            let mut f = FollowerLaw::new(settings(scheme), V::zeros()).unwrap();
+            let (mut down, mut up) = (Vec::new(), Vec::new());
+            let mut lowest = 0.0f64;
+            for k in 0..3000 {
+                let t = k as f64 * DT;
+                let qm = 0.3 * (7.0 * t).sin() + 0.1 * (31.0 * t).sin();
+                let qs = 0.2 * (3.0 * t).sin();
+                if k >= delay {
+                    l.receive(&up[k - delay]);
+                    f.receive(&down[k - delay]);
+                }
+                l.command(&V::new(qm), &V::zeros(), DT);
+                f.command(&input(qs, 0.0));
+                down.push(l.packet(&V::new(qm), None, &V::zeros(), DT));
+                up.push(f.packet(&V::new(qs), None, None, DT));
+                let net = l.observer().local().net_input() + f.observer().local().net_input();
+                lowest = lowest.min(net);
+            }
+            assert!(
+                lowest >= -1e-3,
+                "{scheme:?} {delay} ticks: channel energy down to {lowest} J"
+            );
+        }
+    }
+}
