@@ -44,7 +44,8 @@ pub struct SchemesConfig {
 }
 
 impl Default for SchemesConfig {
-    /// The coupling of the 3-DOF arm in `teleop compare` (README, "Schemes").
+    /// A soft coupling for the 3-DOF arm (8 rad/s, ζ = 0.7 on the nominal
+    /// inertia): a starting point, not yet tuned by a comparison run.
     fn default() -> Self {
         Self {
             bandwidth: [8.0, 8.0, 8.0],
@@ -328,5 +329,28 @@ fn preset(
             format!("unknown preset {p:?}; the one preset here is {known:?}"),
         )),
         _ => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::config::SimConfig;
+
+    #[test]
+    fn schemes_parse_and_bad_values_name_their_key() {
+        let c = SimConfig::parse("scheme = \"wave-integral\"\n", "<t>").unwrap();
+        assert_eq!(c.scheme.name(), "wave-integral");
+        let e = SimConfig::parse("scheme = \"waves\"\n", "<t>").unwrap_err();
+        assert!(e.to_string().contains("wave-integral"), "{e}");
+        let e = SimConfig::parse("[schemes.wave]\npreset = \"table4.3\"\n", "<t>").unwrap_err();
+        assert!(e.to_string().contains("schemes.wave.preset"), "{e}");
+        let e = SimConfig::parse(
+            "scheme = \"peb\"\n[leader]\nforce_gain = [0.02, 0.0, 0.02]\n",
+            "<t>",
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("leader.force_gain"), "{e}");
+        let e = SimConfig::parse("[sim_link]\nloss = 0.99\n", "<t>").unwrap_err();
+        assert!(e.to_string().contains("sim_link.loss"), "{e}");
     }
 }
