@@ -213,14 +213,9 @@ impl FollowerStation {
         let q = s.positions;
         let (inertia, gravity, actuator) = self.model_at(s);
         // The observers integrate the true gap too (`Spo::propagate`).
-        let out = self.controller.step(
-            &q,
-            &inertia,
-            &gravity,
-            &actuator,
-            leader,
-            elapsed.max(dt),
-        );
+        let out = self
+            .controller
+            .step(&q, &inertia, &gravity, &actuator, leader, elapsed.max(dt));
         self.actuate(s, out, elapsed)
     }
 

@@ -99,9 +99,13 @@ impl FollowerStation {
         let Some(law) = self.law.as_mut() else {
             return Err(Fault::NonFiniteCommand { joint: 0 });
         };
-        let out = self
-            .controller
-            .step_torque(&q, &inertia, &gravity, &actuator, elapsed.max(dt), |_, tau_e| {
+        let out = self.controller.step_torque(
+            &q,
+            &inertia,
+            &gravity,
+            &actuator,
+            elapsed.max(dt),
+            |_, tau_e| {
                 let input = FollowerInput {
                     position: q,
                     reaction_torque: *tau_e,
@@ -112,7 +116,8 @@ impl FollowerStation {
                     FollowerCommand::Torque(t) => t,
                     FollowerCommand::Track(_) => Vector3::repeat(f64::NAN),
                 }
-            });
+            },
+        );
         self.actuate(s, out, elapsed)
     }
 }
