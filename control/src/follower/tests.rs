@@ -1,0 +1,127 @@
+use super::*;
+use nalgebra::Vector1;
+
+fn controller(gamma: f64) -> FollowerController<1> {
+    let dt = 1e-3;
+    let spo = SpoGains::from_pole(Vector1::new(40.0), Vector1::new(0.1), dt).unwrap();
+    let tsmc = TsmcGains {
+        beta: Vector1::new(15.0),
+        r: Vector1::new(0.7),
+        delta: Vector1::new(1e-5),
+        eta3: Vector1::new(5.0),
+        gamma: Vector1::new(gamma),
+        boundary_layer: Vector1::new(0.5),
+    };
+    let z = TargetImpedance {
+        inertia: Vector1::new(0.05),
+        damping: Vector1::new(1.0),
+        stiffness: Vector1::new(1.0),
+        force_gain: Vector1::new(0.02),
+    };
+    let model = FollowerModel {
+        inertia: Vector1::new(2.0),
+        damping: Vector1::new(10.0),
+        torque_limit: Vector1::new(1e4),
+    };
+    FollowerController::new(model, z, ImpedanceFeedforward::Off, spo, tsmc, dt).unwrap()
+}
+
+/// A joint with 30 % more inertia, 50 % more damping and a constant external
+/// torque than the nominal model holds a set point, and the reaction-torque
+/// estimate converges to the external torque.
+#[test]
+fn rejects_constant_disturbance_and_estimates_it() {
+    let mut c = controller(5.0);
+    let (j, d, tau_ext) = (2.6, 15.0, 30.0);
+    let (mut th, mut thd) = (0.0f64, 0.0f64);
+    let target = 0.2;
+    let leader = LeaderState {
+        position: Vector1::new(target),
+        velocity: Vector1::new(0.0),
+        operator_torque: Vector1::new(0.0),
+    };
+    let mut last: Option<FollowerOutput<1>> = None;
+    for _ in 0..10_000 {
+        // An ideal actuator: it measures the torque requested last tick.
+        let applied = last.map_or(0.0, |o| o.torque[0]);
+        let o = c.step(
+            &Vector1::new(th),
+            &Vector1::new(2.0),
+            &Vector1::new(0.0),
+            &Vector1::new(applied),
+            &leader,
+            1e-3,
+        );
+        for _ in 0..10 {
+            let thdd = (o.torque[0] - d * thd - tau_ext) / j;
+            thd += thdd * 1e-4;
+            th += thd * 1e-4;
+        }
+        last = Some(o);
+    }
+    assert!((th - target).abs() < 1e-4, "position {th}");
+    let est = last.unwrap().reaction_torque[0];
+    assert!((est - tau_ext).abs() < 0.02 * tau_ext, "estimate {est}");
+}
+
+#[test]
+fn non_finite_input_is_reported_not_hidden_and_spares_the_observer() {
+    let mut c = controller(5.0);
+    let leader = LeaderState {
+        position: Vector1::new(f64::NAN),
+        velocity: Vector1::new(0.0),
+        operator_torque: Vector1::new(0.0),
+    };
+    let o = c.step(
+        &Vector1::new(0.0),
+        &Vector1::new(2.0),
+        &Vector1::new(0.0),
+        &Vector1::new(0.0),
+        &leader,
+        1e-3,
+    );
+    assert!(
+        o.torque[0].is_nan(),
+        "a NaN torque must reach the station's check"
+    );
+    let good = LeaderState {
+        position: Vector1::new(0.0),
+        ..leader
+    };
+    let o = c.step(
+        &Vector1::new(0.0),
+        &Vector1::new(2.0),
+        &Vector1::new(0.0),
+        &Vector1::new(0.0),
+        &good,
+        1e-3,
+    );
+    assert!(o.torque[0].is_finite() && o.estimate.perturbation[0].is_finite());
+}
+/// A cylinder locked by its valve's spool overlap holds a 50 N·m load:
+/// the joint does not move and the request does not change, only the
+/// measured actuator torque carries the load. The estimate, from the
+/// observer fed with the measured torque, finds it.
+#[test]
+fn a_load_held_by_a_locked_actuator_is_estimated() {
+    let mut c = controller(5.0);
+    let leader = LeaderState {
+        position: Vector1::new(0.0),
+        velocity: Vector1::new(0.0),
+        operator_torque: Vector1::new(0.0),
+    };
+    let mut est = 0.0;
+    for _ in 0..3000 {
+        let o = c.step(
+            &Vector1::new(0.0),
+            &Vector1::new(2.0),
+            &Vector1::new(0.0),
+            &Vector1::new(50.0),
+            &leader,
+            1e-3,
+        );
+        est = o.reaction_torque[0];
+        assert!(o.torque[0].abs() < 1.0, "the request stays put");
+    }
+    assert!((est - 50.0).abs() < 0.5, "estimate {est}");
+}
