@@ -15,7 +15,7 @@
 //!   whole core per driver, which is why it is not the choice).
 
 use super::Stat;
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use serde::Serialize;
 use std::os::unix::net::UnixDatagram;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -161,8 +161,12 @@ fn datagram(period: Duration, n: usize) -> Result<Histogram> {
             h.record(us(t));
         }
     });
-    let _ = a.send(&[0]);
-    let _ = echo.join();
+    // One byte tells the echo thread to end; without it, it would wait forever.
+    a.send(&[0])
+        .context("telling the datagram echo thread to stop")?;
+    if echo.join().is_err() {
+        bail!("the datagram echo thread panicked");
+    }
     Ok(h)
 }
 
