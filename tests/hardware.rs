@@ -29,7 +29,17 @@ fn hw_config(dir: &Dir, net: &Net, k: &Keys, calibration: Option<&str>) -> Strin
         std::fs::write(&p, text).unwrap();
         format!("calibration_file = \"{}\"\n", p.display())
     });
-    config(net, k, net.link, "").replace(
+    // The daemon's stall limit is widened to 50 periods for this loaded
+    // host; a driver frozen that long also repeats its last pressures, which
+    // the stuck-transducer rule (30 identical samples) would name first. It
+    // stays on, above the stall limit, so that these tests see the stall.
+    config(
+        net,
+        k,
+        net.link,
+        "[follower.safety]\nstuck_identical_samples = 100\n",
+    )
+    .replace(
         "[follower_daemon]\n",
         "[follower_daemon]\nbackend = \"external\"\n",
     ) + &format!(
