@@ -123,7 +123,9 @@ fn a_leader_that_is_not_the_pinned_one_is_refused_by_the_follower() {
         let f = frames(&got);
         if !f.is_empty() && answered == 0 {
             answered = 1;
-            s.write_all(&frame::encode(&[0, 3, 0, 0])).unwrap(); // Hello{3, Leader, Keyed}
+            // Hello{PROTOCOL_VERSION, Leader, Keyed}
+            let hello = [0, teleop_protocol::PROTOCOL_VERSION as u8, 0, 0];
+            s.write_all(&frame::encode(&hello)).unwrap();
         }
         if f.len() >= 2 && answered == 1 {
             answered = 2;

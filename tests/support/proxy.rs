@@ -12,11 +12,11 @@ pub const STALL: u8 = 1;
 pub const REPLAY_ONE: u8 = 2;
 pub const CORRUPT_ONE: u8 = 3;
 /// What it does to the follower's Hello (the first frame towards the leader):
-/// version 3 → 2,
+/// version → 2,
 pub const HELLO_VERSION: u8 = 4;
 /// auth Keyed → PuzzleOnly,
 pub const HELLO_AUTH: u8 = 5;
-/// the same Hello in other bytes (the version as the two-byte varint `83 00`).
+/// the same Hello in other bytes (the version as a two-byte varint, `84 00` for 4).
 pub const HELLO_BYTES: u8 = 6;
 
 /// The frames of a byte stream.
@@ -110,7 +110,10 @@ fn pipe(
                 match m {
                     HELLO_VERSION => frame[5] = 2,
                     HELLO_AUTH => frame[7] = 1,
-                    HELLO_BYTES => frame = vec![5, 0, 0, 0, 0, 0x83, 0x00, 1, 0],
+                    HELLO_BYTES => {
+                        let v = 0x80 | teleop_protocol::PROTOCOL_VERSION as u8;
+                        frame = vec![5, 0, 0, 0, 0, v, 0x00, 1, 0];
+                    }
                     _ => {}
                 }
             }
