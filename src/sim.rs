@@ -29,13 +29,13 @@ use crate::series::Series;
 use link::SimLink;
 use nalgebra::Vector3;
 use std::time::Instant;
-use teleop_control::scheme::bilateral::{Downlink, Scheme, Uplink};
+use teleop_control::scheme::bilateral::{Downlink, Uplink};
 use teleop_control::station::{Fault, FollowerStation, LeaderStation};
 use teleop_runtime::assemble::{
     follower_plant, follower_station, leader_plant, leader_station, true_arm, v3,
 };
 use teleop_runtime::bridge::{Joints, Truth};
-use teleop_sim::ft_sensor::{ForceSensor, ForceSensorParams};
+use teleop_sim::ft_sensor::ForceSensor;
 use teleop_sim::{HydraulicArm, LeaderDevice};
 
 /// Everything a run needs, built from a validated configuration and a scenario.
@@ -127,7 +127,7 @@ impl Setup {
         let leader_inertia = v3(cfg.nominal.leader_inertia);
         let mut device = leader_plant(cfg, scenario, q0);
         let mut arm = follower_plant(cfg, scenario, q0);
-        let (dt, l, seed) = (cfg.period(), &cfg.sim_link, cfg.run.seed);
+        let (dt, l) = (cfg.period(), &cfg.sim_link);
         let downlink = sim_link(
             cfg,
             l.leader_to_follower_ms,
@@ -142,17 +142,7 @@ impl Setup {
             file,
             3,
         )?;
-        let s = &cfg.schemes.kfb.sensor;
-        let sensor = (cfg.scheme == Scheme::Kfb).then(|| {
-            ForceSensor::new(
-                ForceSensorParams {
-                    bias: v3(s.bias),
-                    noise_std: v3(s.noise_std),
-                    bandwidth_hz: s.bandwidth_hz,
-                },
-                seed.wrapping_add(4),
-            )
-        });
+        let sensor = teleop_runtime::assemble::force_sensor(cfg);
         // `teleop sim` starts with the operator procedure done: link up,
         // amplifiers switched on, Read pressed on both sides.
         device.set_amplifiers(true);

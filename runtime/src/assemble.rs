@@ -387,3 +387,20 @@ pub fn leader_plant(cfg: &SimConfig, scenario: &Scenario, start: Vector3<f64>) -
         cfg.run.seed,
     )
 }
+
+/// The simulated force/torque sensor KFB reflects (`[schemes.kfb.sensor]`),
+/// seeded with the run's seed plus 4; `None` under every other scheme. The
+/// daemon's follower side and `teleop sim` both build it here.
+pub fn force_sensor(cfg: &SimConfig) -> Option<teleop_sim::ft_sensor::ForceSensor> {
+    let s = &cfg.schemes.kfb.sensor;
+    (cfg.scheme == Scheme::Kfb).then(|| {
+        teleop_sim::ft_sensor::ForceSensor::new(
+            teleop_sim::ft_sensor::ForceSensorParams {
+                bias: v3(s.bias),
+                noise_std: v3(s.noise_std),
+                bandwidth_hz: s.bandwidth_hz,
+            },
+            cfg.run.seed.wrapping_add(4),
+        )
+    })
+}

@@ -12,14 +12,13 @@ use crate::node::{Mode, Side, TickInput};
 use crate::scenario::Scenario;
 use nalgebra::Vector3;
 use teleop_control::follower;
-use teleop_control::scheme::bilateral::Scheme;
 use teleop_control::scheme::passivity::PassivityObserver;
 use teleop_control::station::{
     FollowerActuation, FollowerHardware, FollowerStation, LeaderHardware, LeaderStation,
 };
 use teleop_protocol::message::{FollowerState, LeaderState};
 use teleop_protocol::safety::{HardwareFault, Refused, Side as SafetySide};
-use teleop_sim::ft_sensor::{ForceSensor, ForceSensorParams};
+use teleop_sim::ft_sensor::ForceSensor;
 
 /// What `/status` shows of a passivity observer.
 fn passivity(o: Option<&PassivityObserver>) -> Option<crate::bridge::Passivity> {
@@ -212,17 +211,7 @@ impl FollowerSim {
     pub fn new(cfg: &SimConfig, scenario: &Scenario, file: &str) -> Result<Self, ConfigError> {
         let start = hardware::sim_follower_start(cfg, scenario);
         let station = follower_station(cfg, start, file)?;
-        let s = &cfg.schemes.kfb.sensor;
-        let sensor = (cfg.scheme == Scheme::Kfb).then(|| {
-            ForceSensor::new(
-                ForceSensorParams {
-                    bias: v3(s.bias),
-                    noise_std: v3(s.noise_std),
-                    bandwidth_hz: s.bandwidth_hz,
-                },
-                cfg.run.seed.wrapping_add(4),
-            )
-        });
+        let sensor = crate::assemble::force_sensor(cfg);
         Ok(Self {
             sensor,
             period: cfg.period(),
