@@ -6,12 +6,14 @@
 use std::os::unix::net::UnixDatagram;
 use std::time::Duration;
 
-/// The step (s) the controllers integrate after a tick `elapsed` (s) after
-/// the previous one, at control period `period` (s): the measured step, but
-/// never more than two periods, because beyond that the observers'
-/// forward-Euler poles leave the unit circle. Longer gaps are stalls (the
-/// loop powers down on them past `max_stall`); the plant moves on by the
-/// whole `elapsed` meanwhile.
+/// The correction step (s) the controllers take after a tick `elapsed` (s)
+/// after the previous one, at control period `period` (s): the measured step,
+/// but never more than two periods, because beyond that the observers'
+/// forward-Euler poles leave the unit circle. The stations get `elapsed` as
+/// well and carry their observers' prediction over the rest of a longer gap
+/// (`teleop_control::spo::Spo::propagate`), so the clamp does not hide the
+/// gap from them; gaps past `max_stall` power the loop down. The simulated
+/// plants move on by the whole `elapsed`.
 #[must_use]
 pub fn controller_step(elapsed: f64, period: f64) -> f64 {
     elapsed.clamp(0.25 * period, 2.0 * period)
