@@ -1,11 +1,14 @@
 //! `teleop netem`: a proxy that puts the link impairments of
-//! [`teleop_sim::impairment`] between two real processes, over TCP or UDP.
-//! These hosts have no kernel netem, so this is how the daemons run under
-//! delay and loss; `teleop sim` uses the same model in simulated time.
+//! [`teleop_sim::impairment`] between two real processes, over TCP, and with
+//! `--udp` over UDP on the same port too (what the daemons use with
+//! `link.transport = "udp"`: the handshake and control messages on TCP, the
+//! states in datagrams). These hosts have no kernel netem, so this is how
+//! the daemons run under delay and loss; `teleop sim` uses the same model in
+//! simulated time. Each direction has its own model and seed.
 //!
 //! * **UDP:** each datagram meets the model as it is: lost, delayed,
-//!   reordered, duplicated, or dropped by a full queue. The first datagram on
-//!   `--listen` names the client; replies from `--forward` go back to it.
+//!   reordered, duplicated, or dropped by a full queue. The latest datagram
+//!   on `--listen` names the client; replies from `--forward` go back to it.
 //! * **TCP:** a byte stream cannot lose or reorder bytes; a chunk that the
 //!   model loses (or queues out) is delivered after a retransmission
 //!   timeout instead, as TCP over a lossy link would, and every chunk waits
@@ -33,7 +36,8 @@ pub struct NetemArgs {
     /// Address to forward to (e.g. the leader's link address).
     #[arg(long)]
     pub forward: String,
-    /// Proxy UDP datagrams instead of TCP connections.
+    /// Proxy UDP datagrams on the same port as well as TCP connections (for
+    /// daemons with `link.transport = "udp"`).
     #[arg(long)]
     pub udp: bool,
     /// One-way delay (ms).
@@ -102,10 +106,14 @@ impl NetemArgs {
 /// What each direction of a running proxy has done.
 #[derive(Debug, Default, Clone, Copy, serde::Serialize)]
 pub struct NetemStats {
-    /// Listen → forward.
+    /// Listen → forward: the datagrams with `--udp`, else the TCP streams.
     pub forward: ImpairmentStats,
-    /// Forward → listen.
+    /// Forward → listen: the datagrams with `--udp`, else the TCP streams.
     pub backward: ImpairmentStats,
+    /// Listen → forward, the TCP streams (the latest connection's model).
+    pub tcp_forward: ImpairmentStats,
+    /// Forward → listen, the TCP streams.
+    pub tcp_backward: ImpairmentStats,
 }
 
 /// A running proxy.
@@ -113,7 +121,7 @@ pub struct Netem {
     /// Where it listens.
     pub local_addr: SocketAddr,
     stats: Arc<Mutex<NetemStats>>,
-    task: tokio::task::JoinHandle<()>,
+    tasks: Vec<tokio::task::JoinHandle<()>>,
 }
 
 impl Netem {
@@ -124,7 +132,9 @@ impl Netem {
 
     /// Stop accepting and forwarding.
     pub fn stop(self) -> NetemStats {
-        self.task.abort();
+        for t in &self.tasks {
+            t.abort();
+        }
         self.stats()
     }
 }
@@ -148,11 +158,25 @@ pub async fn start(args: &NetemArgs) -> Result<Netem> {
     let epoch = Instant::now();
     let rto = Duration::from_secs_f64(args.tcp_rto_ms * 1e-3);
     let seed = args.seed;
-    let (local_addr, task) = if args.udp {
-        let sock = UdpSocket::bind(&args.listen)
+    let listener = TcpListener::bind(&args.listen)
+        .await
+        .with_context(|| format!("--listen {}", args.listen))?;
+    let local_addr = listener.local_addr()?;
+    let mut tasks = vec![tokio::spawn(accept_tcp(
+        listener,
+        target,
+        (fwd, back),
+        rto,
+        seed,
+        (stats.clone(), !args.udp),
+        epoch,
+    ))];
+    if args.udp {
+        // The same port in UDP, as a daemon with `link.transport = "udp"`
+        // sends its state datagrams to its TCP peer's address and port.
+        let sock = UdpSocket::bind(local_addr)
             .await
-            .with_context(|| format!("--listen {}", args.listen))?;
-        let local = sock.local_addr()?;
+            .with_context(|| format!("--listen {local_addr} (UDP)"))?;
         let bind: SocketAddr = if target.is_ipv4() {
             ([0, 0, 0, 0], 0).into()
         } else {
@@ -170,45 +194,51 @@ pub async fn start(args: &NetemArgs) -> Result<Netem> {
             Impairment::new(back, seed + 1)?,
         );
         let st = stats.clone();
-        (
-            local,
-            tokio::spawn(udp(Arc::new(sock), Arc::new(upstream), links, st, epoch)),
-        )
-    } else {
-        let listener = TcpListener::bind(&args.listen)
-            .await
-            .with_context(|| format!("--listen {}", args.listen))?;
-        let local = listener.local_addr()?;
-        let st = stats.clone();
-        let task = tokio::spawn(async move {
-            let mut n = 0u64;
-            loop {
-                let Ok((client, peer)) = listener.accept().await else {
-                    tokio::time::sleep(Duration::from_millis(100)).await;
-                    continue;
-                };
-                n += 1;
-                let links = (
-                    Impairment::new(fwd, seed.wrapping_add(2 * n)),
-                    Impairment::new(back, seed.wrapping_add(2 * n + 1)),
-                );
-                let (Ok(f), Ok(b)) = links else { continue };
-                let st = st.clone();
-                tokio::spawn(async move {
-                    match TcpStream::connect(target).await {
-                        Ok(server) => tcp(client, server, (f, b), rto, st, epoch).await,
-                        Err(e) => eprintln!("netem: {peer}: cannot reach {target}: {e}"),
-                    }
-                });
-            }
-        });
-        (local, task)
-    };
+        tasks.push(tokio::spawn(udp(
+            Arc::new(sock),
+            Arc::new(upstream),
+            links,
+            st,
+            epoch,
+        )));
+    }
     Ok(Netem {
         local_addr,
         stats,
-        task,
+        tasks,
     })
+}
+
+/// Accept TCP connections and proxy each through a fresh pair of models.
+async fn accept_tcp(
+    listener: TcpListener,
+    target: SocketAddr,
+    (fwd, back): (ImpairmentParams, ImpairmentParams),
+    rto: Duration,
+    seed: u64,
+    (stats, main): (Arc<Mutex<NetemStats>>, bool),
+    epoch: Instant,
+) {
+    let mut n = 0u64;
+    loop {
+        let Ok((client, peer)) = listener.accept().await else {
+            tokio::time::sleep(Duration::from_millis(100)).await;
+            continue;
+        };
+        n += 1;
+        let links = (
+            Impairment::new(fwd, seed.wrapping_add(2 * n)),
+            Impairment::new(back, seed.wrapping_add(2 * n + 1)),
+        );
+        let (Ok(f), Ok(b)) = links else { continue };
+        let st = stats.clone();
+        tokio::spawn(async move {
+            match TcpStream::connect(target).await {
+                Ok(server) => tcp(client, server, (f, b), rto, (st, main), epoch).await,
+                Err(e) => eprintln!("netem: {peer}: cannot reach {target}: {e}"),
+            }
+        });
+    }
 }
 
 /// `teleop netem`: run until Ctrl-C or SIGTERM, then print what was done.
@@ -221,7 +251,7 @@ pub async fn run(args: NetemArgs) -> Result<()> {
         "netem: {} -> {} ({}): {} ms + U(0, {}) ms, loss {} % (burst {}), duplicate {} %, reorder {}, rate {} kbit/s{}",
         netem.local_addr,
         args.forward,
-        if args.udp { "udp" } else { "tcp" },
+        if args.udp { "tcp and udp" } else { "tcp" },
         args.delay_ms,
         args.jitter_ms,
         args.loss_pct,
@@ -308,7 +338,7 @@ async fn tcp(
     server: TcpStream,
     links: (Impairment, Impairment),
     rto: Duration,
-    stats: Arc<Mutex<NetemStats>>,
+    (stats, main): (Arc<Mutex<NetemStats>>, bool),
     epoch: Instant,
 ) {
     for s in [&client, &server] {
@@ -320,10 +350,18 @@ async fn tcp(
     let (fwd, back) = links;
     let s1 = stats.clone();
     let a = tokio::spawn(pump(cr, sw, fwd, rto, epoch, move |st| {
-        lock(&s1).forward = st
+        let mut s = lock(&s1);
+        s.tcp_forward = st;
+        if main {
+            s.forward = st;
+        }
     }));
     let b = tokio::spawn(pump(sr, cw, back, rto, epoch, move |st| {
-        lock(&stats).backward = st
+        let mut s = lock(&stats);
+        s.tcp_backward = st;
+        if main {
+            s.backward = st;
+        }
     }));
     drop(tokio::join!(a, b));
 }

@@ -96,6 +96,7 @@ fn window_stats(s: &Side, from: u64, to: u64) -> SideStats {
             invalid: link.invalid,
             refused_connections: 0,
             sessions: link.sessions,
+            ..LinkSummary::default()
         },
         dropped_records: s.timing.last().map_or(0, |t| t.1.dropped_records),
         miss_threshold_us: s.session.miss_threshold_us,

@@ -12,7 +12,7 @@ def ex(name):
     return bytes(int(h, 16) for h in m.group(1).split())
 keys = ex('public-keys'); leader_pub = keys[:32]
 hello_f, hello_l = ex('hello')[4:], ex('leader-hello')[4:]
-prologue = b'teleop/4' + hello_f + hello_l
+prologue = b'teleop/5' + hello_f + hello_l
 assert prologue == ex('prologue')
 i = NoiseConnection.from_name(b'Noise_IK_25519_ChaChaPoly_BLAKE2s')
 i.set_as_initiator()
@@ -55,7 +55,8 @@ def f64s(values):
     return b''.join(struct.pack('<d', v) for v in values)
 canonical = (varint(1000) + bytes([3]) + varint(20)
              + f64s([0.02] * 3 + [0.06] * 3 + [0.8] * 3 + [0.5] * 3)
-             + bytes([0]) + f64s([100.0] * 3 + [10.0] * 3 + [10.0] * 3))
+             + bytes([0]) + f64s([100.0] * 3 + [10.0] * 3 + [10.0] * 3)
+             + bytes([0]))
 assert ex('parameters-canonical') == canonical, "parameters-canonical"
 assert ex('parameters-digest') == hashlib.sha256(canonical).digest(), "parameters-digest"
 # §2 and §2.1: the leader state of §8 from its stated values, then sealed
@@ -66,4 +67,11 @@ state = (bytes([8]) + varint(1000) + varint(900) + varint(40)
                             + [0.0] * 6) + bytes([0, 0, 0]))
 assert len(state) == 212 and ex('leader-state-plaintext') == state, "leader-state-plaintext"
 assert ex('sealed-leader-state') == seal(r, 5, state), "sealed-leader-state"
-print("PROTOCOL.md §8 reproduced by python noiseprotocol: public keys, prologue, noise-1, noise-2, identity-request, identity, parameters-canonical, parameters-digest, leader-state-plaintext, sealed-leader-state")
+# §9: the same state as the leader's first datagram of a UDP session: the
+# nonce 2^63 + 1, no length prefix (the handshake gives the same keys).
+def seal_datagram(conn, nonce, plain):
+    cs = conn.noise_protocol.cipher_state_encrypt
+    cs.n = nonce
+    return nonce.to_bytes(8, 'little') + conn.encrypt(plain)
+assert ex('datagram-leader-state') == seal_datagram(r, 2**63 + 1, state), "datagram-leader-state"
+print("PROTOCOL.md §8 reproduced by python noiseprotocol: public keys, prologue, noise-1, noise-2, identity-request, identity, parameters-canonical, parameters-digest, leader-state-plaintext, sealed-leader-state, datagram-leader-state")

@@ -16,15 +16,23 @@ use snow::StatelessTransportState;
 /// Bytes of the AEAD tag on encrypted frames.
 pub const TAG_LEN: usize = 16;
 
-/// The last sequence number a direction may use: Noise reserves the nonce
-/// 2⁶⁴ − 1 (`PROTOCOL.md` §4). At 1 kHz it is 5.8·10⁸ years away.
-pub const LAST_SEQ: u64 = u64::MAX - 1;
+/// The last sequence number a direction's stream may use: the nonces from
+/// 2⁶³ up belong to its datagrams (`PROTOCOL.md` §4, §9), which share the
+/// key. At 1 kHz it is 2.9·10⁸ years away.
+pub const LAST_SEQ: u64 = (1 << 63) - 1;
+
+mod datagram;
+pub use datagram::{Arrival, ReplayWindow, FIRST_DATAGRAM, LAST_DATAGRAM, WINDOW};
 
 /// One connection's sealing and opening, both directions.
 pub struct Channel {
     noise: Option<StatelessTransportState>,
     sent: u64,
     last: u64,
+    /// The last datagram nonce sent ([`FIRST_DATAGRAM`] − 1 before any).
+    datagram_sent: u64,
+    /// The datagrams received.
+    window: ReplayWindow,
 }
 
 impl core::fmt::Debug for Channel {
@@ -42,8 +50,7 @@ impl Channel {
     pub fn noise(t: StatelessTransportState) -> Self {
         Self {
             noise: Some(t),
-            sent: 0,
-            last: 0,
+            ..Self::clear()
         }
     }
 
@@ -53,6 +60,8 @@ impl Channel {
             noise: None,
             sent: 0,
             last: 0,
+            datagram_sent: FIRST_DATAGRAM - 1,
+            window: ReplayWindow::new(),
         }
     }
 

@@ -118,6 +118,22 @@ pub enum ProtocolError {
         /// The one due (last accepted + 1).
         expected: u64,
     },
+    /// A datagram whose nonce was already accepted: the network duplicated
+    /// it, or someone replays it. Counted, not used, harmless.
+    #[error("datagram {got} already received")]
+    Duplicate {
+        /// Its nonce.
+        got: u64,
+    },
+    /// A datagram older than the replay window: a nonce so far below the
+    /// newest accepted that it can no longer be told from a replay.
+    #[error("datagram {got} older than the replay window (newest {newest})")]
+    TooOld {
+        /// Its nonce.
+        got: u64,
+        /// The newest nonce accepted.
+        newest: u64,
+    },
     /// A message that is not allowed in the current state.
     #[error("unexpected message in state {state}")]
     Unexpected {

@@ -29,4 +29,4 @@ pub use error::{CloseCode, ProtocolError};
 pub use message::{FollowerState, LeaderState, Message, SchemeData};
 
 /// Protocol version exchanged first; a mismatch closes with [`CloseCode::VersionMismatch`].
-pub const PROTOCOL_VERSION: u16 = 4;
+pub const PROTOCOL_VERSION: u16 = 5;

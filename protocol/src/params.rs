@@ -36,7 +36,18 @@ pub struct SessionParameters {
     /// Wave impedance `b` (N·m·s/rad): the wave transforms at both ends
     /// must share it for the channel to be passive.
     pub wave_impedance: [f64; 3],
+    /// How the session's state frames travel, as its index in
+    /// [`TRANSPORTS`]: 0 all on the TCP stream, 1 states in UDP datagrams
+    /// (`PROTOCOL.md` §9).
+    pub transport: u8,
 }
+
+/// The transport names, in the order of their codes in
+/// [`SessionParameters::transport`] (`link.transport`).
+pub const TRANSPORTS: [&str; 2] = ["tcp", "udp"];
+
+/// [`SessionParameters::transport`] of a session whose states travel in datagrams.
+pub const TRANSPORT_UDP: u8 = 1;
 
 /// The scheme names, in the order of their codes in
 /// [`SessionParameters::scheme`] (`PROTOCOL.md` §3.5).
@@ -58,6 +69,8 @@ pub enum Value {
     Number(f64),
     /// A scheme code ([`SCHEMES`]).
     Scheme(u8),
+    /// A transport code ([`TRANSPORTS`]).
+    Transport(u8),
 }
 
 impl core::fmt::Display for Value {
@@ -67,6 +80,10 @@ impl core::fmt::Display for Value {
             Value::Scheme(c) => match SCHEMES.get(usize::from(c)) {
                 Some(name) => write!(f, "\"{name}\""),
                 None => write!(f, "unknown scheme {c}"),
+            },
+            Value::Transport(c) => match TRANSPORTS.get(usize::from(c)) {
+                Some(name) => write!(f, "\"{name}\""),
+                None => write!(f, "unknown transport {c}"),
             },
         }
     }
@@ -105,7 +122,7 @@ impl SessionParameters {
     /// it from the values it decoded, never from the bytes it received.
     pub fn digest(&self) -> [u8; 32] {
         let mut buf = [0u8; 256];
-        // 5 + 1 + 5 + 21 × 8 + 1 bytes at most: always fits.
+        // 5 + 1 + 5 + 21 × 8 + 1 + 1 bytes at most: always fits.
         let bytes = postcard::to_slice(self, &mut buf).map_or(&[][..], |b| &*b);
         Sha256::digest(bytes).into()
     }
@@ -180,6 +197,14 @@ impl SessionParameters {
                 &theirs.wave_impedance,
             )
         })
+        .or_else(|| {
+            (self.transport != theirs.transport).then_some(Mismatch {
+                key: "link.transport",
+                joint: None,
+                ours: Value::Transport(self.transport),
+                theirs: Value::Transport(theirs.transport),
+            })
+        })
     }
 }
 
@@ -200,6 +225,7 @@ mod tests {
             coupling_kp: [100.0; 3],
             coupling_kd: [10.0; 3],
             wave_impedance: [10.0; 3],
+            transport: 0,
         }
     }
 
@@ -228,5 +254,12 @@ mod tests {
             "`scheme` differs: \"tsmcspo-impedance\" here, \"wave\" on the peer"
         );
         assert_ne!(a.digest(), d.digest());
+        let mut e = a;
+        e.transport = TRANSPORT_UDP;
+        assert_eq!(
+            a.first_difference(&e).unwrap().to_string(),
+            "`link.transport` differs: \"tcp\" here, \"udp\" on the peer"
+        );
+        assert_ne!(a.digest(), e.digest());
     }
 }

@@ -18,6 +18,7 @@ use crate::params::{Mismatch, SessionParameters};
 use crate::validity::{Limits, Violation};
 use std::collections::VecDeque;
 
+mod datagram;
 mod handshake;
 mod receive;
 
@@ -96,6 +97,17 @@ pub struct Counters {
     pub rejected: u64,
     /// Received states with out-of-range variables.
     pub invalid: u64,
+    /// Datagrams refused as already received (duplicated by the network, or
+    /// replayed): not used, not in the rejection streak.
+    pub duplicates: u64,
+    /// Datagrams refused as older than the replay window: not used, not in
+    /// the rejection streak.
+    pub too_old: u64,
+    /// Datagrams accepted below the newest one (reordered in transit).
+    pub reordered: u64,
+    /// Datagram nonces skipped by the newest accepted (lost, or reordered
+    /// and still to come).
+    pub skipped: u64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -136,6 +148,8 @@ pub struct Connection {
     state: State,
     decoder: FrameDecoder,
     transmit: VecDeque<Vec<u8>>,
+    /// Sealed datagrams to send (UDP sessions, `PROTOCOL.md` §9).
+    datagrams: VecDeque<Vec<u8>>,
     events: VecDeque<Event>,
     /// Fresh random bytes: the Noise ephemeral private key.
     ephemeral: [u8; 32],
@@ -186,6 +200,7 @@ impl Connection {
             state: State::AwaitHello,
             decoder: FrameDecoder::new(),
             transmit: VecDeque::new(),
+            datagrams: VecDeque::new(),
             events: VecDeque::new(),
             ephemeral,
             puzzle,
@@ -349,7 +364,11 @@ impl Connection {
             Message::SwitchOff | Message::Shutdown { .. } => {}
             _ => return Err(SendError::NotAuthorised),
         }
-        self.send_sealed(msg);
+        if self.is_datagram() && datagram::is_state(msg) {
+            self.send_datagram(msg);
+        } else {
+            self.send_sealed(msg);
+        }
         Ok(())
     }
 

@@ -40,11 +40,17 @@ fn hex(b: &[u8]) -> String {
         .join("\n")
 }
 
-/// The handshake of `common::cfg` with the fixed keys, every frame of each
-/// side in the order sent; then one leader state.
-fn transcript() -> (Vec<Vec<u8>>, Vec<Vec<u8>>) {
-    let mut l = Connection::server(cfg(Role::Leader, AuthMode::Keyed), EL, PUZZLE, 0);
-    let mut f = Connection::client(cfg(Role::Follower, AuthMode::Keyed), EF, 0);
+/// The handshake of `common::cfg` with the fixed keys and `transport`,
+/// every frame of each side in the order sent; then one leader state (the
+/// last frame of a TCP session; the only datagram of a UDP one).
+fn transcript(transport: u8) -> (Vec<Vec<u8>>, Vec<Vec<u8>>) {
+    let with = |role| {
+        let mut c = cfg(role, AuthMode::Keyed);
+        c.parameters.transport = transport;
+        c
+    };
+    let mut l = Connection::server(with(Role::Leader), EL, PUZZLE, 0);
+    let mut f = Connection::client(with(Role::Follower), EF, 0);
     let (mut from_l, mut from_f) = (Vec::new(), Vec::new());
     for _ in 0..10 {
         while let Some(b) = f.poll_transmit() {
@@ -58,7 +64,7 @@ fn transcript() -> (Vec<Vec<u8>>, Vec<Vec<u8>>) {
     }
     assert!(l.is_authorised() && f.is_authorised());
     l.send(&Message::LeaderState(leader_state())).unwrap();
-    from_l.push(l.poll_transmit().unwrap());
+    from_l.push(l.poll_transmit().or_else(|| l.poll_datagram()).unwrap());
     (from_l, from_f)
 }
 
@@ -84,7 +90,8 @@ fn leader_state() -> teleop_protocol::LeaderState {
 
 #[test]
 fn document_examples_match_the_implementation() {
-    let (l, f) = transcript();
+    let (l, f) = transcript(0);
+    let (udp, _) = transcript(teleop_protocol::params::TRANSPORT_UDP);
     assert_eq!(
         (l.len(), f.len()),
         (7, 5),
@@ -123,6 +130,7 @@ fn document_examples_match_the_implementation() {
         ("authorised", l[5].clone()),
         ("leader-state-plaintext", plaintext),
         ("sealed-leader-state", l[6].clone()),
+        ("datagram-leader-state", udp[6].clone()),
     ] {
         if example(name) != bytes {
             failed.push(format!("example {name} is now:\n{}", hex(&bytes)));

@@ -30,7 +30,7 @@ pub use control::{
 };
 pub use daemon::{
     is_host_port, AuthConfig, FollowerDaemonConfig, HardwareConfig, LeaderDaemonConfig, LinkConfig,
-    OnLeaderStop,
+    OnLeaderStop, TransportConfig,
 };
 pub use model::NominalConfig;
 pub use realtime::{RealtimeConfig, RealtimeMode, Scheduling};

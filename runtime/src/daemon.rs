@@ -314,6 +314,13 @@ pub async fn start_leader_with(
         .await
         .map_err(io(format!("listening on {}", cfg.leader_daemon.listen)))?;
     let link_addr = listener.local_addr().map_err(io("listener"))?;
+    // `link.transport = "udp"`: the state datagrams on the same port.
+    let udp = (cfg.link.transport == crate::config::TransportConfig::Udp)
+        .then(|| link::bind_datagrams(link_addr))
+        .transpose()
+        .map_err(io(format!(
+            "binding UDP {link_addr} (link.transport = \"udp\")"
+        )))?;
     info!(side = "leader", event = "start", listen = %link_addr, "waiting for the follower");
     let ld = &cfg.leader_daemon;
     let access = Access::configure(
@@ -339,6 +346,7 @@ pub async fn start_leader_with(
     c.operator.set_realtime(rt);
     c.tasks.push(tokio::spawn(link::serve(
         listener,
+        udp,
         pcfg,
         r.net,
         stats,

@@ -15,11 +15,13 @@ use teleop_protocol::{CloseCode, ProtocolError};
 use tracing::warn;
 
 mod admission;
+mod datagram;
 mod handshakes;
 mod serve;
 mod session;
 mod wire;
 
+pub use datagram::bind as bind_datagrams;
 pub use handshakes::THREAD as HANDSHAKE_THREAD;
 pub use serve::{connect, serve, Handshakes};
 
@@ -147,12 +149,19 @@ pub struct OnPartnerStop {
 struct Net<L, R> {
     ports: NetPorts<L, R>,
     wake: tokio::net::UnixDatagram,
+    /// The leader's datagram socket (`link.transport = "udp"`), drained
+    /// with the rings while no session reads it.
+    udp: Option<Arc<tokio::net::UdpSocket>>,
 }
 
 impl<L, R> Net<L, R> {
     fn new(ports: NetPorts<L, R>) -> std::io::Result<Self> {
         let wake = tokio::net::UnixDatagram::from_std(ports.wake.try_clone()?)?;
-        Ok(Self { ports, wake })
+        Ok(Self {
+            ports,
+            wake,
+            udp: None,
+        })
     }
 
     /// A control event: never dropped silently. The reserve keeps room for it;
@@ -172,6 +181,9 @@ impl<L, R> Net<L, R> {
         while self.ports.outbound.pop().is_ok() {}
         let mut b = [0u8; 64];
         while self.wake.try_recv(&mut b).is_ok() {}
+        if let Some(u) = &self.udp {
+            while u.try_recv_from(&mut b).is_ok() {}
+        }
     }
 }
 

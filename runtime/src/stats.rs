@@ -147,6 +147,16 @@ pub struct LinkStats {
     pub refused_connections: u64,
     /// Sessions established.
     pub sessions: u64,
+    /// UDP sessions: datagrams refused as already received (duplicated or replayed).
+    pub duplicates: u64,
+    /// UDP sessions: datagrams refused as older than the replay window.
+    pub too_old: u64,
+    /// UDP sessions: datagrams accepted out of order.
+    pub reordered: u64,
+    /// UDP sessions: datagram nonces skipped by a newer one (lost, or late).
+    pub skipped: u64,
+    /// UDP sessions: state datagrams the kernel did not send.
+    pub unsent: u64,
 }
 
 /// What `/status` and reports show of a link.
@@ -166,6 +176,16 @@ pub struct LinkSummary {
     pub refused_connections: u64,
     /// Sessions established.
     pub sessions: u64,
+    /// Datagrams refused as duplicates or replays (UDP; harmless, not in the rejection streak).
+    pub duplicates: u64,
+    /// Datagrams refused as older than the replay window (UDP).
+    pub too_old: u64,
+    /// Datagrams accepted out of order (UDP).
+    pub reordered: u64,
+    /// Datagram nonces skipped by a newer one: lost, or arriving later (UDP).
+    pub skipped: u64,
+    /// State datagrams the kernel did not send (UDP).
+    pub unsent: u64,
 }
 
 impl LinkStats {
@@ -179,6 +199,11 @@ impl LinkStats {
             invalid: self.invalid,
             refused_connections: self.refused_connections,
             sessions: self.sessions,
+            duplicates: self.duplicates,
+            too_old: self.too_old,
+            reordered: self.reordered,
+            skipped: self.skipped,
+            unsent: self.unsent,
         }
     }
 }

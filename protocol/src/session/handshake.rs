@@ -276,6 +276,11 @@ impl Connection {
                 }
                 self.authorise();
             }
+            // A UDP session's states travel only in datagrams (§9).
+            (State::Session, _, m) if self.is_datagram() && super::datagram::is_state(&m) => {
+                self.unexpected();
+                return false;
+            }
             (State::Session, _, m) => return self.handle_session(m),
             _ => {
                 self.unexpected();

@@ -37,6 +37,8 @@ impl Rng {
 pub struct Fuzzer {
     rng: Rng,
     session: Option<(Connection, Connection)>,
+    /// A live UDP session (`PROTOCOL.md` §9), for datagrams.
+    udp_session: Option<(Connection, Connection)>,
     /// Inputs run.
     pub inputs: u64,
 }
@@ -62,6 +64,7 @@ impl Fuzzer {
         Self {
             rng: Rng(seed | 1),
             session: None,
+            udp_session: None,
             inputs: 0,
         }
     }
@@ -176,7 +179,8 @@ impl Fuzzer {
                     return Err("junk after Hello authorised a follower".into());
                 }
             }
-            200..=254 => self.session_case()?,
+            200..=234 => self.session_case()?,
+            235..=254 => self.datagram_case()?,
             _ => self.handshake_case()?,
         }
         Ok(())
@@ -210,6 +214,46 @@ impl Fuzzer {
         while to.poll_event().is_some() {}
         while to.poll_transmit().is_some() {}
         check(to, "session")
+    }
+
+    /// A datagram into a live UDP session: random bytes, random bytes behind
+    /// a fresh or stale nonce, or random plaintext sealed with the keys.
+    fn datagram_case(&mut self) -> Result<(), String> {
+        if self
+            .udp_session
+            .as_ref()
+            .is_none_or(|(l, f)| l.is_closed() || f.is_closed())
+        {
+            let udp = |role| {
+                let mut c = fuzz_cfg(role);
+                c.parameters.transport = teleop_protocol::params::TRANSPORT_UDP;
+                c
+            };
+            self.udp_session = Some(pair_of(udp(Role::Leader), udp(Role::Follower)));
+        }
+        let to_leader = self.rng.below(2) == 0;
+        let how = self.rng.below(3);
+        let p = self.rng.bytes(300);
+        let nonce = (1u64 << 63) + self.rng.below(1 << 20);
+        let Some((l, f)) = self.udp_session.as_mut() else {
+            return Ok(());
+        };
+        let (from, to) = if to_leader { (f, l) } else { (l, f) };
+        let d = match how {
+            0 => {
+                from.send_raw_datagram(&p);
+                from.poll_datagram().unwrap_or_default()
+            }
+            1 => [&nonce.to_le_bytes()[..], &p].concat(),
+            _ => p,
+        };
+        to.handle_datagram(&d, 1);
+        while to.poll_event().is_some() {}
+        while to.poll_transmit().is_some() {}
+        if to.poll_datagram().is_some() {
+            return Err("a received datagram made a datagram to send".into());
+        }
+        check(to, "udp session")
     }
 
     /// A fresh pair driven a random number of steps, then a random message

@@ -77,6 +77,7 @@ pub fn cfg(role: Role, auth: AuthMode) -> Config {
             coupling_kp: [100.0; 3],
             coupling_kd: [10.0; 3],
             wave_impedance: [10.0; 3],
+            transport: 0,
         },
     }
 }

@@ -21,6 +21,30 @@ pub enum AuthConfig {
     PuzzleOnly,
 }
 
+/// How the session's state frames travel (`link.transport`; `PROTOCOL.md` §9).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum TransportConfig {
+    /// Everything on the TCP connection: reliable and in order, so a lost
+    /// packet delays every frame behind it.
+    #[default]
+    Tcp,
+    /// The handshake and the session's control messages on TCP, the state
+    /// frames in UDP datagrams on the same port: a lost state is lost, not
+    /// waited for (what CSM and the wave-integral scheme expect).
+    Udp,
+}
+
+impl TransportConfig {
+    /// Its code in the session parameters ([`teleop_protocol::params::TRANSPORTS`]).
+    pub fn code(self) -> u8 {
+        match self {
+            Self::Tcp => 0,
+            Self::Udp => teleop_protocol::params::TRANSPORT_UDP,
+        }
+    }
+}
+
 /// The link between the daemons.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -30,6 +54,8 @@ pub struct LinkConfig {
     /// Let `"puzzle-only"` run on a non-loopback address (an isolated bench
     /// network only: nothing on the link is authenticated).
     pub allow_unauthenticated: bool,
+    /// `"tcp"` or `"udp"`: how the state frames travel; both sides must agree.
+    pub transport: TransportConfig,
     /// No valid frame for this long faults the session (ms), 5 ..= 10000.
     /// Absent: 50 ms with `realtime.scheduling = "fifo"`, 250 ms otherwise
     /// (see [`SimConfig::watchdog_ms`]).
@@ -47,6 +73,7 @@ impl Default for LinkConfig {
         Self {
             auth: AuthConfig::Keyed,
             allow_unauthenticated: false,
+            transport: TransportConfig::Tcp,
             watchdog_ms: None,
             handshake_timeout_ms: 2000.0,
             max_rejected_streak: 3,

@@ -184,5 +184,6 @@ pub fn session_parameters(cfg: &SimConfig) -> teleop_protocol::params::SessionPa
         coupling_kp: k.kp.into(),
         coupling_kd: k.kd.into(),
         wave_impedance: k.wave_impedance.into(),
+        transport: cfg.link.transport.code(),
     }
 }

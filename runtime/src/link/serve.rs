@@ -8,6 +8,7 @@
 //! session is untouched.
 
 use super::admission::Limits;
+use super::datagram::Udp;
 use super::handshakes::{self, Authenticated};
 use super::session::{link_loss_taken, session};
 use super::wire::{handshake, Wire};
@@ -42,9 +43,13 @@ pub struct Handshakes {
     pub burst: u32,
 }
 
-/// The leader: handshakes on their own thread, sessions here.
+/// The leader: handshakes on their own thread, sessions here. `udp` is
+/// the datagram socket on the link address ([`super::bind_datagrams`]) when
+/// `link.transport = "udp"`.
+#[allow(clippy::too_many_arguments)]
 pub async fn serve(
     listener: TcpListener,
+    udp: Option<std::net::UdpSocket>,
     cfg: Config,
     ports: NetPorts<LeaderState, FollowerState>,
     stats: SharedLinkStats,
@@ -52,13 +57,20 @@ pub async fn serve(
     admission: Handshakes,
     mut stop: watch::Receiver<bool>,
 ) {
-    let net = match Net::new(ports) {
+    let mut net = match Net::new(ports) {
         Ok(n) => n,
         Err(e) => {
             error!(event = "link", error = %e, "wake-up socket unusable: not serving");
             return;
         }
     };
+    match udp.map(tokio::net::UdpSocket::from_std).transpose() {
+        Ok(u) => net.udp = u.map(Arc::new),
+        Err(e) => {
+            error!(event = "link", error = %e, "datagram socket unusable: not serving");
+            return;
+        }
+    }
     let (tx, mut rx) = mpsc::channel::<Authenticated>(4);
     let limits = Limits {
         max_pending: admission.max_pending,
@@ -131,7 +143,13 @@ async fn serve_one(
         return;
     };
     link_loss_taken(net.ports.signals.clone()).await;
-    session(w, conn, &mut net, &stats, epoch, &mut stop).await;
+    let udp = net.udp.clone().map(Udp::leader);
+    session(w, udp, conn, &mut net, &stats, epoch, &mut stop).await;
+}
+
+/// Whether sessions under `cfg` carry their states in datagrams.
+fn conn_is_datagram(cfg: &Config) -> bool {
+    cfg.parameters.transport == teleop_protocol::params::TRANSPORT_UDP
 }
 
 /// The follower's connect loop: reconnects with exponential backoff after every
@@ -167,6 +185,23 @@ pub async fn connect(
         match attempt {
             Ok(Ok(stream)) => {
                 info!(event = "link", leader = %addr, "connected; handshake");
+                let udp = if conn_is_datagram(&cfg) {
+                    match stream.peer_addr().and_then(Udp::follower) {
+                        Ok(u) => Some(u),
+                        Err(e) => {
+                            error!(event = "link", leader = %addr, error = %e, "link.transport = \"udp\": no datagram socket towards the leader; retrying");
+                            drop(stream);
+                            tokio::select! {
+                                _ = tokio::time::sleep(delay) => {}
+                                _ = stop.changed() => break,
+                            }
+                            delay = (delay * 2).min(backoff.1);
+                            continue;
+                        }
+                    }
+                } else {
+                    None
+                };
                 let mut w = Wire::new(stream);
                 let mut conn = Connection::client(cfg.clone(), ephemeral(), now_us(epoch));
                 let before = lock(&stats).sessions;
@@ -176,7 +211,7 @@ pub async fn connect(
                 };
                 // Authorised or not, the session loop reports the outcome.
                 handshake(&mut w, &mut conn, epoch, stopped, &mut ()).await;
-                match session(w, conn, &mut net, &stats, epoch, &mut stop).await {
+                match session(w, udp, conn, &mut net, &stats, epoch, &mut stop).await {
                     Ended::Stopped => break,
                     Ended::PartnerStopped if on_stop.mode == OnLeaderStop::Exit => {
                         info!(event = "stop", leader = %addr, "the leader stopped the session and follower_daemon.on_leader_stop = \"exit\": stopping this follower too");

@@ -2,6 +2,7 @@
 //! connection and the partner's states and events back, with the watchdog
 //! and the round-trip measurement.
 
+use super::datagram::Udp;
 use super::wire::Wire;
 use super::{lock, now_us, Ended, Net, SharedLinkStats, WireState, RESERVED_SLOTS, TIMER};
 use crate::bridge::{Inbound, Outbound, Signals};
@@ -26,6 +27,7 @@ pub(super) async fn link_loss_taken(signals: Arc<Signals>) {
 /// What the session loop does next.
 enum Wakeup {
     Read(std::io::Result<usize>),
+    Datagram(Option<(usize, std::net::SocketAddr)>),
     Control,
     Timer,
     Stop,
@@ -33,9 +35,12 @@ enum Wakeup {
 
 /// Drive a connection, usually just authorised by [`handshake`], until it
 /// ends; reports link up and down to the control thread. A connection that
-/// the handshake left closed is reported as lost with its cause.
+/// the handshake left closed is reported as lost with its cause. `udp` is
+/// the datagram path of a `link.transport = "udp"` session (`PROTOCOL.md`
+/// §9): its states travel there, all else on `w`.
 pub(super) async fn session<L: WireState, R: WireState>(
     mut w: Wire,
+    mut udp: Option<Udp>,
     mut conn: Connection,
     net: &mut Net<L, R>,
     stats: &SharedLinkStats,
@@ -69,6 +74,7 @@ pub(super) async fn session<L: WireState, R: WireState>(
         if !first {
             let wakeup = tokio::select! {
                 r = w.rd.read(&mut w.buf) => Wakeup::Read(r),
+                d = Udp::recv(&mut udp) => Wakeup::Datagram(d),
                 _ = net.wake.recv(&mut wake_buf) => Wakeup::Control,
                 _ = timer.tick() => Wakeup::Timer,
                 _ = stop.changed(), if !stopping => Wakeup::Stop,
@@ -82,6 +88,12 @@ pub(super) async fn session<L: WireState, R: WireState>(
                     ended = Some((Ended::Lost, Fault::ConnectionLost));
                 }
                 Wakeup::Read(Ok(n)) => conn.handle_bytes(&w.buf[..n], now),
+                Wakeup::Datagram(Some((n, from))) => {
+                    if let Some(u) = udp.as_mut() {
+                        u.deliver(&mut conn, n, from, now);
+                    }
+                }
+                Wakeup::Datagram(None) => {}
                 Wakeup::Control => while net.wake.try_recv(&mut wake_buf).is_ok() {},
                 Wakeup::Timer => conn.handle_timeout(now),
                 // The control thread raises the shutdown signal when it stops; wait for it.
@@ -118,6 +130,9 @@ pub(super) async fn session<L: WireState, R: WireState>(
                 }
                 send(&mut conn, &s.into_message());
             }
+        }
+        if let Some(u) = udp.as_mut() {
+            u.flush(&mut conn);
         }
         if let Err(f) = w.flush(&mut conn) {
             ended.get_or_insert((Ended::Lost, f));
@@ -196,11 +211,18 @@ pub(super) async fn session<L: WireState, R: WireState>(
             s.received += c.received - last_counters.received;
             s.rejected += c.rejected - last_counters.rejected;
             s.invalid += c.invalid - last_counters.invalid;
+            s.duplicates += c.duplicates - last_counters.duplicates;
+            s.too_old += c.too_old - last_counters.too_old;
+            s.reordered += c.reordered - last_counters.reordered;
+            s.skipped += c.skipped - last_counters.skipped;
             last_counters = c;
             rtts.publish(&mut s.rtt);
         }
     }
     rtts.publish(&mut lock(stats).rtt);
+    if let Some(u) = &udp {
+        lock(stats).unsent += u.unsent();
+    }
     let (mut kind, fault) = ended.unwrap_or((Ended::Lost, Fault::ConnectionLost));
     if kind == Ended::Lost && partner_stopped {
         kind = Ended::PartnerStopped;

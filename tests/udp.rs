@@ -1,0 +1,395 @@
+//! `link.transport = "udp"` with the real daemons on loopback
+//! (`PROTOCOL.md` §9): the operator procedure with the states in datagrams,
+//! a transport mismatch refused naming both values, duplicated, old and
+//! forged datagrams counted without a fault and a burst of forged ones
+//! powering down, a follower that goes silent powered down by the watchdog,
+//! and the loss experiment: CSM and wave-integral through `teleop netem`
+//! with 10 % random loss stay passive. Times are bounded generously (the
+//! host is shared), and printed.
+
+mod support;
+
+use std::net::UdpSocket;
+use std::time::{Duration, Instant};
+use support::*;
+use teleop_protocol::message::Message;
+
+const LEADER: &str = env!("CARGO_BIN_EXE_leader");
+const FOLLOWER: &str = env!("CARGO_BIN_EXE_follower");
+
+/// [`config`] with `link.transport = "udp"`, `scheme` and `scenario`.
+fn udp_config(net: &Net, keys: &Keys, connect: u16, scheme: &str, scenario: &str) -> String {
+    let c = config(net, keys, connect, "")
+        .replace("[link]\n", "[link]\ntransport = \"udp\"\n")
+        .replace(
+            "scenario = \"ee-free\"",
+            &format!("scenario = \"{scenario}\""),
+        );
+    format!("scheme = \"{scheme}\"\n{c}")
+}
+
+fn stats(port: u16) -> serde_json::Value {
+    status(port).map_or(serde_json::Value::Null, |s| s["link_stats"].clone())
+}
+
+fn count(s: &serde_json::Value, key: &str) -> u64 {
+    s[key].as_u64().unwrap_or(0)
+}
+
+/// A netem of `args` between the follower and the leader's `link` port, on
+/// a runtime of its own; returns it with its port.
+fn netem(link: u16, loss_pct: f64) -> (tokio::runtime::Runtime, teleop::netem::Netem) {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap();
+    let args = teleop::netem::NetemArgs {
+        listen: "127.0.0.1:0".into(),
+        forward: format!("127.0.0.1:{link}"),
+        udp: true,
+        delay_ms: 0.0,
+        jitter_ms: 0.0,
+        loss_pct,
+        burst: 1.0,
+        duplicate_pct: 0.0,
+        reorder: false,
+        rate_kbps: 0.0,
+        queue_ms: 1000.0,
+        tcp_rto_ms: 200.0,
+        only: None,
+        seed: 9,
+    };
+    let n = rt.block_on(teleop::netem::start(&args)).unwrap();
+    (rt, n)
+}
+
+#[test]
+fn the_operator_procedure_runs_with_the_states_in_datagrams() {
+    let _g = serial();
+    let (dir, net) = (Dir::new("udp-procedure"), Net::new());
+    let keys = dir.keys();
+    let (_rt, proxy) = netem(net.link, 0.0);
+    let port = proxy.local_addr.port();
+    let leader = Proc::spawn(
+        LEADER,
+        &dir,
+        "leader",
+        &udp_config(&net, &keys, port, "tsmcspo-impedance", "ee-free"),
+    );
+    let follower = Proc::spawn(
+        FOLLOWER,
+        &dir,
+        "follower",
+        &udp_config(&net, &keys, port, "tsmcspo-impedance", "ee-free"),
+    );
+    start_teleoperation(&net);
+    let before = proxy.stats();
+    std::thread::sleep(Duration::from_secs(2));
+    let after = proxy.stats();
+    let datagrams = (
+        after.forward.sent - before.forward.sent,
+        after.backward.sent - before.backward.sent,
+    );
+    let stream = (
+        after.tcp_forward.sent - before.tcp_forward.sent,
+        after.tcp_backward.sent - before.tcp_backward.sent,
+    );
+    println!("in 2 s of teleoperation: datagrams {datagrams:?}, TCP chunks {stream:?}");
+    // 1 kHz each way; generous for a loaded host, and nothing on the stream.
+    assert!(
+        datagrams.0 > 500 && datagrams.1 > 500,
+        "{datagrams:?}\n{}",
+        leader.log_text()
+    );
+    assert_eq!(stream, (0, 0), "states on the stream");
+    for port in [net.leader_op, net.follower_op] {
+        let s = status(port).unwrap();
+        assert_eq!(s["teleoperating"], true, "{s}");
+        assert_eq!(count(&s["link_stats"], "rejected"), 0, "{s}");
+    }
+    // The control messages still arrive, on the stream: the leader's
+    // switch-off powers the follower down.
+    assert_eq!(post(net.leader_op, "/switch-off").0, 200);
+    assert!(
+        wait_status(net.follower_op, 5.0, |s| s["amplifiers"] == false).is_some(),
+        "{}",
+        follower.log_text()
+    );
+    drop((leader, follower));
+}
+
+#[test]
+fn a_transport_mismatch_is_refused_naming_both_values() {
+    let _g = serial();
+    let (dir, net) = (Dir::new("udp-mismatch"), Net::new());
+    let keys = dir.keys();
+    let _leader = Proc::spawn(
+        LEADER,
+        &dir,
+        "leader",
+        &udp_config(&net, &keys, net.link, "tsmcspo-impedance", "ee-free"),
+    );
+    let follower = Proc::spawn(
+        FOLLOWER,
+        &dir,
+        "follower",
+        &config(&net, &keys, net.link, ""),
+    );
+    let seen = wait_status(net.follower_op, 10.0, |s| {
+        s["fault"]["cause"]
+            .as_str()
+            .is_some_and(|c| c.contains("link.transport"))
+    });
+    let s = status(net.follower_op).unwrap();
+    println!("follower: {}", s["fault"]["cause"]);
+    assert!(seen.is_some(), "{s}\n{}", follower.log_text());
+    let cause = s["fault"]["cause"].as_str().unwrap();
+    assert!(
+        cause.contains("\"tcp\" here") && cause.contains("\"udp\" on the peer"),
+        "{cause}"
+    );
+    assert_never_on(&net);
+}
+
+/// A follower played by the test: authorised over TCP with
+/// `link.transport = "udp"`, its datagrams sent by hand.
+struct DatagramPeer {
+    peer: Peer,
+    sock: UdpSocket,
+    sent: Vec<Vec<u8>>,
+}
+
+impl DatagramPeer {
+    fn connect(net: &Net, keys: &Keys) -> Self {
+        let mut cfg = peer_config(keys, keys.follower_key(), "follower-1");
+        cfg.parameters.transport = teleop_protocol::params::TRANSPORT_UDP;
+        cfg.watchdog_us = 60_000_000;
+        let mut peer = Peer::connect(net.link, cfg);
+        peer.heartbeat = None;
+        let t = Instant::now();
+        while !peer.conn.is_authorised() && !peer.conn.is_closed() && t.elapsed().as_secs() < 10 {
+            peer.pump(0.01);
+        }
+        assert!(peer.conn.is_authorised(), "not authorised");
+        let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+        sock.connect(("127.0.0.1", net.link)).unwrap();
+        sock.set_nonblocking(true).unwrap();
+        Self {
+            peer,
+            sock,
+            sent: Vec::new(),
+        }
+    }
+
+    /// Seal and send the next state datagram.
+    fn good(&mut self) {
+        let state = teleop_protocol::FollowerState {
+            time_us: 1,
+            echo_time_us: 0,
+            echo_delay_us: 0,
+            positions: [0.0, std::f64::consts::FRAC_PI_6, 0.0],
+            perturbation: [0.0; 3],
+            reaction_torque: [0.0; 3],
+            amplifiers: false,
+            read: false,
+            scheme: teleop_protocol::SchemeData::default(),
+        };
+        self.peer.conn.send(&Message::FollowerState(state)).unwrap();
+        let d = self.peer.conn.poll_datagram().expect("a datagram");
+        self.raw(&d);
+        self.sent.push(d);
+    }
+
+    fn raw(&self, d: &[u8]) {
+        // Loopback drops nothing here but a full buffer, which the counts show.
+        drop(self.sock.send(d));
+        let mut b = [0u8; 1024];
+        while self.sock.recv(&mut b).is_ok() {}
+    }
+}
+
+#[test]
+fn duplicated_old_and_forged_datagrams_are_counted_and_a_burst_of_forged_ones_powers_down() {
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+    use std::sync::Arc;
+    let _g = serial();
+    let (dir, net) = (Dir::new("udp-replay"), Net::new());
+    let keys = dir.keys();
+    let leader = Proc::spawn(
+        LEADER,
+        &dir,
+        "leader",
+        &udp_config(&net, &keys, net.link, "tsmcspo-impedance", "ee-free"),
+    );
+    assert!(wait_status(net.leader_op, 10.0, |_| true).is_some());
+    let mut p = DatagramPeer::connect(&net, &keys);
+    let (progress, forge) = (
+        Arc::new(AtomicUsize::new(0)),
+        Arc::new(AtomicBool::new(false)),
+    );
+    let (pr, fg) = (progress.clone(), forge.clone());
+    // At about 1 kHz, as a follower streams its state (the leader's watchdog
+    // is 200 ms); in the first 1500, every 10th datagram sent twice, every
+    // 50th followed by one 300 back (older than the window of 256), every
+    // 100th by a forged one (a flipped ciphertext bit). Then, on request,
+    // three forged ones in a row.
+    let sender = std::thread::spawn(move || {
+        let (mut dup, mut old, mut forged) = (0u64, 0u64, 0u64);
+        for k in 1..=60_000usize {
+            p.good();
+            if k <= 1500 && k % 10 == 0 {
+                p.raw(&p.sent[k - 1].clone());
+                dup += 1;
+            }
+            if k <= 1500 && k % 50 == 0 && k > 300 {
+                p.raw(&p.sent[k - 301].clone());
+                old += 1;
+            }
+            if k <= 1500 && k % 100 == 0 {
+                let mut f = p.sent[k - 1].clone();
+                f[30] ^= 0x40;
+                p.raw(&f);
+                forged += 1;
+            }
+            pr.store(k, Ordering::SeqCst);
+            if fg.load(Ordering::SeqCst) {
+                for j in 0..3 {
+                    let mut f = p.sent[k - 1].clone();
+                    f[40 + j] ^= 0x01;
+                    p.raw(&f);
+                }
+                break;
+            }
+            std::thread::sleep(Duration::from_micros(900));
+        }
+        (dup, old, forged)
+    });
+    while progress.load(Ordering::SeqCst) < 1600 {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let s = status(net.leader_op).unwrap();
+    let ls = &s["link_stats"];
+    println!(
+        "the leader counted duplicates {}, too_old {}, rejected {}, received {}",
+        count(ls, "duplicates"),
+        count(ls, "too_old"),
+        count(ls, "rejected"),
+        count(ls, "received")
+    );
+    assert_eq!(s["link"], "green", "harmless datagrams faulted: {s}");
+    assert!(s["fault"].is_null(), "{s}");
+    // Switched on, then three forged datagrams in a row: TooManyRejected,
+    // amplifiers off.
+    let (code, body) = post(net.leader_op, "/switch-on");
+    assert_eq!(code, 200, "{body}");
+    forge.store(true, Ordering::SeqCst);
+    let (dup, old, forged) = sender.join().unwrap();
+    println!("sent {dup} duplicates, {old} old, {forged} forged, then 3 forged in a row");
+    assert_eq!(
+        (
+            count(ls, "duplicates"),
+            count(ls, "too_old"),
+            count(ls, "rejected")
+        ),
+        (dup, old, forged),
+        "{ls}"
+    );
+    let down = wait_status(net.leader_op, 5.0, |s| {
+        s["fault"]["cause"]
+            .as_str()
+            .is_some_and(|c| c.contains("TooManyRejected"))
+    });
+    let s = status(net.leader_op).unwrap();
+    println!("after the burst: {}", s["fault"]["cause"]);
+    assert!(down.is_some(), "{s}\n{}", leader.log_text());
+    assert_eq!(s["amplifiers"], false, "{s}");
+}
+
+#[test]
+fn a_follower_that_goes_silent_is_powered_down_within_the_watchdog() {
+    let _g = serial();
+    let (dir, net) = (Dir::new("udp-silent"), Net::new());
+    let keys = dir.keys();
+    let cfg = udp_config(&net, &keys, net.link, "tsmcspo-impedance", "ee-free");
+    let leader = Proc::spawn(LEADER, &dir, "leader", &cfg);
+    let mut follower = Proc::spawn(FOLLOWER, &dir, "follower", &cfg);
+    start_teleoperation(&net);
+    // Stopped, its TCP connection stays open: only the datagrams stop.
+    let pid = follower.child.id().to_string();
+    std::process::Command::new("kill")
+        .args(["-STOP", &pid])
+        .status()
+        .unwrap();
+    let t = Instant::now();
+    let down = wait_status(net.leader_op, 10.0, |s| s["amplifiers"] == false);
+    let s = status(net.leader_op).unwrap();
+    println!(
+        "leader powered down {:.0} ms after the follower stopped (watchdog 200 ms): {}",
+        t.elapsed().as_secs_f64() * 1e3,
+        s["fault"]["cause"]
+    );
+    std::process::Command::new("kill")
+        .args(["-CONT", &pid])
+        .status()
+        .unwrap();
+    assert!(down.is_some(), "{s}\n{}", leader.log_text());
+    let cause = s["fault"]["cause"].as_str().unwrap_or("");
+    assert!(
+        cause.contains("Watchdog") || cause.contains("watchdog"),
+        "{cause}"
+    );
+    follower.kill9();
+}
+
+/// Teleoperate `scheme` through netem with 10 % loss each way for `secs`;
+/// returns the lowest energy either passivity observer saw (J), the
+/// fraction netem lost, and the leader's skipped datagrams.
+fn lossy_run(scheme: &str, secs: f64) -> (f64, f64, u64) {
+    let (dir, net) = (Dir::new(&format!("udp-loss-{scheme}")), Net::new());
+    let keys = dir.keys();
+    let (_rt, proxy) = netem(net.link, 10.0);
+    let port = proxy.local_addr.port();
+    let cfg = udp_config(&net, &keys, port, scheme, "base-free");
+    let leader = Proc::spawn(LEADER, &dir, "leader", &cfg);
+    let follower = Proc::spawn(FOLLOWER, &dir, "follower", &cfg);
+    start_teleoperation(&net);
+    let t = Instant::now();
+    let mut lowest = f64::INFINITY;
+    while t.elapsed().as_secs_f64() < secs {
+        for op in [net.leader_op, net.follower_op] {
+            let s = status(op).unwrap();
+            assert_eq!(
+                s["teleoperating"],
+                true,
+                "{scheme}: teleoperation ended: {s}\n{}\n{}",
+                leader.log_text(),
+                follower.log_text()
+            );
+            let p = &s["joints"]["passivity"];
+            lowest = lowest.min(p["lowest_j"].as_f64().expect("passivity in /status"));
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let n = proxy.stats();
+    let lost =
+        (n.forward.lost + n.backward.lost) as f64 / (n.forward.sent + n.backward.sent) as f64;
+    let skipped = count(&stats(net.leader_op), "skipped");
+    drop((leader, follower));
+    (lowest, lost, skipped)
+}
+
+#[test]
+fn csm_and_wave_integral_stay_passive_over_udp_with_10_percent_loss() {
+    let _g = serial();
+    for scheme in ["csm", "wave-integral"] {
+        let (lowest, lost, skipped) = lossy_run(scheme, 8.0);
+        println!(
+            "{scheme}: 8 s through netem --udp --loss-pct 10: netem lost {:.1} % of the datagrams, the leader skipped {skipped} nonces; lowest observed channel energy {lowest:.3e} J",
+            lost * 100.0
+        );
+        assert!((0.07..0.13).contains(&lost), "{scheme}: lost {lost}");
+        assert!(skipped > 100, "{scheme}: no loss seen by the leader");
+        assert!(lowest >= -1e-9, "{scheme}: channel energy {lowest} J < 0");
+    }
+}
