@@ -16,6 +16,7 @@ use teleop_protocol::message::Message;
 
 const LEADER: &str = env!("CARGO_BIN_EXE_leader");
 const FOLLOWER: &str = env!("CARGO_BIN_EXE_follower");
+const TELEOP: &str = env!("CARGO_BIN_EXE_teleop");
 
 /// [`config`] with `link.transport = "udp"`, `scheme` and `scenario`.
 fn udp_config(net: &Net, keys: &Keys, connect: u16, scheme: &str, scenario: &str) -> String {
@@ -117,6 +118,38 @@ fn the_operator_procedure_runs_with_the_states_in_datagrams() {
         follower.log_text()
     );
     drop((leader, follower));
+}
+
+/// `teleop demo`'s whole procedure (keys, link, 000 §4.1, teleoperation,
+/// graceful stop, report) with `link.transport = "udp"`.
+#[test]
+fn the_demo_runs_over_udp() {
+    let _g = serial();
+    let dir = Dir::new("udp-demo");
+    let cfg = dir.0.join("udp.toml");
+    std::fs::write(&cfg, "[link]\ntransport = \"udp\"\n").unwrap();
+    let out = std::process::Command::new(TELEOP)
+        .args([
+            "demo",
+            "--script-start",
+            "125",
+            "--script-rate",
+            "10",
+            "--json",
+            "--config",
+        ])
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for side in ["leader", "follower"] {
+        let l = &report[side]["link_stats"];
+        println!("demo over UDP, {side}: {l}");
+        assert!(count(l, "received") > 500, "{side}: {l}");
+        assert_eq!(count(l, "rejected"), 0, "{side}: {l}");
+    }
 }
 
 #[test]
@@ -342,10 +375,20 @@ fn a_follower_that_goes_silent_is_powered_down_within_the_watchdog() {
     follower.kill9();
 }
 
-/// Teleoperate `scheme` through netem with 10 % loss each way for `secs`;
-/// returns the lowest energy either passivity observer saw (J), the
-/// fraction netem lost, and the leader's skipped datagrams.
-fn lossy_run(scheme: &str, secs: f64) -> (f64, f64, u64) {
+/// What one lossy run measured.
+struct Lossy {
+    /// The lowest energy either passivity observer saw (J).
+    lowest: f64,
+    /// The largest energy either side's device put into the channel (J).
+    input: f64,
+    /// The fraction of datagrams netem lost.
+    lost: f64,
+    /// The leader's skipped datagram nonces.
+    skipped: u64,
+}
+
+/// Teleoperate `scheme` through netem with 10 % loss each way for `secs`.
+fn lossy_run(scheme: &str, secs: f64) -> Lossy {
     let (dir, net) = (Dir::new(&format!("udp-loss-{scheme}")), Net::new());
     let keys = dir.keys();
     let (_rt, proxy) = netem(net.link, 10.0);
@@ -355,7 +398,7 @@ fn lossy_run(scheme: &str, secs: f64) -> (f64, f64, u64) {
     let follower = Proc::spawn(FOLLOWER, &dir, "follower", &cfg);
     start_teleoperation(&net);
     let t = Instant::now();
-    let mut lowest = f64::INFINITY;
+    let (mut lowest, mut input) = (f64::INFINITY, 0f64);
     while t.elapsed().as_secs_f64() < secs {
         for op in [net.leader_op, net.follower_op] {
             let s = status(op).unwrap();
@@ -368,6 +411,7 @@ fn lossy_run(scheme: &str, secs: f64) -> (f64, f64, u64) {
             );
             let p = &s["joints"]["passivity"];
             lowest = lowest.min(p["lowest_j"].as_f64().expect("passivity in /status"));
+            input = input.max(p["input_j"].as_f64().unwrap_or(0.0));
         }
         std::thread::sleep(Duration::from_millis(200));
     }
@@ -376,20 +420,36 @@ fn lossy_run(scheme: &str, secs: f64) -> (f64, f64, u64) {
         (n.forward.lost + n.backward.lost) as f64 / (n.forward.sent + n.backward.sent) as f64;
     let skipped = count(&stats(net.leader_op), "skipped");
     drop((leader, follower));
-    (lowest, lost, skipped)
+    Lossy {
+        lowest,
+        input,
+        lost,
+        skipped,
+    }
 }
 
 #[test]
 fn csm_and_wave_integral_stay_passive_over_udp_with_10_percent_loss() {
     let _g = serial();
     for scheme in ["csm", "wave-integral"] {
-        let (lowest, lost, skipped) = lossy_run(scheme, 8.0);
+        let r = lossy_run(scheme, 8.0);
         println!(
-            "{scheme}: 8 s through netem --udp --loss-pct 10: netem lost {:.1} % of the datagrams, the leader skipped {skipped} nonces; lowest observed channel energy {lowest:.3e} J",
-            lost * 100.0
+            "{scheme}: 8 s through netem --udp --loss-pct 10: netem lost {:.1} % of the datagrams, the leader skipped {} nonces; energy put in up to {:.3e} J, lowest observed channel energy {:.3e} J",
+            r.lost * 100.0,
+            r.skipped,
+            r.input,
+            r.lowest
         );
-        assert!((0.07..0.13).contains(&lost), "{scheme}: lost {lost}");
-        assert!(skipped > 100, "{scheme}: no loss seen by the leader");
-        assert!(lowest >= -1e-9, "{scheme}: channel energy {lowest} J < 0");
+        assert!((0.07..0.13).contains(&r.lost), "{scheme}: lost {}", r.lost);
+        assert!(r.skipped > 100, "{scheme}: no loss seen by the leader");
+        assert!(
+            r.input > 0.0,
+            "{scheme}: no energy flowed: nothing was tested"
+        );
+        assert!(
+            r.lowest >= -1e-9,
+            "{scheme}: channel energy {} J < 0",
+            r.lowest
+        );
     }
 }
