@@ -37,9 +37,13 @@ fn count(s: &serde_json::Value, key: &str) -> u64 {
     s[key].as_u64().unwrap_or(0)
 }
 
-/// A netem of `args` between the follower and the leader's `link` port, on
-/// a runtime of its own; returns it with its port.
-fn netem(link: u16, loss_pct: f64) -> (tokio::runtime::Runtime, teleop::netem::Netem) {
+/// A netem with `loss_pct` random loss each way between the follower and
+/// the leader's `link` port (TCP, and UDP if `udp`), on a runtime of its own.
+fn netem_with(
+    link: u16,
+    loss_pct: f64,
+    udp: bool,
+) -> (tokio::runtime::Runtime, teleop::netem::Netem) {
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
         .enable_all()
@@ -48,7 +52,7 @@ fn netem(link: u16, loss_pct: f64) -> (tokio::runtime::Runtime, teleop::netem::N
     let args = teleop::netem::NetemArgs {
         listen: "127.0.0.1:0".into(),
         forward: format!("127.0.0.1:{link}"),
-        udp: true,
+        udp,
         delay_ms: 0.0,
         jitter_ms: 0.0,
         loss_pct,
@@ -63,6 +67,10 @@ fn netem(link: u16, loss_pct: f64) -> (tokio::runtime::Runtime, teleop::netem::N
     };
     let n = rt.block_on(teleop::netem::start(&args)).unwrap();
     (rt, n)
+}
+
+fn netem(link: u16, loss_pct: f64) -> (tokio::runtime::Runtime, teleop::netem::Netem) {
+    netem_with(link, loss_pct, true)
 }
 
 #[test]
@@ -418,7 +426,13 @@ fn lossy_run(scheme: &str, secs: f64) -> Lossy {
     let n = proxy.stats();
     let lost =
         (n.forward.lost + n.backward.lost) as f64 / (n.forward.sent + n.backward.sent) as f64;
-    let skipped = count(&stats(net.leader_op), "skipped");
+    let ls = stats(net.leader_op);
+    let skipped = count(&ls, "skipped");
+    assert_eq!(
+        count(&ls, "sessions"),
+        1,
+        "{scheme}: the session was re-established: {ls}"
+    );
     drop((leader, follower));
     Lossy {
         lowest,
@@ -452,4 +466,37 @@ fn csm_and_wave_integral_stay_passive_over_udp_with_10_percent_loss() {
             r.lowest
         );
     }
+    tcp_baseline("csm", 8.0);
+}
+
+/// The same loss with `link.transport = "tcp"` through netem's TCP model (a
+/// lost chunk arrives after a 200 ms retransmission, everything behind it
+/// waits): printed for comparison, not asserted (it is the baseline).
+fn tcp_baseline(scheme: &str, secs: f64) {
+    let (dir, net) = (Dir::new("udp-loss-tcp"), Net::new());
+    let keys = dir.keys();
+    let (_rt, proxy) = netem_with(net.link, 10.0, false);
+    let port = proxy.local_addr.port();
+    let cfg = format!(
+        "scheme = \"{scheme}\"\n{}",
+        config(&net, &keys, port, "").replace("scenario = \"ee-free\"", "scenario = \"base-free\"")
+    );
+    let leader = Proc::spawn(LEADER, &dir, "leader", &cfg);
+    let follower = Proc::spawn(FOLLOWER, &dir, "follower", &cfg);
+    let t = Instant::now();
+    let (mut green_polls, mut polls) = (0u32, 0u32);
+    while t.elapsed().as_secs_f64() < secs {
+        if let Some(s) = status(net.leader_op) {
+            polls += 1;
+            green_polls += u32::from(s["link"] == "green");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let s = status(net.leader_op).unwrap();
+    println!(
+        "baseline {scheme} over TCP, the same 10 % loss, {secs} s: {} sessions, the link green in {green_polls} of {polls} polls, last fault: {}",
+        count(&s["link_stats"], "sessions"),
+        s["fault"]["cause"]
+    );
+    drop((leader, follower));
 }
