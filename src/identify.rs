@@ -183,6 +183,7 @@ pub fn sweep_scenario() -> Scenario {
         },
         contact: false,
         payload: None,
+        give: None,
     }
 }
 

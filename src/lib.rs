@@ -14,6 +14,7 @@ pub mod plot;
 pub mod recording;
 pub mod replay;
 pub mod report;
+pub mod scheme_compare;
 pub mod series;
 pub mod sim;
 pub mod simrecord;

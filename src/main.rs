@@ -27,6 +27,8 @@ enum Command {
     Demo(DemoArgs),
     /// Run a scenario of 000 section 6 in lockstep simulated time and report tracking and force estimation.
     Sim(SimArgs),
+    /// The scheme comparison of 001 chapter 5: every scheme × environment (free, compliant lid, stiff surface) × delay in simulated time, a stability delay search, and 001's findings checked.
+    Compare(teleop::scheme_compare::CompareArgs),
     /// Fit the follower's gravity parameters by least squares from a slow sweep of the simulated plant through its sensors, and write them as a [nominal] file.
     Identify(IdentifyArgs),
     /// The reference hardware driver (HARDWARE.md): this project's simulated plant behind the `external` backend's socket.
@@ -163,6 +165,7 @@ fn main() -> std::process::ExitCode {
 fn run() -> Result<()> {
     match Cli::parse().command {
         Command::Sim(args) => run_sim(args),
+        Command::Compare(args) => teleop::scheme_compare::run(&args),
         Command::Identify(args) => run_identify(args),
         Command::Demo(args) => run_demo(args),
         Command::Bench(args) => run_bench(args),

@@ -20,23 +20,25 @@ const STILL_RAD: f64 = 0.5 * std::f64::consts::PI / 180.0;
 /// Width of the legend column right of each panel (px).
 const LEGEND_PX: u32 = 170;
 
-struct Line<'a> {
-    label: &'a str,
-    values: Vec<f64>,
-    color: RGBColor,
+/// One line of a panel (also drawn by `teleop compare --plot`).
+pub(crate) struct Line<'a> {
+    pub(crate) label: &'a str,
+    pub(crate) values: Vec<f64>,
+    pub(crate) color: RGBColor,
     /// Drawn thinner and beneath the others (a reference, not the subject).
-    background: bool,
+    pub(crate) background: bool,
 }
 
-struct Panel<'a> {
-    title: String,
-    unit: &'a str,
-    lines: Vec<Line<'a>>,
+/// One panel of a figure: its lines against time.
+pub(crate) struct Panel<'a> {
+    pub(crate) title: String,
+    pub(crate) unit: &'a str,
+    pub(crate) lines: Vec<Line<'a>>,
 }
 
-const LEADER: RGBColor = RGBColor(31, 119, 180);
-const FOLLOWER: RGBColor = RGBColor(214, 39, 40);
-const TRUE: RGBColor = RGBColor(40, 40, 40);
+pub(crate) const LEADER: RGBColor = RGBColor(31, 119, 180);
+pub(crate) const FOLLOWER: RGBColor = RGBColor(214, 39, 40);
+pub(crate) const TRUE: RGBColor = RGBColor(40, 40, 40);
 
 /// The min/max envelope of `values` over `time`: per bucket of samples, its
 /// smallest and largest value in the order they occur. Non-finite values are left out.
@@ -71,7 +73,8 @@ fn envelope(time: &[f64], values: &[f64]) -> Vec<(f64, f64)> {
     out
 }
 
-fn draw(path: &Path, title: &str, time: &[f64], panels: &[Panel<'_>]) -> Result<()> {
+/// Draw `panels` stacked against `time` (s) into the PNG file `path`.
+pub(crate) fn draw(path: &Path, title: &str, time: &[f64], panels: &[Panel<'_>]) -> Result<()> {
     let root = BitMapBackend::new(path, (1200, 300 * panels.len() as u32)).into_drawing_area();
     root.fill(&WHITE)?;
     let root = root.titled(title, ("sans-serif", 22))?;

@@ -320,7 +320,8 @@ pub fn true_leader_device(cfg: &SimConfig) -> LeaderDeviceParams {
 /// The wall of a contact scenario: a plane through the tool point at the
 /// scenario's base and link-2 start angles and the end effector at
 /// `environment.position_deg`, facing the tool's motion there, tilted by
-/// `environment.tilt_deg` out of the arm's plane.
+/// `environment.tilt_deg` out of the arm's plane; giving way as the
+/// scenario's `give` says.
 pub fn wall(cfg: &SimConfig, scenario: &Scenario) -> Option<Wall> {
     let e = &cfg.environment;
     scenario.contact.then(|| {
@@ -343,6 +344,7 @@ pub fn wall(cfg: &SimConfig, scenario: &Scenario) -> Option<Wall> {
             damping,
             e.friction,
         )
+        .with_give(scenario.give)
     })
 }
 

@@ -5,9 +5,11 @@
 //! while the operator holds the others, as in the paper's experiments.
 //! Three more ask what the paper's do not: `all-free` moves every joint at
 //! once and fast, `ee-impact` hits the wall, `payload` picks up and puts
-//! down a mass.
+//! down a mass. And the three environments of 001 chapter 5 that
+//! `teleop compare` runs every scheme through ([`comparison`]).
 
 use nalgebra::Vector3;
+use teleop_sim::environment::Give;
 use teleop_sim::Trajectory;
 
 /// Values 000 reports for one joint (deg).
@@ -57,6 +59,9 @@ pub struct Scenario {
     pub contact: bool,
     /// When the tool picks a payload up and puts it down `(s, s)`.
     pub payload: Option<(f64, f64)>,
+    /// Whether the wall gives way past a force (the box lid of 001 §5.1);
+    /// `None`: rigid as `[environment]` makes it.
+    pub give: Option<Give>,
 }
 
 fn waypoints(deg: &[(f64, f64)]) -> Vec<(f64, f64)> {
@@ -78,6 +83,7 @@ pub fn all() -> Vec<Scenario> {
             },
             contact: false,
             payload: None,
+            give: None,
         },
         Scenario {
             name: "link2-free",
@@ -90,6 +96,7 @@ pub fn all() -> Vec<Scenario> {
             },
             contact: false,
             payload: None,
+            give: None,
         },
         Scenario {
             name: "base-free",
@@ -106,6 +113,7 @@ pub fn all() -> Vec<Scenario> {
             },
             contact: false,
             payload: None,
+            give: None,
         },
         Scenario {
             name: "ee-contact",
@@ -122,6 +130,7 @@ pub fn all() -> Vec<Scenario> {
             },
             contact: true,
             payload: None,
+            give: None,
         },
         Scenario {
             name: "all-free",
@@ -138,6 +147,7 @@ pub fn all() -> Vec<Scenario> {
             },
             contact: false,
             payload: None,
+            give: None,
         },
         Scenario {
             name: "ee-impact",
@@ -150,6 +160,7 @@ pub fn all() -> Vec<Scenario> {
             },
             contact: true,
             payload: None,
+            give: None,
         },
         Scenario {
             name: "payload",
@@ -166,11 +177,80 @@ pub fn all() -> Vec<Scenario> {
             },
             contact: false,
             payload: Some((10.0, 25.0)),
+            give: None,
         },
     ]
 }
 
-/// Look a scenario up by name.
+/// The environments of 001 chapter 5 as scenarios for `teleop compare`, in
+/// the order `free`, `compliant`, `stiff` ([`ENVIRONMENTS`]); each is named
+/// `compare-<environment>`. The wall is `[environment]`'s (at
+/// `position_deg`, 45° by default), and `teleop compare` sets its preset:
+/// `compliant` for the lid, `stiff` for the surface.
+pub fn comparison() -> Vec<Scenario> {
+    let held = |a: f64| waypoints(&[(0.0, a)]);
+    vec![
+        Scenario {
+            name: "compare-free",
+            description: "free motion: end effector 0 -> 60 -> 0 deg while the base turns 0 -> 30 -> 0 deg, link 2 held at 30 deg",
+            experiments: "001 5.3",
+            duration: 20.0,
+            start: Vector3::new(0.0, 30f64.to_radians(), 0.0),
+            trajectory: Trajectory {
+                joints: [
+                    waypoints(&[(2.0, 0.0), (8.0, 30.0), (10.0, 30.0), (16.0, 0.0)]),
+                    held(30.0),
+                    waypoints(&[(2.0, 0.0), (8.0, 60.0), (10.0, 60.0), (16.0, 0.0)]),
+                ],
+            },
+            contact: false,
+            payload: None,
+            give: None,
+        },
+        Scenario {
+            name: "compare-compliant",
+            description: "001 5.1's box lid: end effector 0 -> 60 deg onto a lid at 45 deg that gives way past 7 N (then 50 N/m), held, pulled back",
+            experiments: "001 5.1, 5.4",
+            duration: 20.0,
+            start: Vector3::new(0.0, 30f64.to_radians(), 0.0),
+            trajectory: Trajectory {
+                joints: [
+                    held(0.0),
+                    held(30.0),
+                    waypoints(&[(2.0, 0.0), (7.0, 60.0), (12.0, 60.0), (17.0, 0.0)]),
+                ],
+            },
+            contact: true,
+            payload: None,
+            give: Some(Give::BOX_LID),
+        },
+        Scenario {
+            name: "compare-stiff",
+            description: "001 5.2's writing on a rigid surface: end effector pushed 8 deg past a stiff wall at 45 deg, glides along it as the base turns 0 -> 10 -> -10 -> 0 deg, pulled back",
+            experiments: "001 5.2, 5.5",
+            duration: 28.0,
+            start: Vector3::new(0.0, 30f64.to_radians(), 0.0),
+            trajectory: Trajectory {
+                joints: [
+                    waypoints(&[(8.0, 0.0), (12.0, 10.0), (16.0, -10.0), (20.0, 0.0)]),
+                    held(30.0),
+                    waypoints(&[(2.0, 0.0), (6.0, 53.0), (22.0, 53.0), (26.0, 0.0)]),
+                ],
+            },
+            contact: true,
+            payload: None,
+            give: None,
+        },
+    ]
+}
+
+/// The environments of [`comparison`], by the names `teleop compare` takes.
+pub const ENVIRONMENTS: [&str; 3] = ["free", "compliant", "stiff"];
+
+/// Look a scenario up by name (those of [`all`], then of [`comparison`]).
 pub fn find(name: &str) -> Option<Scenario> {
-    all().into_iter().find(|s| s.name == name)
+    all()
+        .into_iter()
+        .chain(comparison())
+        .find(|s| s.name == name)
 }

@@ -1,5 +1,6 @@
-//! Environment: a plane wall the tool meets in task space, and a payload the
-//! tool picks up and puts down.
+//! Environment: a plane wall the tool meets in task space (rigid, or a lid
+//! that gives way past a force, [`Give`]), and a payload the tool picks up
+//! and puts down.
 //!
 //! Frame: origin at the base axis on joint 1, `z` up, `x` along the arm's
 //! vertical plane at base angle 0, `y = z × x`. The tool point is at
@@ -65,6 +66,30 @@ pub struct Wall {
     pub damping: f64,
     /// Coulomb friction coefficient along the surface.
     pub friction: f64,
+    /// Whether the surface gives way past a force (a box lid).
+    pub give: Option<Give>,
+}
+
+/// A surface that gives way, as the cardboard box lid of 001 §5.1: its
+/// spring is the wall's `stiffness` up to `force`, then it yields and the
+/// push grows only at `stiffness` per metre of further travel. Elastic (the
+/// lid springs back when the tool leaves): a buckling lid with a soft
+/// spring under it, not a plastic one, so the contact needs no state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Give {
+    /// Spring force at which the surface yields (N).
+    pub force: f64,
+    /// Spring rate once yielded (N/m).
+    pub stiffness: f64,
+}
+
+impl Give {
+    /// 001 §5.1's box lid: it holds about 7 N, then sags at 50 N/m (a lid
+    /// pushed 10 cm in past the buckle pushes back 12 N).
+    pub const BOX_LID: Give = Give {
+        force: 7.0,
+        stiffness: 50.0,
+    };
 }
 
 /// Sliding speed below which the wall's Coulomb friction is taken as linear
@@ -109,6 +134,24 @@ impl Wall {
             stiffness,
             damping,
             friction,
+            give: None,
+        }
+    }
+
+    /// This wall, giving way as `give` says.
+    pub fn with_give(self, give: Option<Give>) -> Self {
+        Self { give, ..self }
+    }
+
+    /// The normal spring force (N) at penetration `pen` (m, > 0): `k·pen`,
+    /// past a [`Give`]'s force `F_y + k_y (pen − F_y/k)`.
+    fn spring(&self, pen: f64) -> f64 {
+        let elastic = self.stiffness * pen;
+        match self.give {
+            Some(g) if elastic > g.force => {
+                g.force + g.stiffness * (pen - g.force / self.stiffness)
+            }
+            _ => elastic,
         }
     }
 
@@ -119,7 +162,7 @@ impl Wall {
             return Vector3::zeros();
         }
         let vn = self.normal.dot(v);
-        let push = (self.stiffness * pen - self.damping * vn).max(0.0);
+        let push = (self.spring(pen) - self.damping * vn).max(0.0);
         let vt = v - self.normal * vn;
         let speed = vt.norm();
         let fric = -vt * (self.friction * push / speed.max(WALL_SLIP_VELOCITY));
@@ -265,12 +308,33 @@ mod tests {
             stiffness: 1000.0,
             damping: 100.0,
             friction: 0.5,
+            give: None,
         };
         let p = Vector3::new(0.0, 0.0, -0.01);
         // leaving fast: damping cannot make it pull
         assert_eq!(w.force(&p, &Vector3::new(0.0, 0.0, 5.0)), Vector3::zeros());
         let f = w.force(&p, &Vector3::new(1.0, 0.0, 0.0));
         assert!((f.z - 10.0).abs() < 1e-12 && (f.x + 5.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_lid_gives_way_past_its_force() {
+        let w = Wall {
+            point: Vector3::zeros(),
+            normal: Vector3::z(),
+            stiffness: 2.0e4,
+            damping: 0.0,
+            friction: 0.0,
+            give: Some(Give::BOX_LID),
+        };
+        let push = |pen: f64| w.force(&Vector3::new(0.0, 0.0, -pen), &Vector3::zeros()).z;
+        // below the buckle: the wall's spring
+        assert!((push(2.0e-4) - 4.0).abs() < 1e-9);
+        // at and past it: 7 N, then 50 N/m
+        assert!((push(3.5e-4) - 7.0).abs() < 1e-9);
+        assert!((push(0.1 + 3.5e-4) - 12.0).abs() < 1e-9);
+        let rigid = w.with_give(None);
+        assert!((rigid.force(&Vector3::new(0.0, 0.0, -0.01), &Vector3::zeros()).z - 200.0).abs() < 1e-9);
     }
 
     #[test]

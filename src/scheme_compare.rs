@@ -1,0 +1,325 @@
+//! `teleop compare`: the scheme comparison of 001 chapter 5. Every scheme
+//! variant × environment (`free`, `compliant`: 001 §5.1's box lid,
+//! `stiff`: §5.2's writing on a rigid surface) × delay runs in simulated
+//! time through `teleop sim`'s [`crate::sim::Setup`] on all cores; then a
+//! stability delay search per scheme, and 001's qualitative findings
+//! checked against the numbers ([`findings`]).
+
+pub mod cell;
+pub mod figures;
+pub mod findings;
+pub mod output;
+pub mod verdict;
+
+use crate::config::SimConfig;
+use crate::sweep::par_map;
+use anyhow::{bail, Context, Result};
+use cell::{Cell, CellSpec, Trace, Variant};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+/// `teleop compare`'s options.
+#[derive(clap::Args, Debug)]
+pub struct CompareArgs {
+    /// Scheme variants, comma-separated: scheme names (`tsmcspo-impedance`, `peb`, `kfb`, `four-channel`, `wave`, `wave-integral`, `csm`, `model-mediated`), `peb-velocity-pi`, `peb-position-corrected`, each optionally with `+pc` (passivity controller on). Default: every scheme, `peb-velocity-pi` and `tsmcspo-impedance+pc`.
+    #[arg(long, value_delimiter = ',')]
+    pub schemes: Vec<String>,
+    /// One-way delays of each direction (ms), comma-separated, 0 ..= 1000.
+    #[arg(long, value_delimiter = ',', default_values_t = [0.0, 50.0])]
+    pub delays: Vec<f64>,
+    /// Environments, comma-separated: free, compliant, stiff.
+    #[arg(long, value_delimiter = ',', default_values_t = ["free".to_string(), "compliant".to_string(), "stiff".to_string()])]
+    pub environments: Vec<String>,
+    /// Fraction of packets lost each way (independent), 0 ..= 0.95.
+    #[arg(long, default_value_t = 0.0)]
+    pub loss: f64,
+    /// Environment of the stability delay search (free, compliant, stiff).
+    #[arg(long, default_value = "stiff")]
+    pub search_environment: String,
+    /// Skip the stability delay search (and the findings that need it).
+    #[arg(long)]
+    pub no_search: bool,
+    /// Print the result as JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// Directory for `--plot`'s figures and `compare.json` (default ./compare-out).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Draw each cell's position error and force traces (cf. 001 Figs 5.3-5.25) into --out.
+    #[arg(long)]
+    pub plot: bool,
+    /// TOML configuration the cells start from (default: configs/schemes-hydraulic.toml, the schemes tuned on the 3-DOF arm).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Cut every scenario to this many seconds (quick looks and tests).
+    #[arg(long)]
+    pub duration: Option<f64>,
+}
+
+/// The schemes' gains tuned on the 3-DOF hydraulic arm
+/// (`configs/schemes-hydraulic.toml`): the comparison's base without --config.
+pub const HYDRAULIC_PRESET: &str = include_str!("../configs/schemes-hydraulic.toml");
+
+/// Delays (ms) of the stability search, in the order they are tried.
+pub const SEARCH_DELAYS_MS: [f64; 10] = [
+    0.0, 10.0, 25.0, 50.0, 100.0, 200.0, 350.0, 500.0, 750.0, 1000.0,
+];
+
+/// The stability search's rule, as the output states it.
+pub const SEARCH_RULE: &str = "per scheme, the smallest delay of 0, 10, 25, 50, 100, 200, \
+350, 500, 750, 1000 ms (each way, tried in that order) at which its cell in the search \
+environment is not bounded; null if it is bounded at every one up to 1000 ms.";
+
+/// Extra cells finding 5 needs beyond the grid: model-mediated and wave
+/// (when they are among the variants) on the compliant lid at 200 and 1000 ms.
+fn extra_specs(variants: &[Variant], loss: f64) -> Vec<CellSpec> {
+    let mut out = Vec::new();
+    for v in variants {
+        let name = v.name.as_str();
+        if name == "model-mediated" || name == "wave" {
+            for d in [200.0, 1000.0] {
+                out.push(CellSpec {
+                    variant: v.clone(),
+                    environment: "compliant",
+                    delay_ms: d,
+                    loss,
+                });
+            }
+        }
+    }
+    out
+}
+
+/// The whole result.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Comparison {
+    /// Every cell run (grid, then the extra cells the findings need).
+    pub cells: Vec<Cell>,
+    /// Per scheme variant: the delay (ms) at which it first lost stability
+    /// in the search ([`SEARCH_RULE`]), or null.
+    pub stability_delay_ms: BTreeMap<String, Option<f64>>,
+    /// The search: environment, rule, and each variant's verdicts by delay.
+    pub stability_search: Option<output::Search>,
+    /// The verdict rule.
+    pub verdict_rule: &'static str,
+    /// 001's qualitative findings and whether this run reproduces each.
+    pub findings: Vec<findings::Finding>,
+    /// Wall-clock time of the whole comparison (s).
+    pub wall_seconds: f64,
+}
+
+/// Run the cells of `specs` on `threads` workers, printing progress to
+/// stderr; `keep` whether to keep each trace.
+///
+/// # Errors
+/// The first cell whose stations could not be built.
+pub fn run_cells(
+    base: &SimConfig,
+    specs: &[CellSpec],
+    threads: usize,
+    duration: Option<f64>,
+    keep: bool,
+    label: &str,
+) -> Result<Vec<(Cell, Option<Trace>)>> {
+    let done = AtomicUsize::new(0);
+    let n = specs.len();
+    let results = par_map(specs, threads, |spec| {
+        let started = Instant::now();
+        let r = cell::run(base, spec, duration);
+        let k = done.fetch_add(1, Ordering::Relaxed) + 1;
+        match &r {
+            Ok((c, _)) => eprintln!(
+                "{label} [{k}/{n}] {} {} {} ms: {}{} ({:.1} s)",
+                c.scheme,
+                c.environment,
+                c.delay_ms,
+                c.verdict.name(),
+                c.fault
+                    .as_ref()
+                    .map_or(String::new(), |f| format!(" ({f})")),
+                started.elapsed().as_secs_f64()
+            ),
+            Err(e) => eprintln!("{label} [{k}/{n}] {e}"),
+        }
+        r.map(|(c, t)| (c, keep.then_some(t)))
+    });
+    results
+        .into_iter()
+        .collect::<Result<Vec<_>, String>>()
+        .map_err(|e| anyhow::anyhow!(e))
+}
+
+/// The stability search of every variant in `env`, reusing the grid's
+/// cells there. Variants run in parallel, each up its delays until the
+/// first that is not bounded.
+fn search(
+    base: &SimConfig,
+    variants: &[Variant],
+    env: &'static str,
+    known: &[Cell],
+    loss: f64,
+    threads: usize,
+    duration: Option<f64>,
+) -> Result<output::Search> {
+    let done = AtomicUsize::new(0);
+    let n = variants.len();
+    let rows = par_map(variants, threads, |v| -> Result<Vec<(f64, String)>, String> {
+        let mut row = Vec::new();
+        for &d in &SEARCH_DELAYS_MS {
+            let found = known.iter().find(|c| {
+                c.scheme == v.name && c.environment == env && c.delay_ms == d && c.loss == loss
+            });
+            let verdict = match found {
+                Some(c) => c.verdict,
+                None => {
+                    let spec = CellSpec {
+                        variant: v.clone(),
+                        environment: env,
+                        delay_ms: d,
+                        loss,
+                    };
+                    cell::run(base, &spec, duration)?.0.verdict
+                }
+            };
+            row.push((d, verdict.name().to_string()));
+            if verdict != verdict::Verdict::Bounded {
+                break;
+            }
+        }
+        let k = done.fetch_add(1, Ordering::Relaxed) + 1;
+        eprintln!("search [{k}/{n}] {}: {:?}", v.name, row.last());
+        Ok(row)
+    });
+    let mut verdicts = BTreeMap::new();
+    for (v, r) in variants.iter().zip(rows) {
+        verdicts.insert(v.name.clone(), r.map_err(|e| anyhow::anyhow!(e))?);
+    }
+    Ok(output::Search {
+        environment: env.to_string(),
+        rule: SEARCH_RULE,
+        verdicts,
+    })
+}
+
+/// `teleop compare`.
+///
+/// # Errors
+/// Bad options, a configuration that does not load, or an unwritable --out.
+pub fn run(args: &CompareArgs) -> Result<()> {
+    let started = Instant::now();
+    let base = match &args.config {
+        Some(p) => SimConfig::load(p)?,
+        None => SimConfig::parse(HYDRAULIC_PRESET, "configs/schemes-hydraulic.toml")?,
+    };
+    let names: Vec<String> = if args.schemes.is_empty() {
+        cell::DEFAULT_VARIANTS.iter().map(|s| s.to_string()).collect()
+    } else {
+        args.schemes.clone()
+    };
+    let variants = names
+        .iter()
+        .map(|n| Variant::parse(n.trim()))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| anyhow::anyhow!("--schemes: {e}"))?;
+    let envs = args
+        .environments
+        .iter()
+        .map(|e| cell::environment(e.trim()).map(|(n, _)| n))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| anyhow::anyhow!("--environments: {e}"))?;
+    let (search_env, _) = cell::environment(&args.search_environment)
+        .map_err(|e| anyhow::anyhow!("--search-environment: {e}"))?;
+    for &d in &args.delays {
+        if !(0.0..=1000.0).contains(&d) {
+            bail!("--delays: {d} ms is outside 0 ..= 1000");
+        }
+    }
+    if !(0.0..=0.95).contains(&args.loss) {
+        bail!("--loss: {} is outside 0 ..= 0.95", args.loss);
+    }
+    if let Some(d) = args.duration {
+        if !(d > 0.0 && d.is_finite()) {
+            bail!("--duration: {d} s must be positive");
+        }
+    }
+    let threads = args.threads.unwrap_or_else(|| {
+        std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+    });
+    let dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("compare-out"));
+    if args.plot || args.out.is_some() {
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let mut specs = Vec::new();
+    for v in &variants {
+        for &env in &envs {
+            for &d in &args.delays {
+                specs.push(CellSpec {
+                    variant: v.clone(),
+                    environment: env,
+                    delay_ms: d,
+                    loss: args.loss,
+                });
+            }
+        }
+    }
+    for e in extra_specs(&variants, args.loss) {
+        if !specs.contains(&e) {
+            specs.push(e);
+        }
+    }
+    let ran = run_cells(&base, &specs, threads, args.duration, args.plot, "cell")?;
+    let cells: Vec<Cell> = ran.iter().map(|(c, _)| c.clone()).collect();
+    if args.plot {
+        for (c, t) in &ran {
+            if let Some(t) = t {
+                figures::write(c, t, &dir)?;
+            }
+        }
+        eprintln!("figures in {}", dir.display());
+    }
+    let search = if args.no_search {
+        None
+    } else {
+        Some(search(
+            &base,
+            &variants,
+            search_env,
+            &cells,
+            args.loss,
+            threads,
+            args.duration,
+        )?)
+    };
+    let stability_delay_ms = search
+        .as_ref()
+        .map(output::Search::first_unstable)
+        .unwrap_or_default();
+    let findings = findings::check(&cells, &stability_delay_ms);
+    let result = Comparison {
+        cells,
+        stability_delay_ms,
+        stability_search: search,
+        verdict_rule: verdict::RULE,
+        findings,
+        wall_seconds: started.elapsed().as_secs_f64(),
+    };
+    let json = serde_json::to_string_pretty(&result)?;
+    if args.out.is_some() {
+        let path = dir.join("compare.json");
+        std::fs::write(&path, &json).with_context(|| format!("writing {}", path.display()))?;
+    }
+    if args.json {
+        println!("{json}");
+    } else {
+        print!("{}", output::table(&result));
+    }
+    Ok(())
+}

@@ -1,0 +1,93 @@
+//! `teleop compare`: the JSON shape, a short cell finishing bounded through
+//! the same `Setup` as `teleop sim`, and the stability search's output.
+//! Simulated time, scenarios cut short (`--duration`).
+
+use serde_json::Value;
+use std::process::Command;
+use teleop::config::SimConfig;
+use teleop::scheme_compare::cell::{self, CellSpec, Variant};
+use teleop::scheme_compare::verdict::Verdict;
+
+fn compare(args: &[&str]) -> Value {
+    let out = Command::new(env!("CARGO_BIN_EXE_teleop"))
+        .arg("compare")
+        .args(args)
+        .args(["--json", "--threads", "2"])
+        .output()
+        .expect("run teleop compare");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("JSON on stdout")
+}
+
+#[test]
+fn a_short_free_motion_cell_is_bounded_and_tracks() {
+    let spec = CellSpec {
+        variant: Variant::parse("tsmcspo-impedance").unwrap(),
+        environment: "free",
+        delay_ms: 0.0,
+        loss: 0.0,
+    };
+    let (c, trace) = cell::run(&SimConfig::default(), &spec, Some(4.0)).unwrap();
+    assert_eq!(c.verdict, Verdict::Bounded, "{c:?}");
+    assert!(c.fault.is_none());
+    assert!((c.simulated_s - 4.0).abs() < 1e-9, "{}", c.simulated_s);
+    assert_eq!(trace.time.len(), 4001);
+    // the arm moves 2-4 s into the run: a few mm of error, no contact
+    assert!(c.position_max_true > 0.0 && c.position_max_true < 0.05, "{c:?}");
+    assert_eq!(c.peak_contact, 0.0);
+    assert!(c.energy_min_j.is_finite() && c.energy_min_j <= 0.0);
+    assert!(Variant::parse("wavy").unwrap_err().contains("wave-integral"));
+    assert!(cell::environment("lid").unwrap_err().contains("compliant"));
+}
+
+#[test]
+fn json_has_every_field_and_the_search_gives_a_delay_or_null() {
+    let v = compare(&[
+        "--schemes",
+        "tsmcspo-impedance,wave+pc",
+        "--delays",
+        "0",
+        "--environments",
+        "compliant",
+        "--search-environment",
+        "compliant",
+        "--duration",
+        "1",
+    ]);
+    let cells = v["cells"].as_array().unwrap();
+    assert_eq!(cells.len(), 2, "{v}");
+    for c in cells {
+        for k in [
+            "scheme",
+            "environment",
+            "delay_ms",
+            "loss",
+            "position_rmse",
+            "position_max",
+            "position_rmse_true",
+            "position_max_true",
+            "force_rmse",
+            "peak_contact",
+            "energy_min_j",
+        ] {
+            assert!(c[k].is_number() || c[k].is_string(), "{k} in {c}");
+        }
+        let verdict = c["verdict"].as_str().unwrap();
+        assert!(["bounded", "oscillating", "diverged"].contains(&verdict));
+        assert_eq!(c["environment"], "compliant");
+    }
+    let s = v["stability_delay_ms"].as_object().unwrap();
+    assert_eq!(s.len(), 2);
+    for d in s.values() {
+        assert!(d.is_null() || d.as_f64().is_some_and(|d| (0.0..=1000.0).contains(&d)));
+    }
+    assert!(v["verdict_rule"].as_str().unwrap().contains("safe state"));
+    let findings = v["findings"].as_array().unwrap();
+    assert!(findings.len() >= 5);
+    // the cells the KFB finding needs were not run: it says so
+    assert_eq!(findings[0]["outcome"], "not-run");
+}
