@@ -75,12 +75,26 @@ pub const SEARCH_RULE: &str = "per scheme, the smallest delay of 0, 10, 25, 50, 
 350, 500, 750, 1000 ms (each way, tried in that order) at which its cell in the search \
 environment is not bounded; null if it is bounded at every one up to 1000 ms.";
 
-/// Extra cells finding 5 needs beyond the grid: model-mediated and wave
-/// (when they are among the variants) on the compliant lid at 200 and 1000 ms.
+/// Packet loss of the extra PEB cells (both forms, free motion, 0 ms) that
+/// the drift finding also looks at: 001 blames the drift on integrating
+/// velocities, which a lost velocity sample makes visible.
+pub const DRIFT_LOSS: f64 = 0.05;
+
+/// Extra cells the findings need beyond the grid: both PEB forms in free
+/// motion with [`DRIFT_LOSS`], and model-mediated and wave on the compliant
+/// lid at 200 and 1000 ms (each when the variant is among those run).
 fn extra_specs(variants: &[Variant], loss: f64) -> Vec<CellSpec> {
     let mut out = Vec::new();
     for v in variants {
         let name = v.name.as_str();
+        if name == "peb" || name == "peb-velocity-pi" {
+            out.push(CellSpec {
+                variant: v.clone(),
+                environment: "free",
+                delay_ms: 0.0,
+                loss: DRIFT_LOSS.max(loss),
+            });
+        }
         if name == "model-mediated" || name == "wave" {
             for d in [200.0, 1000.0] {
                 out.push(CellSpec {

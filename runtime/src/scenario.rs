@@ -226,7 +226,7 @@ pub fn comparison() -> Vec<Scenario> {
         },
         Scenario {
             name: "compare-stiff",
-            description: "001 5.2's writing on a rigid surface: end effector pushed 8 deg past a stiff wall at 45 deg, glides along it as the base turns 0 -> 10 -> -10 -> 0 deg, pulled back",
+            description: "001 5.2's writing on a rigid surface: end effector pushed 15 deg past a stiff wall at 45 deg, glides along it as the base turns 0 -> 10 -> -10 -> 0 deg, pulled back",
             experiments: "001 5.2, 5.5",
             duration: 28.0,
             start: Vector3::new(0.0, 30f64.to_radians(), 0.0),
@@ -234,7 +234,7 @@ pub fn comparison() -> Vec<Scenario> {
                 joints: [
                     waypoints(&[(8.0, 0.0), (12.0, 10.0), (16.0, -10.0), (20.0, 0.0)]),
                     held(30.0),
-                    waypoints(&[(2.0, 0.0), (6.0, 53.0), (22.0, 53.0), (26.0, 0.0)]),
+                    waypoints(&[(2.0, 0.0), (6.0, 60.0), (22.0, 60.0), (26.0, 0.0)]),
                 ],
             },
             contact: true,

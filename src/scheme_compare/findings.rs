@@ -58,6 +58,15 @@ fn cell<'a>(cells: &'a [Cell], scheme: &str, env: &str, delay: f64) -> Option<&'
         .find(|c| c.scheme == scheme && c.environment == env && c.delay_ms == delay)
 }
 
+fn cell_at<'a>(cells: &'a [Cell], scheme: &str, like: &Cell) -> Option<&'a Cell> {
+    cells.iter().find(|c| {
+        c.scheme == scheme
+            && c.environment == like.environment
+            && c.delay_ms == like.delay_ms
+            && c.loss == like.loss
+    })
+}
+
 fn not_run(claim: &'static str, what: &str) -> Finding {
     Finding {
         claim,
@@ -132,12 +141,12 @@ fn peb_feeds_back(cells: &[Cell]) -> Finding {
 }
 
 fn peb_drifts(cells: &[Cell]) -> Finding {
-    const CLAIM: &str = "PEB's velocity-PI form (eq 4.3) drifts: the true error left at rest \
-                         exceeds the PD form's by 2× and 1 mm (001 Figs 5.5, 5.10)";
+    const CLAIM: &str = "PEB's velocity-PI form (eq 4.3) drifts: in most cells the true error \
+                         left at rest exceeds the PD form's by 2× and 1 mm (001 Figs 5.5, 5.10)";
     let pairs: Vec<(&Cell, &Cell)> = cells
         .iter()
         .filter(|c| c.scheme == "peb-velocity-pi")
-        .filter_map(|v| cell(cells, "peb", &v.environment, v.delay_ms).map(|p| (v, p)))
+        .filter_map(|v| cell_at(cells, "peb", v).map(|p| (v, p)))
         .collect();
     if pairs.is_empty() {
         return not_run(CLAIM, "peb-velocity-pi and peb in the same cells");
@@ -150,9 +159,10 @@ fn peb_drifts(cells: &[Cell]) -> Finding {
         .iter()
         .map(|(v, p)| {
             format!(
-                "{} {} ms: {:.1} vs {:.1} mm",
+                "{} {} ms loss {}: {:.1} vs {:.1} mm",
                 v.environment,
                 v.delay_ms,
+                v.loss,
                 v.final_error_true * 1e3,
                 p.final_error_true * 1e3
             )
@@ -161,7 +171,7 @@ fn peb_drifts(cells: &[Cell]) -> Finding {
         .join("; ");
     Finding {
         claim: CLAIM,
-        outcome: Outcome::of(pairs.iter().any(drifts)),
+        outcome: Outcome::of(2 * pairs.iter().filter(|p| drifts(p)).count() > pairs.len()),
         evidence: format!("final true error velocity-PI vs PD: {evidence}"),
     }
 }
