@@ -182,33 +182,37 @@ fn search(
 ) -> Result<output::Search> {
     let done = AtomicUsize::new(0);
     let n = variants.len();
-    let rows = par_map(variants, threads, |v| -> Result<Vec<(f64, String)>, String> {
-        let mut row = Vec::new();
-        for &d in &SEARCH_DELAYS_MS {
-            let found = known.iter().find(|c| {
-                c.scheme == v.name && c.environment == env && c.delay_ms == d && c.loss == loss
-            });
-            let verdict = match found {
-                Some(c) => c.verdict,
-                None => {
-                    let spec = CellSpec {
-                        variant: v.clone(),
-                        environment: env,
-                        delay_ms: d,
-                        loss,
-                    };
-                    cell::run(base, &spec, duration)?.0.verdict
+    let rows = par_map(
+        variants,
+        threads,
+        |v| -> Result<Vec<(f64, String)>, String> {
+            let mut row = Vec::new();
+            for &d in &SEARCH_DELAYS_MS {
+                let found = known.iter().find(|c| {
+                    c.scheme == v.name && c.environment == env && c.delay_ms == d && c.loss == loss
+                });
+                let verdict = match found {
+                    Some(c) => c.verdict,
+                    None => {
+                        let spec = CellSpec {
+                            variant: v.clone(),
+                            environment: env,
+                            delay_ms: d,
+                            loss,
+                        };
+                        cell::run(base, &spec, duration)?.0.verdict
+                    }
+                };
+                row.push((d, verdict.name().to_string()));
+                if verdict != verdict::Verdict::Bounded {
+                    break;
                 }
-            };
-            row.push((d, verdict.name().to_string()));
-            if verdict != verdict::Verdict::Bounded {
-                break;
             }
-        }
-        let k = done.fetch_add(1, Ordering::Relaxed) + 1;
-        eprintln!("search [{k}/{n}] {}: {:?}", v.name, row.last());
-        Ok(row)
-    });
+            let k = done.fetch_add(1, Ordering::Relaxed) + 1;
+            eprintln!("search [{k}/{n}] {}: {:?}", v.name, row.last());
+            Ok(row)
+        },
+    );
     let mut verdicts = BTreeMap::new();
     for (v, r) in variants.iter().zip(rows) {
         verdicts.insert(v.name.clone(), r.map_err(|e| anyhow::anyhow!(e))?);
@@ -231,7 +235,10 @@ pub fn run(args: &CompareArgs) -> Result<()> {
         None => SimConfig::parse(HYDRAULIC_PRESET, "configs/schemes-hydraulic.toml")?,
     };
     let names: Vec<String> = if args.schemes.is_empty() {
-        cell::DEFAULT_VARIANTS.iter().map(|s| s.to_string()).collect()
+        cell::DEFAULT_VARIANTS
+            .iter()
+            .map(|s| s.to_string())
+            .collect()
     } else {
         args.schemes.clone()
     };

@@ -37,10 +37,15 @@ fn a_short_free_motion_cell_is_bounded_and_tracks() {
     assert!((c.simulated_s - 4.0).abs() < 1e-9, "{}", c.simulated_s);
     assert_eq!(trace.time.len(), 4001);
     // the arm moves 2-4 s into the run: a few mm of error, no contact
-    assert!(c.position_max_true > 0.0 && c.position_max_true < 0.05, "{c:?}");
+    assert!(
+        c.position_max_true > 0.0 && c.position_max_true < 0.05,
+        "{c:?}"
+    );
     assert_eq!(c.peak_contact, 0.0);
     assert!(c.energy_min_j.is_finite() && c.energy_min_j <= 0.0);
-    assert!(Variant::parse("wavy").unwrap_err().contains("wave-integral"));
+    assert!(Variant::parse("wavy")
+        .unwrap_err()
+        .contains("wave-integral"));
     assert!(cell::environment("lid").unwrap_err().contains("compliant"));
 }
 

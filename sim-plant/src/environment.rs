@@ -334,7 +334,14 @@ mod tests {
         assert!((push(3.5e-4) - 7.0).abs() < 1e-9);
         assert!((push(0.1 + 3.5e-4) - 12.0).abs() < 1e-9);
         let rigid = w.with_give(None);
-        assert!((rigid.force(&Vector3::new(0.0, 0.0, -0.01), &Vector3::zeros()).z - 200.0).abs() < 1e-9);
+        assert!(
+            (rigid
+                .force(&Vector3::new(0.0, 0.0, -0.01), &Vector3::zeros())
+                .z
+                - 200.0)
+                .abs()
+                < 1e-9
+        );
     }
 
     #[test]

@@ -291,8 +291,8 @@ pub fn run(
     l.loss = spec.loss;
     let ticks = (sc.duration / cfg.period()).round() as usize;
     let mut m = Measure::new(&cfg, ticks);
-    let setup = Setup::new(&cfg, &sc, "<compare>")
-        .map_err(|e| format!("{}: {e}", spec.variant.name))?;
+    let setup =
+        Setup::new(&cfg, &sc, "<compare>").map_err(|e| format!("{}: {e}", spec.variant.name))?;
     let outcome = setup
         .run_with(&sc, false, &mut |t, s| m.add(t, s))
         .map_err(|e| e.to_string());
@@ -303,10 +303,13 @@ pub fn run(
     let max = |v: &[f64]| v.iter().fold(0.0f64, |a, &b| a.max(b));
     let dt = cfg.period();
     let last = ((1.0 / dt) as usize).min(tr.error_true.len()).max(1);
-    let final_error_true =
-        tr.error_true[tr.error_true.len().saturating_sub(last)..].iter().sum::<f64>() / last as f64;
+    let final_error_true = tr.error_true[tr.error_true.len().saturating_sub(last)..]
+        .iter()
+        .sum::<f64>()
+        / last as f64;
     let tools: Vec<&[f64]> = tr.tools.iter().map(Vec::as_slice).collect();
-    let (verdict, from) = Rule::STATED.judge(dt, &tools, &tr.force, &tr.error_true, fault.is_some());
+    let (verdict, from) =
+        Rule::STATED.judge(dt, &tools, &tr.force, &tr.error_true, fault.is_some());
     let cell = Cell {
         scheme: spec.variant.name.clone(),
         environment: env.to_string(),

@@ -115,8 +115,10 @@ fn kfb_oscillates(cells: &[Cell]) -> Finding {
 fn peb_feeds_back(cells: &[Cell]) -> Finding {
     const CLAIM: &str = "PEB feeds back the slave's dynamics: in free motion the operator \
                          feels more than under KFB's force sensor (001 §5.1.1)";
-    let (Some(p), Some(k)) = (cell(cells, "peb", "free", 0.0), cell(cells, "kfb", "free", 0.0))
-    else {
+    let (Some(p), Some(k)) = (
+        cell(cells, "peb", "free", 0.0),
+        cell(cells, "kfb", "free", 0.0),
+    ) else {
         return not_run(CLAIM, "peb and kfb in free motion at 0 ms");
     };
     if k.verdict == Verdict::Diverged || p.verdict == Verdict::Diverged {
@@ -245,7 +247,10 @@ fn model_mediated(cells: &[Cell]) -> Finding {
             cell(cells, "model-mediated", "compliant", d),
             cell(cells, "wave", "compliant", d),
         ) else {
-            return not_run(CLAIM, "model-mediated and wave on the lid at 200 and 1000 ms");
+            return not_run(
+                CLAIM,
+                "model-mediated and wave on the lid at 200 and 1000 ms",
+            );
         };
         ok &= m.verdict == Verdict::Bounded && m.force_rmse < w.force_rmse;
         rows.push(format!(

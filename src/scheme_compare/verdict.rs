@@ -224,10 +224,14 @@ mod tests {
     fn force_chatter_at_the_wall_oscillates_and_a_fault_diverges() {
         let p = vec![0.0; 8000];
         // a 1 kN push with a 300 N, 6 Hz chatter: 10 % of the peak is 130 N
-        let chatter = trace(8.0, |t| 1000.0 + 300.0 * (std::f64::consts::TAU * 6.0 * t).sin());
+        let chatter = trace(8.0, |t| {
+            1000.0 + 300.0 * (std::f64::consts::TAU * 6.0 * t).sin()
+        });
         assert_eq!(judge(&p, &chatter, false).0, Verdict::Oscillating);
         // the same push steady: bounded; a 50 N ripple is under 10 % of it
-        let steady = trace(8.0, |t| 1000.0 + 50.0 * (std::f64::consts::TAU * 6.0 * t).sin());
+        let steady = trace(8.0, |t| {
+            1000.0 + 50.0 * (std::f64::consts::TAU * 6.0 * t).sin()
+        });
         assert_eq!(judge(&p, &steady, false).0, Verdict::Bounded);
         assert_eq!(judge(&p, &steady, true).0, Verdict::Diverged);
         let mut nan = steady.clone();
@@ -235,7 +239,9 @@ mod tests {
         assert_eq!(judge(&p, &nan, false).0, Verdict::Diverged);
         let far = vec![0.6; 8000];
         assert_eq!(
-            Rule::STATED.judge(DT, &[p.as_slice()], &steady, &far, false).0,
+            Rule::STATED
+                .judge(DT, &[p.as_slice()], &steady, &far, false)
+                .0,
             Verdict::Diverged
         );
     }
