@@ -64,9 +64,11 @@ pub struct SimArgs {
 
 pub fn run_sim(args: SimArgs) -> Result<()> {
     if args.list {
-        for s in scenario::all() {
+        // The comparison's environments too (`teleop compare` sets their
+        // wall; alone they meet `[environment]`'s).
+        for s in scenario::all().into_iter().chain(scenario::comparison()) {
             println!(
-                "{:<11} experiments {:<4} {:>5.0} s  {}",
+                "{:<17} experiments {:<7} {:>5.0} s  {}",
                 s.name, s.experiments, s.duration, s.description
             );
         }

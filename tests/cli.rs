@@ -10,11 +10,15 @@ fn teleop(args: &[&str]) -> std::process::Output {
 }
 
 #[test]
-fn list_names_the_four_scenarios() {
+fn list_names_every_scenario_with_the_comparisons() {
     let out = teleop(&["sim", "--list"]);
     assert!(out.status.success());
     let text = String::from_utf8(out.stdout).unwrap();
-    for name in ["ee-free", "link2-free", "base-free", "ee-contact"] {
+    let names = teleop_runtime::scenario::all()
+        .into_iter()
+        .chain(teleop_runtime::scenario::comparison())
+        .map(|s| s.name);
+    for name in names {
         assert!(text.contains(name), "{text}");
     }
 }
