@@ -9,6 +9,7 @@
 //! `ERRATA.md` lists where its equations are not taken literally. Each law cites
 //! the equation it implements.
 
+pub mod align;
 pub mod arm;
 pub mod cartesian;
 pub mod clutch;

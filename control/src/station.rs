@@ -19,6 +19,7 @@ pub use crate::supervision::{Fault, JointLimits, RemoteVariable, RunawayLimits};
 use crate::JointVector;
 use nalgebra::Vector3;
 
+mod align;
 mod law;
 
 /// Number of follower joints (base, link 2, end effector).

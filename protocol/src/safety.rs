@@ -2,9 +2,14 @@
 //!
 //! Amplifiers are commanded down at start and stay down until the link is
 //! authenticated **and** the operator switches them on. The operator then
-//! presses Read on the leader, then on the follower; teleoperation runs while
-//! both sides are switched on and have Read pressed. SWITCH OFF powers down at
-//! any time. Every fault powers down and latches its cause; only switching on
+//! presses Read on the leader, then on the follower. The follower then
+//! *aligns*: it moves to the leader's pose along a rate-limited path while
+//! the leader holds with a soft spring (`teleop_control::align`); once the
+//! follower's station reports both within the tolerance ([`Safety::aligned`])
+//! the follower teleoperates and reports `read` to the leader, which then
+//! teleoperates too. Teleoperation runs while both sides are switched on and
+//! have Read pressed, and the follower is aligned. SWITCH OFF powers down at
+//! any time, alignment included. Every fault powers down and latches its cause; only switching on
 //! again over a re-established link clears it.
 
 use crate::error::CloseCode;
@@ -172,9 +177,15 @@ pub enum Refused {
     /// The follower's Read needs the leader's Read first.
     #[error("press Read on the leader first")]
     LeaderNotReading,
-    /// The follower's Read needs leader and follower close to each other.
-    #[error("leader and follower are not aligned; move the leader to the follower's pose first")]
-    NotAligned,
+    /// The follower's Read needs the leader's pose within the follower's
+    /// joint limits: the alignment could not reach it.
+    #[error(
+        "joint {joint}: the leader's pose is outside the follower's joint limits; the follower cannot align to it, move the leader within them first"
+    )]
+    OutOfReach {
+        /// Joint index.
+        joint: u8,
+    },
     /// The hardware is not ready (driver, e-stop, amplifier, encoders).
     #[error("the hardware is not ready: {0}")]
     Hardware(HardwareFault),
@@ -189,6 +200,9 @@ pub enum Change {
     Amplifiers(bool, Option<Fault>),
     /// Teleoperation started/stopped.
     Teleoperation(bool),
+    /// Alignment (follower: moving to the leader's pose; leader: holding
+    /// on its spring until the follower is aligned) started/ended.
+    Alignment(bool),
 }
 
 /// Which side this machine runs on.
@@ -211,6 +225,9 @@ pub struct Safety {
     partner_read: bool,
     fault: Option<(Fault, u64)>,
     teleoperating: bool,
+    /// Follower: the station reported the alignment done since Read.
+    aligned: bool,
+    aligning: bool,
     changes: Vec<Change>,
 }
 
@@ -226,6 +243,8 @@ impl Safety {
             partner_read: false,
             fault: None,
             teleoperating: false,
+            aligned: false,
+            aligning: false,
             changes: vec![Change::Amplifiers(false, None)],
         }
     }
@@ -245,9 +264,38 @@ impl Safety {
         self.link
     }
 
-    /// Whether teleoperation runs: link up, both sides on and reading.
+    /// Whether teleoperation runs: link up, both sides on and reading, and
+    /// (follower) aligned.
     pub fn teleoperating(&self) -> bool {
         self.teleoperating
+    }
+
+    /// Whether this side is in its alignment phase. Follower: link up, both
+    /// sides on and reading, not yet aligned. Leader: link up, on and
+    /// reading, the follower not yet reporting `read` (it is aligning, or
+    /// its Read has not been pressed yet).
+    pub fn aligning(&self) -> bool {
+        self.aligning
+    }
+
+    /// The `read` flag this side reports in its state frames: the leader's
+    /// Read; the follower's only once it teleoperates, so that the leader
+    /// starts reflecting forces only after the alignment (PROTOCOL.md §5).
+    pub fn reported_read(&self) -> bool {
+        match self.side {
+            Side::Leader => self.read,
+            Side::Follower => self.teleoperating,
+        }
+    }
+
+    /// The follower's station reports the alignment done: teleoperation
+    /// starts if the conditions still hold. Ignored outside the alignment
+    /// and on the leader.
+    pub fn aligned(&mut self) {
+        if self.side == Side::Follower && self.aligning {
+            self.aligned = true;
+            self.update();
+        }
     }
 
     /// The latched fault and when it happened (µs), if any.
@@ -267,11 +315,24 @@ impl Safety {
     }
 
     fn update(&mut self) {
-        let t = self.link
+        let ready = self.link
             && self.amplifiers
             && self.read
             && self.partner_amplifiers
             && self.partner_read;
+        // Any interruption (switch-off, a fault, the link) cancels the
+        // alignment and a later Read aligns again.
+        if !ready {
+            self.aligned = false;
+        }
+        let (t, aligning) = match self.side {
+            Side::Follower => (ready && self.aligned, ready && !self.aligned),
+            Side::Leader => (ready, self.link && self.amplifiers && self.read && !ready),
+        };
+        if aligning != self.aligning {
+            self.aligning = aligning;
+            self.changes.push(Change::Alignment(aligning));
+        }
         if t != self.teleoperating {
             self.teleoperating = t;
             self.changes.push(Change::Teleoperation(t));
@@ -382,10 +443,17 @@ mod tests {
         f.command(Command::SwitchOn).unwrap();
         assert_eq!(f.command(Command::Read), Err(Refused::LeaderNotReading));
         l.command(Command::Read).unwrap();
+        assert!(l.aligning() && !l.teleoperating());
         f.partner(true, true);
         f.command(Command::Read).unwrap();
-        l.partner(true, true);
-        assert!(l.teleoperating() && f.teleoperating());
+        // The follower aligns first, and tells the leader nothing yet.
+        assert!(f.aligning() && !f.teleoperating() && !f.reported_read());
+        l.partner(true, f.reported_read());
+        assert!(l.aligning() && !l.teleoperating());
+        f.aligned();
+        assert!(!f.aligning() && f.teleoperating() && f.reported_read());
+        l.partner(true, f.reported_read());
+        assert!(l.teleoperating() && f.teleoperating() && !l.aligning());
         // a fault powers down and latches; re-linking alone does not power up
         f.link_down(Fault::Closed(CloseCode::Watchdog), 42);
         assert!(!f.amplifiers() && !f.teleoperating());
@@ -400,5 +468,16 @@ mod tests {
             Some(Fault::Closed(CloseCode::Watchdog))
         )));
         assert!(changes.contains(&Change::Teleoperation(false)));
+        // Read again aligns again; switch-off cancels the alignment.
+        f.partner(true, true);
+        f.command(Command::Read).unwrap();
+        assert!(f.aligning());
+        f.command(Command::SwitchOff).unwrap();
+        assert!(!f.aligning() && !f.teleoperating());
+        f.aligned();
+        assert!(!f.teleoperating(), "aligned outside the phase is ignored");
+        let changes: Vec<_> = f.drain_changes().collect();
+        assert!(changes.contains(&Change::Alignment(true)));
+        assert!(changes.contains(&Change::Alignment(false)));
     }
 }

@@ -234,6 +234,9 @@ pub struct Status {
     pub read: bool,
     /// Teleoperation running.
     pub teleoperating: bool,
+    /// In the alignment phase after Read (follower: moving to the leader's
+    /// pose; leader: holding on its spring until the follower is aligned).
+    pub aligning: bool,
     /// Latched fault and when (µs).
     pub fault: Option<(Fault, u64)>,
     /// Last station fault (sensor or command out of range).
@@ -268,6 +271,10 @@ pub struct StatusReport {
     pub read: bool,
     /// Teleoperation running.
     pub teleoperating: bool,
+    /// In the alignment phase after Read (follower: moving to the leader's
+    /// pose along the rate-limited path; leader: holding on its soft spring
+    /// until the follower is aligned).
+    pub aligning: bool,
     /// Latched fault, if any.
     pub fault: Option<FaultReport>,
     /// Last station fault, if any.
@@ -359,6 +366,7 @@ impl StatusReport {
             holding: s.holding,
             read: s.read,
             teleoperating: s.teleoperating,
+            aligning: s.aligning,
             fault: s.fault.map(|(f, t)| FaultReport {
                 cause: f.to_string(),
                 at_s: t as f64 * 1e-6,

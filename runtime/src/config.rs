@@ -11,12 +11,13 @@
 //! checks, in a module of its own: `control` (controllers and plant
 //! settings), `model` (`[nominal]`), `sim_link` (`[sim_link]`), `safety`
 //! (`[follower.safety]`), `daemon` (`[link]` and the two daemon sections),
-//! `realtime` (`[realtime]`).
+//! `realtime` (`[realtime]`), `alignment` (`[alignment]`).
 
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use teleop_sim::{HydraulicArmParams, LeaderDeviceParams};
 
+mod alignment;
 mod control;
 mod daemon;
 mod model;
@@ -24,6 +25,7 @@ mod realtime;
 mod safety;
 mod scheme;
 mod sim_link;
+pub use alignment::AlignmentConfig;
 pub use control::{
     EnvironmentConfig, FollowerConfig, LeaderConfig, MismatchConfig, ObserverConfig,
     OperatorConfig, PdConfig, RunConfig,
@@ -122,6 +124,8 @@ pub struct SimConfig {
     pub leader_daemon: LeaderDaemonConfig,
     /// The follower daemon.
     pub follower_daemon: FollowerDaemonConfig,
+    /// The ramped alignment after Read (both daemons).
+    pub alignment: AlignmentConfig,
     /// The daemons' control loops.
     pub realtime: RealtimeConfig,
 }
@@ -243,6 +247,8 @@ impl SimConfig {
                 }
             }
         }
+        self.alignment
+            .validate(&c, &self.leader_device.torque_limit)?;
         let f = &self.follower;
         c.all("follower.beta", &f.beta, 1e-3, 1e4)?;
         c.all("follower.r", &f.r, 0.05, 0.99)?;

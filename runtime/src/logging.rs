@@ -67,6 +67,15 @@ fn emit(side: &'static str, e: LogEvent) {
                 if on { "started" } else { "stopped" }
             )
         }
+        LogEvent::Safety(Change::Alignment(on)) => {
+            info!(
+                side,
+                event = "alignment",
+                on,
+                "alignment {}",
+                if on { "started" } else { "ended" }
+            )
+        }
         LogEvent::Station(f) => {
             error!(side, event = "fault", cause = %f, "station safe state: {f}")
         }

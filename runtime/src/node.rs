@@ -384,11 +384,12 @@ impl<S: Side> Node<S> {
         let holding = self.hold_until_us.is_some();
         self.side
             .set_amplifiers(self.safety.amplifiers() || holding);
-        let flags = (self.safety.amplifiers(), self.safety.read());
-        let mode = match (teleop, holding) {
-            (true, _) => Mode::Teleoperate,
-            (false, true) => Mode::Hold,
-            (false, false) => Mode::Off,
+        let flags = (self.safety.amplifiers(), self.safety.reported_read());
+        let mode = match (teleop, holding, self.safety.aligning()) {
+            (true, ..) => Mode::Teleoperate,
+            (false, true, _) => Mode::Hold,
+            (false, false, true) => Mode::Align,
+            (false, false, false) => Mode::Off,
         };
         let input = TickInput {
             mode,
@@ -399,6 +400,9 @@ impl<S: Side> Node<S> {
         };
         match self.side.tick(self.remote.as_ref(), input) {
             Ok(local) => {
+                if mode == Mode::Align && self.side.aligned() {
+                    self.safety.aligned();
+                }
                 // A full ring means the network is not draining: the state is
                 // stale anyway, and the partner's watchdog handles it.
                 if self.ports.outbound.push(Outbound::State(local)).is_ok() {
@@ -437,6 +441,7 @@ impl<S: Side> Node<S> {
             holding: self.hold_until_us.is_some(),
             read: self.safety.read(),
             teleoperating: self.safety.teleoperating(),
+            aligning: self.safety.aligning(),
             fault: self.safety.fault(),
             station_fault: self.station_fault,
             loop_stats: self.summary,

@@ -11,6 +11,7 @@ use crate::hardware::{self, advance, FollowerBackend, LeaderBackend};
 use crate::node::{Mode, Side, TickInput};
 use crate::scenario::Scenario;
 use nalgebra::Vector3;
+use teleop_control::align::{FollowerAlignment, HoldSpring};
 use teleop_control::follower;
 use teleop_control::scheme::passivity::PassivityObserver;
 use teleop_control::station::{
@@ -34,6 +35,9 @@ fn passivity(o: Option<&PassivityObserver>) -> Option<crate::bridge::Passivity> 
 pub struct LeaderSim {
     station: LeaderStation<3>,
     period: f64,
+    /// The soft spring of the alignment phase, and the pose it holds.
+    spring: HoldSpring<3>,
+    anchor: Option<Vector3<f64>>,
     device: LeaderBackend,
     inertia: Vector3<f64>,
     joints: Joints,
@@ -60,6 +64,8 @@ impl LeaderSim {
         Ok(Self {
             station: leader_station(cfg, start, file)?,
             period: cfg.period(),
+            spring: cfg.alignment.spring(),
+            anchor: None,
             device,
             inertia: v3(cfg.nominal.leader_inertia),
             joints: Joints::default(),
@@ -122,7 +128,35 @@ impl Side for LeaderSim {
             read,
             scheme: teleop_protocol::SchemeData::default(),
         };
-        let result = if teleoperating {
+        if t.mode != Mode::Align {
+            self.anchor = None;
+        }
+        let result = if t.mode == Mode::Align {
+            // The spring holds the pose of the first aligning tick; a new
+            // phase is an operator's Read: the observer starts afresh.
+            if self.anchor.is_none() {
+                self.station.clear_fault();
+            }
+            let here = Vector3::from(self.joints.positions);
+            let anchor = *self.anchor.get_or_insert(here);
+            let t = self
+                .station
+                .hold(&mut self.device, &self.spring, &anchor, dt, elapsed);
+            state.positions = t.positions.into();
+            self.joints.command = t.torque.into();
+            match (t.output, t.fault) {
+                (Some(o), _) => {
+                    state.velocities = o.velocity.into();
+                    state.operator_torque = o.operator_torque.into();
+                    self.joints.estimated_torque = state.operator_torque;
+                    self.joints.velocities = o.estimate.velocity.into();
+                    Ok(())
+                }
+                (None, f) => {
+                    Err(f.unwrap_or(teleop_control::station::Fault::NonFiniteCommand { joint: 0 }))
+                }
+            }
+        } else if teleoperating {
             if let Some(r) = remote {
                 self.station.receive(&packets::uplink(r));
             }
@@ -196,7 +230,10 @@ pub struct FollowerSim {
     hold: Option<Vector3<f64>>,
     arm: FollowerBackend,
     inertia: Vector3<f64>,
-    max_misalignment: f64,
+    /// The alignment phase's path, and whether its last tick was aligned.
+    alignment: FollowerAlignment<3>,
+    aligning: bool,
+    aligned: bool,
     /// The force/torque sensor (KFB only).
     sensor: Option<ForceSensor>,
     joints: Joints,
@@ -226,7 +263,9 @@ impl FollowerSim {
             } else {
                 FollowerBackend::Sim(Box::new(hardware::sim_follower(cfg, scenario)))
             },
-            max_misalignment: cfg.follower_daemon.max_misalignment_deg.to_radians(),
+            alignment: FollowerAlignment::new(cfg.alignment.params()),
+            aligning: false,
+            aligned: false,
             joints: Joints::default(),
             truth: Truth::default(),
         })
@@ -251,8 +290,13 @@ impl Side for FollowerSim {
     }
 
     fn set_teleoperation(&mut self, on: bool) {
-        if on {
-            self.station.clear_fault();
+        match (on, self.aligned) {
+            // Straight from the alignment, under control all along: keep
+            // the observer's estimates (a reset drops the model error it
+            // holds the arm against), restart the scheme's law.
+            (true, true) => self.station.engage(),
+            (true, false) => self.station.clear_fault(),
+            (false, _) => {}
         }
         self.arm.set_teleoperating(on);
     }
@@ -261,17 +305,23 @@ impl Side for FollowerSim {
         self.arm.poll()
     }
 
+    fn aligned(&self) -> bool {
+        self.aligned
+    }
+
     fn check_read(&self, remote: Option<&LeaderState>) -> Result<(), Refused> {
         let Some(r) = remote else {
             return Err(Refused::LeaderNotReading);
         };
-        let worst = (0..3)
-            .map(|j| (r.positions[j] - self.joints.positions[j]).abs())
-            .fold(0.0, f64::max);
-        if worst > self.max_misalignment {
-            return Err(Refused::NotAligned);
+        // Any distance is aligned by the ramp (`Mode::Align`); a pose the
+        // follower cannot reach is refused.
+        let l = self.station.limits();
+        match (0..3).find(|&j| {
+            !(r.positions[j] >= l.position_min[j] && r.positions[j] <= l.position_max[j])
+        }) {
+            Some(j) => Err(Refused::OutOfReach { joint: j as u8 }),
+            None => Ok(()),
         }
-        Ok(())
     }
 
     fn controlled_stop(&self) -> std::time::Duration {
@@ -301,6 +351,15 @@ impl Side for FollowerSim {
         if t.mode != Mode::Hold {
             self.hold = None;
         }
+        // A new alignment phase is an operator's Read: the observer starts
+        // afresh, the path from where the arm is.
+        let aligning = t.mode == Mode::Align && remote.is_some();
+        if aligning && !self.aligning {
+            self.station.clear_fault();
+            self.alignment.reset();
+        }
+        self.aligning = aligning;
+        self.aligned = false;
         self.station.set_holding(t.mode == Mode::Hold);
         let mut state = FollowerState {
             time_us: now_us,
@@ -317,6 +376,14 @@ impl Side for FollowerSim {
         let tick = match (hold, t.mode, remote) {
             (Some(leader), ..) => {
                 Some(self.station.tick_timed(&mut self.arm, &leader, dt, elapsed))
+            }
+            (None, Mode::Align, Some(r)) => {
+                let leader = Vector3::from(r.positions);
+                let (tick, aligned) =
+                    self.station
+                        .align(&mut self.arm, &mut self.alignment, &leader, dt, elapsed);
+                self.aligned = aligned;
+                Some(tick)
             }
             (None, Mode::Teleoperate, Some(r)) => {
                 self.station.receive(&packets::downlink(r));

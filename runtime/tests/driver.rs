@@ -3,8 +3,9 @@
 //! driver this test plays frame by frame. A driver that stops answering
 //! powers the daemon down in exactly 2 periods with "driver stalled"; the
 //! e-stop input latches a category-0 stop that no network message and no
-//! switch-on clears while it is pressed; a wrapped encoder is refused; the
-//! enable line is a line of its own.
+//! switch-on clears while it is pressed; a wrapped encoder is refused; an
+//! amplifier the driver reports not ready and a malformed sensor frame power
+//! down at once; the enable line is a line of its own.
 
 use std::os::unix::net::UnixDatagram;
 use std::path::PathBuf;
@@ -86,6 +87,15 @@ impl Driver {
             let mut out = [0u8; 144];
             let k = f.encode(&mut out);
             self.socket.send_to_addr(&out[..k], &from).unwrap();
+        }
+    }
+
+    /// Answer every command frame waiting with a frame of the wrong size.
+    fn answer_malformed(&mut self) {
+        let mut buf = [0u8; 64];
+        while let Ok((n, from)) = self.socket.recv_from(&mut buf) {
+            self.commands.push(CommandFrame::decode(&buf[..n]).unwrap());
+            self.socket.send_to_addr(&[0x5a; 17], &from).unwrap();
         }
     }
 
@@ -310,4 +320,56 @@ fn a_wrapped_encoder_is_refused_and_stays_refused() {
     }
     assert!(h.command(OperatorCommand::SwitchOn).is_some());
     assert!(!h.step(true).amplifiers);
+}
+
+/// Powers down within the tick after `break_it` spoils the driver's answer
+/// (the answer to tick k is read at tick k + 1); returns the fault.
+fn safe_after(h: &mut Harness, break_it: impl Fn(&mut Harness) -> Status) -> (Fault, u32) {
+    h.switch_on();
+    for ticks in 1..=3 {
+        let s = break_it(h);
+        if !s.amplifiers {
+            let c = h.driver.commands.last().copied().unwrap();
+            h.step(true);
+            let c2 = h.driver.commands.last().copied().unwrap();
+            assert!(!c.enable() || !c2.enable(), "the enable line drops");
+            return (s.fault.unwrap().0, ticks);
+        }
+    }
+    panic!("still powered 3 ticks after the fault");
+}
+
+#[test]
+fn an_amplifier_not_ready_powers_down_at_once() {
+    let mut h = start("amp", [0; 3]);
+    let (f, ticks) = safe_after(&mut h, |h| {
+        h.driver.flags &= !sensor_flags::AMP_READY;
+        h.step(true)
+    });
+    println!("safe {ticks} ticks after the driver reported not ready: {f}");
+    assert_eq!(f, Fault::Hardware(HardwareFault::AmplifierNotReady));
+    assert!(ticks <= 2, "{ticks}");
+    assert_eq!(
+        h.command(OperatorCommand::SwitchOn),
+        Some(Refused::Hardware(HardwareFault::AmplifierNotReady))
+    );
+}
+
+#[test]
+fn a_malformed_sensor_frame_powers_down_at_once() {
+    let mut h = start("bad", [0; 3]);
+    let (f, ticks) = safe_after(&mut h, |h| {
+        h.now_us += 1000;
+        let t = TickTime {
+            late: Duration::ZERO,
+            elapsed: PERIOD,
+            skipped: 0,
+        };
+        h.node.step(t, h.now_us, false);
+        h.driver.answer_malformed();
+        *h.status.read()
+    });
+    println!("safe {ticks} ticks after a malformed frame: {f}");
+    assert_eq!(f, Fault::Hardware(HardwareFault::BadFrame));
+    assert!(ticks <= 2, "{ticks}");
 }

@@ -217,7 +217,7 @@
     lamp('st-read', s.read ? 'pressed' : '—', s.read ? 'blue' : '');
     const p = s.partner;
     lamp('st-partner', p ? (p.amplifiers ? 'amps ON' : 'amps off') + (p.read ? ' · Read' : '') : 'no state', p && p.amplifiers ? 'amber' : '');
-    lamp('st-teleop', s.teleoperating ? 'RUNNING' : s.finished ? 'daemon stopped' : 'stopped', s.teleoperating ? 'green' : '');
+    lamp('st-teleop', s.teleoperating ? 'RUNNING' : s.aligning ? 'ALIGNING' : s.finished ? 'daemon stopped' : 'stopped', s.teleoperating ? 'green' : s.aligning ? 'amber' : '');
 
     const f = s.fault;
     const cause = $('fault-cause');

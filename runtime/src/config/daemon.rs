@@ -254,8 +254,6 @@ pub struct FollowerDaemonConfig {
     pub reconnect_min_ms: f64,
     /// Longest reconnection delay (ms).
     pub reconnect_max_ms: f64,
-    /// Read is refused while any joint differs from the leader by more (deg), 0.1 ..= 180.
-    pub max_misalignment_deg: f64,
     /// Category-1 stop: on a link fault during teleoperation the follower holds
     /// its pose under control this long before the amplifiers go off (ms),
     /// 0 ..= 5000; 0 = category 0 (off at once). See `SAFETY.md`.
@@ -278,7 +276,6 @@ impl Default for FollowerDaemonConfig {
             on_leader_stop: OnLeaderStop::Reconnect,
             reconnect_min_ms: 100.0,
             reconnect_max_ms: 2000.0,
-            max_misalignment_deg: 5.0,
             controlled_stop_ms: 300.0,
         }
     }
@@ -433,12 +430,6 @@ impl super::SimConfig {
             fd.reconnect_max_ms,
             fd.reconnect_min_ms,
             600_000.0,
-        )?;
-        c.range(
-            "follower_daemon.max_misalignment_deg",
-            fd.max_misalignment_deg,
-            0.1,
-            180.0,
         )?;
         c.range(
             "leader_daemon.max_pending_handshakes",

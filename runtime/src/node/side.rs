@@ -15,6 +15,10 @@ pub enum Mode {
     /// Controlled stop (category 1): hold the pose of the first `Hold` tick
     /// under control; the amplifiers go off when the hold time is over.
     Hold,
+    /// Alignment after Read (`teleop_control::align`): the follower moves to
+    /// the leader's pose along a rate-limited path, the leader holds with a
+    /// soft spring about the pose of the first `Align` tick.
+    Align,
 }
 
 /// One side's hardware and controller as the control thread drives them.
@@ -69,6 +73,12 @@ pub trait Side: Send + 'static {
         remote: Option<&Self::Remote>,
         tick: TickInput,
     ) -> Result<Self::Local, teleop_control::station::Fault>;
+    /// Whether the last [`Mode::Align`] tick found the follower within the
+    /// tolerance of the leader (the control thread then starts
+    /// teleoperation); a side without an alignment phase is always aligned.
+    fn aligned(&self) -> bool {
+        true
+    }
     /// Write the safe command whatever state the controller is in (after a panic).
     fn emergency_stop(&mut self);
     /// Latest joint values for `/status`.

@@ -156,6 +156,8 @@ pub struct Sample {
     pub read: bool,
     /// Teleoperation running.
     pub teleoperating: bool,
+    /// In the alignment phase after Read.
+    pub aligning: bool,
     /// The control thread has finished.
     pub finished: bool,
     /// The partner's flags from its latest state.
@@ -211,6 +213,7 @@ impl Sample {
             holding: s.holding,
             read: s.read,
             teleoperating: s.teleoperating,
+            aligning: s.aligning,
             finished: s.finished,
             partner: partner.map(|p| PartnerFlags {
                 amplifiers: p.amplifiers,

@@ -340,6 +340,16 @@ pub fn event_json(e: &LogEvent) -> (&'static str, String, Option<String>) {
             .into(),
             None,
         ),
+        LogEvent::Safety(Change::Alignment(on)) => (
+            "alignment",
+            if *on {
+                "alignment started"
+            } else {
+                "alignment ended"
+            }
+            .into(),
+            None,
+        ),
         LogEvent::Station(f) => (
             "fault",
             "station went to its safe state".into(),
