@@ -70,13 +70,12 @@ impl AlignmentConfig {
             0.0,
             20.0,
         )?;
-        for j in 0..3 {
-            if self.leader_max_torque[j] > motor_limit[j] {
+        for (j, (&bound, &limit)) in self.leader_max_torque.iter().zip(motor_limit).enumerate() {
+            if bound > limit {
                 return Err(c.invalid(
                     &format!("alignment.leader_max_torque[{j}]"),
                     format!(
-                        "{} N·m exceeds the leader motor's limit of {} N·m (leader_device.torque_limit)",
-                        self.leader_max_torque[j], motor_limit[j]
+                        "{bound} N·m exceeds the leader motor's limit of {limit} N·m (leader_device.torque_limit)"
                     ),
                 ));
             }
