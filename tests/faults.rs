@@ -190,9 +190,10 @@ fn nan_torque_faults_and_writes_the_safe_command() {
     let good = follower_station(&cfg, start, "<test>").unwrap();
     let mut nan_arm = cfg.plant.arm;
     nan_arm.link2_com = f64::NAN;
-    let force_loops = cfg.plant.cylinders.map(|nominal| ForceLoop {
-        nominal,
+    let force_loops = [0, 1].map(|i| ForceLoop {
+        nominal: cfg.plant.cylinders[i],
         bandwidth: cfg.follower.force_loop_bandwidth,
+        overlap: cfg.follower.valve_overlap[i],
     });
     let mut station = FollowerStation::new(
         good.controller().clone(),

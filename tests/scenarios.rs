@@ -155,11 +155,12 @@ fn eq41_as_printed_is_worse_than_the_corrected_sign() {
     }
 }
 
-/// The new scenarios run to their end without a fault, with errors bounded
-/// at the measured values plus a margin (issue 6 after its item 1, default
-/// plant: ee-impact end effector 2.12°, payload end effector 0.72°,
-/// all-free link 2 0.39° and end effector 1.26°; 000's 0.6865° is not met
-/// there). `all-free` runs under the default pressure-rate limit (3000
+/// The new scenarios run to their end without a fault. `all-free` and
+/// `payload` are free motion and are held to 000's values on every joint
+/// (measured with the valve overlap compensated: all-free 0.096 / 0.234 /
+/// 0.328°, payload 0.034 / 0.083 / 0.177°; before, the end effector reached
+/// 1.26° and 0.72°); `ee-impact` to the measured 2.30° at the impact plus
+/// a margin. `all-free` runs under the default pressure-rate limit (3000
 /// MPa/s; its fastest change is 300 MPa/s, SAFETY.md).
 #[test]
 fn new_scenarios_run_bounded() {
@@ -177,8 +178,27 @@ fn new_scenarios_run_bounded() {
     };
     let impact = bounded("ee-impact", "", [0.5, 0.5, 3.0]);
     assert!(impact.reaction_torque.unwrap().peak_true_nm > 300.0);
-    bounded("payload", "", [0.5, 0.5, 1.0]);
-    bounded("all-free", "", [0.5, 1.0, 2.0]);
+    let paper = PAPER.map(|p| p.max_deg);
+    bounded("payload", "", paper);
+    bounded("all-free", "", paper);
+}
+
+/// The valve driver's overlap compensation (`follower.valve_overlap`,
+/// `teleop_control::hydraulic::overlap_compensated`): without it the end
+/// effector stays stuck for 250 ms when `all-free` sets off from rest, the
+/// law's observer integrating through the force loop's ±90 N·m deadband
+/// (measured 1.26°); with the default 1.8 % it follows within 0.33°.
+#[test]
+fn overlap_compensation_frees_the_start_of_motion() {
+    let off = try_run("all-free", "[follower]\nvalve_overlap = [0.0, 0.0]\n").expect("runs");
+    let on = try_run("all-free", "").expect("runs");
+    let (off, on) = (
+        off.joints[2].max_abs_error_deg,
+        on.joints[2].max_abs_error_deg,
+    );
+    println!("all-free end effector max |e|: {off:.3}° uncompensated, {on:.3}° compensated");
+    assert!(on < PAPER[2].max_deg, "compensated {on}");
+    assert!(off > 2.0 * on, "uncompensated {off}, compensated {on}");
 }
 
 #[test]

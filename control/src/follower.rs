@@ -8,6 +8,9 @@ use crate::spo::{Spo, SpoEstimate, SpoGains};
 use crate::tsmc::{Reference, Tsmc, TsmcGains};
 use crate::JointVector;
 
+mod friction;
+pub use friction::{FrictionCompensation, FRICTION_VELOCITY_TIME_CONSTANT};
+
 /// Nominal joint model of eqs 2-4 (`J θ̈ + D θ̇ + gravity + τ_e = T`, ERRATA 1)
 /// that the follower's actuator mapping inverts, and the torque it may command.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -98,6 +101,11 @@ pub struct FollowerController<const N: usize> {
     /// estimation observer; they are advanced with it at the next tick,
     /// once the time between the two is known.
     pending: Option<(JointVector<N>, JointVector<N>)>,
+    /// Friction the model knows.
+    friction: FrictionCompensation<N>,
+    /// Low-passed velocity of the estimation observer (rad/s), the
+    /// friction's direction ([`FRICTION_VELOCITY_TIME_CONSTANT`]).
+    friction_velocity: JointVector<N>,
 }
 
 impl<const N: usize> FollowerController<N> {
@@ -135,7 +143,47 @@ impl<const N: usize> FollowerController<N> {
             leader_acceleration: JointVector::zeros(),
             holding: false,
             pending: None,
+            friction: FrictionCompensation::off(),
+            friction_velocity: JointVector::zeros(),
         })
+    }
+
+    /// The same controller with the model's Coulomb friction compensated
+    /// (default: none; see [`step`](Self::step)).
+    ///
+    /// # Errors
+    /// [`ControlError::OutOfRange`] if a parameter is out of range.
+    pub fn with_friction(
+        mut self,
+        friction: FrictionCompensation<N>,
+    ) -> Result<Self, ControlError> {
+        friction.validate()?;
+        self.friction = friction;
+        Ok(self)
+    }
+
+    /// The same controller with its estimation observer (the one `τ̂_e`
+    /// comes from, see [`step`](Self::step)) on gains of its own (default:
+    /// the law's observer's). It is outside the tracking loop, so it may be
+    /// faster than the law's observer: its lag is what `τ̂_e` misses of a
+    /// contact torque that rises or falls (`3/λd` for the triple pole of
+    /// eq 34: 50 ms at λd = 60 rad/s, 320 N·m/s × 50 ms = 16 N·m as the tool
+    /// meets the wall in `ee-contact`).
+    pub fn with_estimation_gains(mut self, gains: SpoGains<N>) -> Self {
+        self.estimation = Spo::new(gains);
+        self
+    }
+
+    /// The seal friction taken out of the measured actuator torque (N·m),
+    /// along the low-passed velocity of the estimation observer after
+    /// `velocity` (rad/s) was seen over `dt` (s).
+    fn estimated_friction(&mut self, velocity: &JointVector<N>, dt: f64) -> JointVector<N> {
+        if velocity.iter().all(|v| v.is_finite()) {
+            let k = dt / (FRICTION_VELOCITY_TIME_CONSTANT + dt);
+            self.friction_velocity += (velocity - self.friction_velocity) * k;
+        }
+        let f = self.friction;
+        JointVector::from_fn(|j, _| f.torque(j, f.estimate, self.friction_velocity[j]))
     }
 
     /// The same controller with another law or estimator (default: TSMCSPO
@@ -175,6 +223,7 @@ impl<const N: usize> FollowerController<N> {
         self.leader_acceleration = JointVector::zeros();
         self.holding = false;
         self.pending = None;
+        self.friction_velocity = JointVector::zeros();
     }
 
     /// Enter or leave a controlled (category-1) stop: while holding, the
@@ -231,6 +280,19 @@ impl<const N: usize> FollowerController<N> {
     /// areas × moment arm; the base drive's torque). Its `ψ` holds the
     /// reaction torque and the arm's model errors, not the actuators'.
     /// A departure from 000, which feeds one observer with the command.
+    ///
+    /// ## Friction the model knows
+    /// Between the pressures and the joint are the seals: the measured
+    /// torque carries their friction, and eq 47 read it as reaction torque
+    /// (in `ee-contact` the tool slides along the tilted wall at 0.1-2°/s,
+    /// and the end effector's estimate was 20-28 N·m high, link 2's 55-75 N·m
+    /// low, about the seals' `F_c r` of 15 and 36 N·m, more at the slow
+    /// slide's Stribeck level). With [`FrictionCompensation::estimate`] the
+    /// estimation observer is advanced with the measured torque less
+    /// `F_c sat(v̄/width)`, `v̄` its own velocity low-passed
+    /// ([`FRICTION_VELOCITY_TIME_CONSTANT`]). A joint at rest is taken as
+    /// free of friction: stuck, its friction is anything within break-away,
+    /// which no actuator-side estimate can know.
     pub fn step(
         &mut self,
         theta: &JointVector<N>,
@@ -246,6 +308,7 @@ impl<const N: usize> FollowerController<N> {
         }
         let est = self.spo.observe(theta);
         let measured = self.estimation.observe(theta);
+        let friction = self.estimated_friction(&measured.velocity, dt);
         let tau_e = match self.law.estimator {
             EstimatorKind::Spo => reaction_torque(inertia, &measured.perturbation),
             EstimatorKind::Pressure => actuator - gravity,
@@ -292,11 +355,21 @@ impl<const N: usize> FollowerController<N> {
         let mut saturated = false;
         for j in 0..N {
             let m = &self.model;
+            // Coulomb friction ahead of the leader's motion (SPO laws only;
+            // the PD baseline is as the issue defines it).
+            let ff = match (&law, self.holding) {
+                (Some(_), false) => {
+                    self.friction
+                        .torque(j, self.friction.feedforward, leader.velocity[j])
+                }
+                _ => 0.0,
+            };
             let t = match &law {
                 Some(law) => {
                     inertia[j] * alpha3[j] * law.ubar[j]
                         + m.damping[j] * est.velocity[j]
                         + gravity[j]
+                        + ff
                 }
                 None => {
                     let (kp, kd) = self.law.pd.gains(j, inertia[j]);
@@ -312,15 +385,20 @@ impl<const N: usize> FollowerController<N> {
             let applied = t.clamp(-lim, lim);
             saturated |= applied != t;
             torque[j] = applied;
-            // The observer sees the control actually requested of the actuator.
-            let u =
-                (applied - m.damping[j] * est.velocity[j] - gravity[j]) / (inertia[j] * alpha3[j]);
+            // The observer sees the control actually requested of the
+            // actuator, the friction it was meant to overcome taken out.
+            let u = (applied - ff - m.damping[j] * est.velocity[j] - gravity[j])
+                / (inertia[j] * alpha3[j]);
             ubar[j] = if u.is_finite() { u } else { 0.0 };
         }
         let mut ubar_measured = JointVector::zeros();
+        let alpha3_estimation = self.estimation.gains().alpha3;
         for j in 0..N {
-            let u = (actuator[j] - self.model.damping[j] * measured.velocity[j] - gravity[j])
-                / (inertia[j] * alpha3[j]);
+            let u = (actuator[j]
+                - friction[j]
+                - self.model.damping[j] * measured.velocity[j]
+                - gravity[j])
+                / (inertia[j] * alpha3_estimation[j]);
             ubar_measured[j] = if u.is_finite() { u } else { 0.0 };
         }
         self.pending = Some((ubar, ubar_measured));
@@ -349,6 +427,7 @@ impl<const N: usize> FollowerController<N> {
     ) -> FollowerOutput<N> {
         let est = self.spo.observe(theta);
         let measured = self.estimation.observe(theta);
+        let friction = self.estimated_friction(&measured.velocity, dt);
         let tau_e = match self.law.estimator {
             EstimatorKind::Spo => reaction_torque(inertia, &measured.perturbation),
             EstimatorKind::Pressure => actuator - gravity,
@@ -368,7 +447,8 @@ impl<const N: usize> FollowerController<N> {
             let scale = inertia[j] * alpha3[j];
             let u = (applied - m.damping[j] * est.velocity[j] - gravity[j]) / scale;
             ubar[j] = if u.is_finite() { u } else { 0.0 };
-            let u = (actuator[j] - m.damping[j] * measured.velocity[j] - gravity[j]) / scale;
+            let u = (actuator[j] - friction[j] - m.damping[j] * measured.velocity[j] - gravity[j])
+                / (inertia[j] * self.estimation.gains().alpha3[j]);
             ubar_measured[j] = if u.is_finite() { u } else { 0.0 };
         }
         self.spo.advance(&ubar, dt);

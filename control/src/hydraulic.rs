@@ -170,12 +170,43 @@ pub struct ForceLoop {
     pub nominal: CylinderParams,
     /// Closed-loop force bandwidth `ω_f` (rad/s).
     pub bandwidth: f64,
+    /// Spool overlap the driver compensates, as a fraction of the stroke
+    /// (0 = none): the "deadband jump" of a valve amplifier
+    /// ([`overlap_compensated`]).
+    pub overlap: f64,
+}
+
+/// Width of the ramp over which [`overlap_compensated`] adds its jump, as a
+/// fraction of the spool stroke: a step at zero would flip the spool by
+/// twice the overlap on every sign change of a demand that sits on the
+/// pressure transducers' noise.
+pub const OVERLAP_RAMP: f64 = 0.002;
+
+/// Spool command `x` (fraction of stroke, in `[−1, 1]`) with an overlap
+/// `overlap` added in its direction: `x + overlap · sat(x / OVERLAP_RAMP)`,
+/// clamped to `[−1, 1]`.
+///
+/// A valve whose spool overlaps its ports by `d` passes no flow for
+/// `|x| < d`. Behind the P force loop that is a band of force error
+/// `d K_x / ω_f` in which the piston force does not follow the demand:
+/// on the end effector (`K_x ≈ 3.4·10⁶ N/s`, `ω_f = 60 rad/s`) 2 % is
+/// ±1.1 kN, ±90 N·m at the joint. The law's observer integrates through it
+/// (its `ψ̂` ramps at a few hundred N·m/s), so a joint at rest stayed stuck
+/// for 250-300 ms when the leader set off: 0.49° (`ee-free`) and 1.25°
+/// (`all-free`) of the end effector's largest error, and 1.27° when it
+/// left the wall in `ee-impact`. Compensating the overlap from the valve's
+/// datasheet is what valve amplifiers do; an overlap compensated by less
+/// than the true one leaves the rest of the band to the observer, by more
+/// it makes the spool open on the null bias's side.
+pub fn overlap_compensated(x: f64, overlap: f64) -> f64 {
+    (x + overlap * crate::math::sat(x, OVERLAP_RAMP)).clamp(-1.0, 1.0)
 }
 
 impl ForceLoop {
     /// Spool command in `[−1, 1]` to make the piston force approach `force`
     /// (N), given chamber pressures (Pa), joint angle (rad) and joint velocity
-    /// estimate (rad/s): `x_v = (ω_f (F_d − F) + k_h v_p) / K_x`.
+    /// estimate (rad/s): `x_v = (ω_f (F_d − F) + k_h v_p) / K_x`, with the
+    /// valve's overlap compensated ([`overlap_compensated`]).
     pub fn spool_command(&self, force: f64, pa: f64, pb: f64, theta: f64, theta_dot: f64) -> f64 {
         let c = &self.nominal;
         let st = c.at(theta);
@@ -190,6 +221,26 @@ impl ForceLoop {
         if !(kx.is_finite() && kx > 0.0 && demand.is_finite()) {
             return 0.0;
         }
-        (demand / kx).clamp(-1.0, 1.0)
+        overlap_compensated((demand / kx).clamp(-1.0, 1.0), self.overlap)
+    }
+}
+
+#[cfg(test)]
+mod overlap_tests {
+    use super::*;
+
+    /// A demand past the ramp gets the whole overlap in its direction, so an
+    /// overlapped spool opens as a critically lapped one would; inside the
+    /// ramp the jump grows continuously from zero; full stroke stays full.
+    #[test]
+    fn overlap_is_added_in_the_demand_direction() {
+        let d = 0.02;
+        assert_eq!(overlap_compensated(0.0, d), 0.0);
+        assert!((overlap_compensated(0.01, d) - 0.03).abs() < 1e-12);
+        assert!((overlap_compensated(-0.01, d) + 0.03).abs() < 1e-12);
+        let half = overlap_compensated(0.5 * OVERLAP_RAMP, d);
+        assert!((half - (0.5 * OVERLAP_RAMP + 0.5 * d)).abs() < 1e-12);
+        assert_eq!(overlap_compensated(0.99, d), 1.0);
+        assert_eq!(overlap_compensated(0.3, 0.0), 0.3);
     }
 }

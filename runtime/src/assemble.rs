@@ -8,7 +8,9 @@
 use crate::config::{Checker, ConfigError, ObserverConfig, SimConfig};
 use crate::scenario::Scenario;
 use nalgebra::Vector3;
-use teleop_control::follower::{FollowerController, FollowerModel, LawChoice};
+use teleop_control::follower::{
+    FollowerController, FollowerModel, FrictionCompensation, LawChoice,
+};
 use teleop_control::hydraulic::ForceLoop;
 use teleop_control::impedance::TargetImpedance;
 use teleop_control::law::PdGains;
@@ -144,12 +146,26 @@ pub fn follower_station(
             damping_ratio: f.pd.damping_ratio,
         },
     };
-    let controller = FollowerController::new(model, impedance, f.feedforward, spo, tsmc, dt)
+    let friction = FrictionCompensation {
+        coulomb: seal_friction(cfg, q0),
+        estimate: f.friction_estimate,
+        feedforward: f.friction_feedforward,
+        velocity_width: f.friction_velocity_deg_s.to_radians(),
+    };
+    let mut controller = FollowerController::new(model, impedance, f.feedforward, spo, tsmc, dt)
         .and_then(|c| c.with_law(law))
+        .and_then(|c| c.with_friction(friction))
         .map_err(|e| control_error(&c, "follower", e))?;
-    let force_loops = nominal.cylinders.map(|nominal| ForceLoop {
-        nominal,
+    if let Some(lambda_d) = f.estimation_lambda_d {
+        let eps0 = v3(f.observer.eps0_deg.map(f64::to_radians));
+        let gains = SpoGains::from_pole(v3(lambda_d), eps0, dt)
+            .map_err(|e| c.invalid("follower.estimation_lambda_d", e.to_string()))?;
+        controller = controller.with_estimation_gains(gains);
+    }
+    let force_loops = [0, 1].map(|i| ForceLoop {
+        nominal: nominal.cylinders[i],
         bandwidth: f.force_loop_bandwidth,
+        overlap: f.valve_overlap[i],
     });
     let law = FollowerLaw::new(scheme_settings(cfg, file)?, q0)
         .map_err(|e| control_error(&c, "schemes", e))?;
@@ -162,6 +178,21 @@ pub fn follower_station(
         f.safety.limits(),
     )
     .with_law(law))
+}
+
+/// The nominal Coulomb friction of each joint as a joint torque at the pose
+/// `q0` (rad), N·m: each cylinder's seal force (`[nominal.cylinders]
+/// coulomb_friction`) through its moment arm there, as the nominal damping
+/// is linearised at `q0`; the base's bearing is not in `[nominal]` (0).
+/// Over the travel the moment arms change by up to 40 % (end effector
+/// 0.052-0.086 m), so the torque is right near the scenario's poses.
+pub fn seal_friction(cfg: &SimConfig, q0: Vector3<f64>) -> Vector3<f64> {
+    let cyl = &cfg.nominal.cylinders;
+    Vector3::new(
+        0.0,
+        cyl[0].coulomb_friction * cyl[0].mount.moment_arm(q0[1]),
+        cyl[1].coulomb_friction * cyl[1].mount.moment_arm(q0[2]),
+    )
 }
 
 /// The leader station for a configuration: nominal inertia and damping of

@@ -261,6 +261,23 @@ impl SimConfig {
             1.0,
             2000.0,
         )?;
+        if let Some(l) = &f.estimation_lambda_d {
+            c.all("follower.estimation_lambda_d", l, 0.1, 1000.0)?;
+        }
+        c.all("follower.valve_overlap", &f.valve_overlap, 0.0, 0.3)?;
+        c.range("follower.friction_estimate", f.friction_estimate, 0.0, 2.0)?;
+        c.range(
+            "follower.friction_feedforward",
+            f.friction_feedforward,
+            0.0,
+            2.0,
+        )?;
+        c.range(
+            "follower.friction_velocity_deg_s",
+            f.friction_velocity_deg_s,
+            1e-4,
+            100.0,
+        )?;
         c.all("follower.torque_limit", &f.torque_limit, 1.0, 1e5)?;
         c.range(
             "follower.inertia_uncertainty",

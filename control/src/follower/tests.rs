@@ -125,3 +125,59 @@ fn a_load_held_by_a_locked_actuator_is_estimated() {
     }
     assert!((est - 50.0).abs() < 0.5, "estimate {est}");
 }
+
+/// A joint tracking a slow ramp (0.2 rad/s) against seal Coulomb friction
+/// of 20 N·m and no contact: the estimate fed with the measured actuator
+/// torque reads the friction as reaction torque unless the friction the
+/// model knows is taken out first (the bias of the tool sliding along the
+/// wall in `ee-contact`).
+#[test]
+fn known_coulomb_friction_is_not_read_as_reaction_torque() {
+    let run = |share: f64| {
+        let friction = FrictionCompensation {
+            coulomb: Vector1::new(20.0),
+            estimate: share,
+            feedforward: 0.0,
+            velocity_width: 0.3f64.to_radians(),
+        };
+        let mut c = controller(5.0).with_friction(friction).unwrap();
+        let (j, d, fc, v) = (2.0, 10.0, 20.0, 0.2);
+        let (mut th, mut thd) = (0.0f64, 0.0f64);
+        let mut applied = 0.0;
+        let mut est = 0.0;
+        for k in 0..4000 {
+            let t = k as f64 * 1e-3;
+            let leader = LeaderState {
+                position: Vector1::new(v * t),
+                velocity: Vector1::new(v),
+                operator_torque: Vector1::new(0.0),
+            };
+            let o = c.step(
+                &Vector1::new(th),
+                &Vector1::new(j),
+                &Vector1::new(0.0),
+                &Vector1::new(applied),
+                &leader,
+                1e-3,
+            );
+            applied = o.torque[0];
+            est = o.reaction_torque[0];
+            for _ in 0..10 {
+                let thdd = (applied - d * thd - fc * (thd / 1e-3).clamp(-1.0, 1.0)) / j;
+                thd += thdd * 1e-4;
+                th += thd * 1e-4;
+            }
+        }
+        est
+    };
+    let (without, with) = (run(0.0), run(1.0));
+    println!("τ̂_e while sliding: {without} N·m uncompensated, {with} N·m compensated");
+    assert!((without - 20.0).abs() < 2.0, "uncompensated {without}");
+    assert!(with.abs() < 2.0, "compensated {with}");
+    assert!(FrictionCompensation::<1> {
+        velocity_width: 0.0,
+        ..FrictionCompensation::off()
+    }
+    .validate()
+    .is_err());
+}

@@ -93,8 +93,12 @@ pub struct FollowerConfig {
     pub estimator: EstimatorKind,
     /// PD baseline gains.
     pub pd: PdConfig,
-    /// Observer.
+    /// Observer of the tracking law.
     pub observer: ObserverConfig,
+    /// Triple pole `λd` (rad/s) of the estimation observer, the one `τ̂_e`
+    /// comes from (its `ε0` is `observer.eps0_deg`); absent: the same gains
+    /// as `observer`. 0.1 ..= 1000.
+    pub estimation_lambda_d: Option<[f64; 3]>,
     /// `β` of eq 39 (rad^(1−r)/s), 1e-3 ..= 1e4.
     pub beta: [f64; 3],
     /// Terminal exponent `r`, 0.05 ..= 0.99.
@@ -112,6 +116,19 @@ pub struct FollowerConfig {
     pub feedforward: ImpedanceFeedforward,
     /// Valve force-loop bandwidth (rad/s), 1 ..= 2000.
     pub force_loop_bandwidth: f64,
+    /// Spool overlap the valve driver compensates per valve (link 2, end
+    /// effector; fraction of the stroke), 0 ..= 0.3; 0 = none
+    /// (`teleop_control::hydraulic::overlap_compensated`).
+    pub valve_overlap: [f64; 2],
+    /// Share of the nominal Coulomb seal friction taken out of the measured
+    /// actuator torque before the estimation observer, 0 ..= 2; 0 = none.
+    pub friction_estimate: f64,
+    /// Share of the nominal Coulomb seal friction added to the tracking
+    /// command along the leader's velocity, 0 ..= 2; 0 = none.
+    pub friction_feedforward: f64,
+    /// Speed at which the friction's direction counts as certain (deg/s),
+    /// 1e-4 ..= 100.
+    pub friction_velocity_deg_s: f64,
     /// Largest joint torque the controller commands (N·m), 1 ..= 1e5.
     pub torque_limit: [f64; 3],
     /// `ρ`: the true joint inertias are at least `1 − ρ` times the nominal
@@ -129,6 +146,7 @@ impl Default for FollowerConfig {
             estimator: EstimatorKind::Spo,
             pd: PdConfig::default(),
             observer: ObserverConfig::default(),
+            estimation_lambda_d: None,
             beta: [10.0; 3],
             r: [0.7; 3],
             delta_deg: [1e-3; 3],
@@ -140,6 +158,22 @@ impl Default for FollowerConfig {
             // is 1.3-1.7 times the nominal model rang the end-effector pressures
             // past the 2000 MPa/s plausibility limit (sweep, README).
             force_loop_bandwidth: 60.0,
+            // The valves' catalogue overlap (2 % of the stroke each side)
+            // less a tolerance: compensating more than the true overlap
+            // opens the spool on the null bias's side. End effector 90 %;
+            // link 2 60 %: at 90 % (and 75 %) the sweep's lightest plant
+            // with the softest oil and the fastest valve (inertia −30 %,
+            // bulk modulus −40 %, flow gain +20 %) swung link 2 past its
+            // travel in `link2-free` (−12.2° at 36.5 s); 60 % tracks there
+            // within 1.7°.
+            valve_overlap: [0.012, 0.018],
+            // The nominal seal Coulomb force out of the measured actuator
+            // torque: the contact estimate's bias was the friction of the
+            // tool sliding along the wall (issue 6; README "Results").
+            friction_estimate: 1.0,
+            friction_feedforward: 0.0,
+            // Above the observer's velocity noise (about 0.04°/s low-passed).
+            friction_velocity_deg_s: 0.3,
             torque_limit: [800.0, 4000.0, 1500.0],
             inertia_uncertainty: 0.3,
             safety: FollowerSafetyConfig::default(),

@@ -1,0 +1,65 @@
+//! The seal and bearing friction the follower's nominal model knows, and
+//! where the follower uses it ([`FollowerController::step`](super::FollowerController::step)).
+
+use crate::error::{check_range, ControlError};
+use crate::JointVector;
+
+/// Time constant of the low-pass on the estimation observer's velocity that
+/// judges the direction of the seal friction (s): the encoders' one-count
+/// noise through the λd = 60 rad/s observer is about 0.04°/s, as large as
+/// the tool's slide along the wall while it is held there.
+pub const FRICTION_VELOCITY_TIME_CONSTANT: f64 = 0.02;
+
+/// The Coulomb friction of the seals and bearings that the nominal model
+/// knows (the datasheet's, or `teleop identify`'s fit), and where the
+/// follower uses it. Off (all zero) unless configured.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrictionCompensation<const N: usize> {
+    /// Coulomb friction per joint as a joint torque (N·m), ≥ 0.
+    pub coulomb: JointVector<N>,
+    /// Share of it taken out of the measured actuator torque before the
+    /// estimation observer, along the joint's velocity (0 = none), 0 ..= 2.
+    pub estimate: f64,
+    /// Share of it added to the tracking law's command along the leader's
+    /// velocity (0 = none), 0 ..= 2.
+    pub feedforward: f64,
+    /// Speed at which the friction's direction counts as certain (rad/s),
+    /// > 0: the friction taken is `F_c sat(v / width)`.
+    pub velocity_width: f64,
+}
+
+impl<const N: usize> FrictionCompensation<N> {
+    /// No compensation.
+    pub fn off() -> Self {
+        Self {
+            coulomb: JointVector::zeros(),
+            estimate: 0.0,
+            feedforward: 0.0,
+            velocity_width: 1.0,
+        }
+    }
+
+    /// Check ranges.
+    ///
+    /// # Errors
+    /// [`ControlError::OutOfRange`] for the first parameter out of range.
+    pub fn validate(&self) -> Result<(), ControlError> {
+        for j in 0..N {
+            check_range(j, "coulomb", self.coulomb[j], 0.0, 1e5)?;
+        }
+        check_range(0, "friction_estimate", self.estimate, 0.0, 2.0)?;
+        check_range(0, "friction_feedforward", self.feedforward, 0.0, 2.0)?;
+        check_range(0, "friction_velocity", self.velocity_width, 1e-9, 10.0)?;
+        Ok(())
+    }
+
+    /// `share · F_c,j · sat(v / width)` (N·m).
+    pub(super) fn torque(&self, j: usize, share: f64, v: f64) -> f64 {
+        let t = share * self.coulomb[j] * crate::math::sat(v, self.velocity_width);
+        if t.is_finite() {
+            t
+        } else {
+            0.0
+        }
+    }
+}
