@@ -87,6 +87,8 @@ fn identified(extra: &str) -> SimConfig {
 /// wall, on the identified model (`teleop identify`), end effector and
 /// link 2, and the contact is substantial. Measured (issue 6's item 1): end
 /// effector 9.0 % (stiff) and 7.9 % (compliant), link 2 9.9 % and 10.5 %;
+/// with the seal friction out of the estimate and the valve overlap
+/// compensated, stiff wall: end effector 9.5 %, link 2 7.2 %;
 /// before, 57 % on the end effector (the observer fed with the request
 /// missed what the locked valves held) with link 2 unreported. Held to
 /// 10 % and 12 %. The felt torque follows the estimate: measured 12.7 % and
@@ -126,7 +128,7 @@ fn contact_estimate_follows_the_contact() {
 
 /// The same on the datasheet model, before identification: the estimate
 /// carries the model's gravity and area errors. Measured 20.5 % (end
-/// effector), 23.5 % (link 2); held to 25 % and 28 %.
+/// effector), 23.5 % (link 2); now 19.3 % and 20.0 %; held to 25 % and 28 %.
 #[test]
 fn contact_estimate_before_identification() {
     let r = common::run("ee-contact", "");
@@ -157,9 +159,9 @@ fn eq41_as_printed_is_worse_than_the_corrected_sign() {
 
 /// The new scenarios run to their end without a fault. `all-free` and
 /// `payload` are free motion and are held to 000's values on every joint
-/// (measured with the valve overlap compensated: all-free 0.096 / 0.234 /
-/// 0.328°, payload 0.034 / 0.083 / 0.177°; before, the end effector reached
-/// 1.26° and 0.72°); `ee-impact` to the measured 2.30° at the impact plus
+/// (measured with the valve overlap compensated: all-free 0.096 / 0.205 /
+/// 0.554°, payload 0.034 / 0.091 / 0.329°; before, the end effector reached
+/// 1.26° and 0.72°); `ee-impact` to the measured 2.24° at the impact plus
 /// a margin. `all-free` runs under the default pressure-rate limit (3000
 /// MPa/s; its fastest change is 300 MPa/s, SAFETY.md).
 #[test]
@@ -187,7 +189,8 @@ fn new_scenarios_run_bounded() {
 /// `teleop_control::hydraulic::overlap_compensated`): without it the end
 /// effector stays stuck for 250 ms when `all-free` sets off from rest, the
 /// law's observer integrating through the force loop's ±90 N·m deadband
-/// (measured 1.26°); with the default 1.8 % it follows within 0.33°.
+/// (measured 1.25°); with the default 1.2 % it follows within 0.55° (1.8 %:
+/// 0.33°, but the sweep's lightest, softest plant then faults, README).
 #[test]
 fn overlap_compensation_frees_the_start_of_motion() {
     let off = try_run("all-free", "[follower]\nvalve_overlap = [0.0, 0.0]\n").expect("runs");

@@ -160,13 +160,13 @@ impl Default for FollowerConfig {
             force_loop_bandwidth: 60.0,
             // The valves' catalogue overlap (2 % of the stroke each side)
             // less a tolerance: compensating more than the true overlap
-            // opens the spool on the null bias's side. End effector 90 %;
-            // link 2 60 %: at 90 % (and 75 %) the sweep's lightest plant
-            // with the softest oil and the fastest valve (inertia −30 %,
-            // bulk modulus −40 %, flow gain +20 %) swung link 2 past its
-            // travel in `link2-free` (−12.2° at 36.5 s); 60 % tracks there
-            // within 1.7°.
-            valve_overlap: [0.012, 0.018],
+            // opens the spool on the null bias's side. 60 %: at 90 % (and
+            // 75 %), on either valve, the sweep's lightest plant with the
+            // softest oil and the fastest valve (inertia −30 %, damping
+            // −50 %, bulk modulus −40 %, flow gain +20 %) swung link 2 past
+            // its travel in `link2-free` (−12.2° at 36.5 s); at 60 % it
+            // stays within 2.1° (its 5 Hz limit cycle, 2.6° uncompensated).
+            valve_overlap: [0.012, 0.012],
             // The nominal seal Coulomb force out of the measured actuator
             // torque: the contact estimate's bias was the friction of the
             // tool sliding along the wall (issue 6; README "Results").
