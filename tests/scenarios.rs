@@ -87,6 +87,8 @@ fn identified(extra: &str) -> SimConfig {
 /// wall, on the identified model (`teleop identify`), end effector and
 /// link 2, and the contact is substantial. Measured (issue 6's item 1): end
 /// effector 9.0 % (stiff) and 7.9 % (compliant), link 2 9.9 % and 10.5 %;
+/// with the seal friction out of the estimate and the valve overlap
+/// compensated, stiff wall: end effector 9.5 %, link 2 7.2 %;
 /// before, 57 % on the end effector (the observer fed with the request
 /// missed what the locked valves held) with link 2 unreported. Held to
 /// 10 % and 12 %. The felt torque follows the estimate: measured 12.7 % and
@@ -126,7 +128,7 @@ fn contact_estimate_follows_the_contact() {
 
 /// The same on the datasheet model, before identification: the estimate
 /// carries the model's gravity and area errors. Measured 20.5 % (end
-/// effector), 23.5 % (link 2); held to 25 % and 28 %.
+/// effector), 23.5 % (link 2); now 19.3 % and 20.0 %; held to 25 % and 28 %.
 #[test]
 fn contact_estimate_before_identification() {
     let r = common::run("ee-contact", "");
@@ -155,11 +157,12 @@ fn eq41_as_printed_is_worse_than_the_corrected_sign() {
     }
 }
 
-/// The new scenarios run to their end without a fault, with errors bounded
-/// at the measured values plus a margin (issue 6 after its item 1, default
-/// plant: ee-impact end effector 2.12°, payload end effector 0.72°,
-/// all-free link 2 0.39° and end effector 1.26°; 000's 0.6865° is not met
-/// there). `all-free` runs under the default pressure-rate limit (3000
+/// The new scenarios run to their end without a fault. `all-free` and
+/// `payload` are free motion and are held to 000's values on every joint
+/// (measured with the valve overlap compensated: all-free 0.096 / 0.205 /
+/// 0.554°, payload 0.034 / 0.091 / 0.329°; before, the end effector reached
+/// 1.26° and 0.72°); `ee-impact` to the measured 2.24° at the impact plus
+/// a margin. `all-free` runs under the default pressure-rate limit (3000
 /// MPa/s; its fastest change is 300 MPa/s, SAFETY.md).
 #[test]
 fn new_scenarios_run_bounded() {
@@ -177,8 +180,28 @@ fn new_scenarios_run_bounded() {
     };
     let impact = bounded("ee-impact", "", [0.5, 0.5, 3.0]);
     assert!(impact.reaction_torque.unwrap().peak_true_nm > 300.0);
-    bounded("payload", "", [0.5, 0.5, 1.0]);
-    bounded("all-free", "", [0.5, 1.0, 2.0]);
+    let paper = PAPER.map(|p| p.max_deg);
+    bounded("payload", "", paper);
+    bounded("all-free", "", paper);
+}
+
+/// The valve driver's overlap compensation (`follower.valve_overlap`,
+/// `teleop_control::hydraulic::overlap_compensated`): without it the end
+/// effector stays stuck for 250 ms when `all-free` sets off from rest, the
+/// law's observer integrating through the force loop's ±90 N·m deadband
+/// (measured 1.25°); with the default 1.2 % it follows within 0.55° (1.8 %:
+/// 0.33°, but the sweep's lightest, softest plant then faults, README).
+#[test]
+fn overlap_compensation_frees_the_start_of_motion() {
+    let off = try_run("all-free", "[follower]\nvalve_overlap = [0.0, 0.0]\n").expect("runs");
+    let on = try_run("all-free", "").expect("runs");
+    let (off, on) = (
+        off.joints[2].max_abs_error_deg,
+        on.joints[2].max_abs_error_deg,
+    );
+    println!("all-free end effector max |e|: {off:.3}° uncompensated, {on:.3}° compensated");
+    assert!(on < PAPER[2].max_deg, "compensated {on}");
+    assert!(off > 2.0 * on, "uncompensated {off}, compensated {on}");
 }
 
 #[test]
