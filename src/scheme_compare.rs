@@ -50,7 +50,7 @@ pub struct CompareArgs {
     /// Draw each cell's position error and force traces (cf. 001 Figs 5.3-5.25) into --out.
     #[arg(long)]
     pub plot: bool,
-    /// TOML configuration the cells start from (default: configs/schemes-hydraulic.toml, the schemes tuned on the 3-DOF arm).
+    /// TOML configuration the cells start from (default: the built-in defaults, whose scheme gains are tuned on the 3-DOF arm).
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Worker threads (default: all cores).
@@ -60,10 +60,6 @@ pub struct CompareArgs {
     #[arg(long)]
     pub duration: Option<f64>,
 }
-
-/// The schemes' gains tuned on the 3-DOF hydraulic arm
-/// (`configs/schemes-hydraulic.toml`): the comparison's base without --config.
-pub const HYDRAULIC_PRESET: &str = include_str!("../configs/schemes-hydraulic.toml");
 
 /// Delays (ms) of the stability search, in the order they are tried.
 pub const SEARCH_DELAYS_MS: [f64; 10] = [
@@ -232,7 +228,7 @@ pub fn run(args: &CompareArgs) -> Result<()> {
     let started = Instant::now();
     let base = match &args.config {
         Some(p) => SimConfig::load(p)?,
-        None => SimConfig::parse(HYDRAULIC_PRESET, "configs/schemes-hydraulic.toml")?,
+        None => SimConfig::default(),
     };
     let names: Vec<String> = if args.schemes.is_empty() {
         cell::DEFAULT_VARIANTS

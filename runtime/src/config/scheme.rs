@@ -44,11 +44,18 @@ pub struct SchemesConfig {
 }
 
 impl Default for SchemesConfig {
-    /// A soft coupling for the 3-DOF arm (8 rad/s, ζ = 0.7 on the nominal
-    /// inertia): a starting point, not yet tuned by a comparison run.
+    /// The coupling tuned on the 3-DOF hydraulic arm by `teleop compare`
+    /// (README "Scheme comparison"): 24 rad/s, ζ = 0.7 on the nominal
+    /// inertia. Over 8, 16, 20, 24, 30 and 50 rad/s, 8 did not move the
+    /// follower through its cylinders' friction (every PD-type scheme
+    /// stopped on the 45° following-error limit in free motion), 30 made PEB
+    /// and four-channel oscillate in free motion, and 24 is the stiffest at
+    /// which every scheme stays bounded there. 001's own gains (Tables 4.1,
+    /// 4.2, 4.4) are the CRS A465's, about 10³ too soft for this arm; they
+    /// stay as presets.
     fn default() -> Self {
         Self {
-            bandwidth: [8.0, 8.0, 8.0],
+            bandwidth: [24.0, 24.0, 24.0],
             damping_ratio: 0.7,
             kp: None,
             kd: None,
@@ -155,11 +162,16 @@ pub struct ModelMediatedConfig {
 }
 
 impl Default for ModelMediatedConfig {
+    /// Tuned on the 3-DOF arm with `teleop compare`: the SPO's τ̂_e under a
+    /// torque-commanded follower reaches 40 N·m in free motion, and with that
+    /// threshold the estimator fitted a contact in free space that the
+    /// leader rendered; 150 N·m and a stiffness cap of 5000 N·m/rad keep it
+    /// bounded in free motion and on the compliant lid.
     fn default() -> Self {
         Self {
-            threshold: 40.0,
+            threshold: 150.0,
             forgetting: 0.995,
-            max_stiffness: 2.0e4,
+            max_stiffness: 5.0e3,
             max_stiffness_rate: 1.0e6,
             min_samples: 20,
         }
