@@ -2,10 +2,9 @@
 //! (`PROTOCOL.md` §9): the operator procedure with the states in datagrams,
 //! a transport mismatch refused naming both values, duplicated, old and
 //! forged datagrams counted without a fault and a burst of forged ones
-//! powering down, a follower that goes silent powered down by the watchdog,
-//! and the loss experiment: CSM and wave-integral through `teleop netem`
-//! with 10 % random loss stay passive. Times are bounded generously (the
-//! host is shared), and printed.
+//! powering down, and a follower that goes silent powered down by the
+//! watchdog. The loss experiment is `tests/udp_loss.rs`. Times are bounded
+//! generously (the host is shared), and printed.
 
 mod support;
 
@@ -17,61 +16,6 @@ use teleop_protocol::message::Message;
 const LEADER: &str = env!("CARGO_BIN_EXE_leader");
 const FOLLOWER: &str = env!("CARGO_BIN_EXE_follower");
 const TELEOP: &str = env!("CARGO_BIN_EXE_teleop");
-
-/// [`config`] with `link.transport = "udp"`, `scheme` and `scenario`.
-fn udp_config(net: &Net, keys: &Keys, connect: u16, scheme: &str, scenario: &str) -> String {
-    let c = config(net, keys, connect, "")
-        .replace("[link]\n", "[link]\ntransport = \"udp\"\n")
-        .replace(
-            "scenario = \"ee-free\"",
-            &format!("scenario = \"{scenario}\""),
-        );
-    format!("scheme = \"{scheme}\"\n{c}")
-}
-
-fn stats(port: u16) -> serde_json::Value {
-    status(port).map_or(serde_json::Value::Null, |s| s["link_stats"].clone())
-}
-
-fn count(s: &serde_json::Value, key: &str) -> u64 {
-    s[key].as_u64().unwrap_or(0)
-}
-
-/// A netem with `loss_pct` random loss each way between the follower and
-/// the leader's `link` port (TCP, and UDP if `udp`), on a runtime of its own.
-fn netem_with(
-    link: u16,
-    loss_pct: f64,
-    udp: bool,
-) -> (tokio::runtime::Runtime, teleop::netem::Netem) {
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-        .unwrap();
-    let args = teleop::netem::NetemArgs {
-        listen: "127.0.0.1:0".into(),
-        forward: format!("127.0.0.1:{link}"),
-        udp,
-        delay_ms: 0.0,
-        jitter_ms: 0.0,
-        loss_pct,
-        burst: 1.0,
-        duplicate_pct: 0.0,
-        reorder: false,
-        rate_kbps: 0.0,
-        queue_ms: 1000.0,
-        tcp_rto_ms: 200.0,
-        only: None,
-        seed: 9,
-    };
-    let n = rt.block_on(teleop::netem::start(&args)).unwrap();
-    (rt, n)
-}
-
-fn netem(link: u16, loss_pct: f64) -> (tokio::runtime::Runtime, teleop::netem::Netem) {
-    netem_with(link, loss_pct, true)
-}
 
 #[test]
 fn the_operator_procedure_runs_with_the_states_in_datagrams() {
@@ -381,122 +325,4 @@ fn a_follower_that_goes_silent_is_powered_down_within_the_watchdog() {
         "{cause}"
     );
     follower.kill9();
-}
-
-/// What one lossy run measured.
-struct Lossy {
-    /// The lowest energy either passivity observer saw (J).
-    lowest: f64,
-    /// The largest energy either side's device put into the channel (J).
-    input: f64,
-    /// The fraction of datagrams netem lost.
-    lost: f64,
-    /// The leader's skipped datagram nonces.
-    skipped: u64,
-}
-
-/// Teleoperate `scheme` through netem with 10 % loss each way for `secs`.
-fn lossy_run(scheme: &str, secs: f64) -> Lossy {
-    let (dir, net) = (Dir::new(&format!("udp-loss-{scheme}")), Net::new());
-    let keys = dir.keys();
-    let (_rt, proxy) = netem(net.link, 10.0);
-    let port = proxy.local_addr.port();
-    let cfg = udp_config(&net, &keys, port, scheme, "base-free");
-    let leader = Proc::spawn(LEADER, &dir, "leader", &cfg);
-    let follower = Proc::spawn(FOLLOWER, &dir, "follower", &cfg);
-    start_teleoperation(&net);
-    let t = Instant::now();
-    let (mut lowest, mut input) = (f64::INFINITY, 0f64);
-    while t.elapsed().as_secs_f64() < secs {
-        for op in [net.leader_op, net.follower_op] {
-            let s = status(op).unwrap();
-            assert_eq!(
-                s["teleoperating"],
-                true,
-                "{scheme}: teleoperation ended: {s}\n{}\n{}",
-                leader.log_text(),
-                follower.log_text()
-            );
-            let p = &s["joints"]["passivity"];
-            lowest = lowest.min(p["lowest_j"].as_f64().expect("passivity in /status"));
-            input = input.max(p["input_j"].as_f64().unwrap_or(0.0));
-        }
-        std::thread::sleep(Duration::from_millis(200));
-    }
-    let n = proxy.stats();
-    let lost =
-        (n.forward.lost + n.backward.lost) as f64 / (n.forward.sent + n.backward.sent) as f64;
-    let ls = stats(net.leader_op);
-    let skipped = count(&ls, "skipped");
-    assert_eq!(
-        count(&ls, "sessions"),
-        1,
-        "{scheme}: the session was re-established: {ls}"
-    );
-    drop((leader, follower));
-    Lossy {
-        lowest,
-        input,
-        lost,
-        skipped,
-    }
-}
-
-#[test]
-fn csm_and_wave_integral_stay_passive_over_udp_with_10_percent_loss() {
-    let _g = serial();
-    for scheme in ["csm", "wave-integral"] {
-        let r = lossy_run(scheme, 8.0);
-        println!(
-            "{scheme}: 8 s through netem --udp --loss-pct 10: netem lost {:.1} % of the datagrams, the leader skipped {} nonces; energy put in up to {:.3e} J, lowest observed channel energy {:.3e} J",
-            r.lost * 100.0,
-            r.skipped,
-            r.input,
-            r.lowest
-        );
-        assert!((0.07..0.13).contains(&r.lost), "{scheme}: lost {}", r.lost);
-        assert!(r.skipped > 100, "{scheme}: no loss seen by the leader");
-        assert!(
-            r.input > 0.0,
-            "{scheme}: no energy flowed: nothing was tested"
-        );
-        assert!(
-            r.lowest >= -1e-9,
-            "{scheme}: channel energy {} J < 0",
-            r.lowest
-        );
-    }
-    tcp_baseline("csm", 8.0);
-}
-
-/// The same loss with `link.transport = "tcp"` through netem's TCP model (a
-/// lost chunk arrives after a 200 ms retransmission, everything behind it
-/// waits): printed for comparison, not asserted (it is the baseline).
-fn tcp_baseline(scheme: &str, secs: f64) {
-    let (dir, net) = (Dir::new("udp-loss-tcp"), Net::new());
-    let keys = dir.keys();
-    let (_rt, proxy) = netem_with(net.link, 10.0, false);
-    let port = proxy.local_addr.port();
-    let cfg = format!(
-        "scheme = \"{scheme}\"\n{}",
-        config(&net, &keys, port, "").replace("scenario = \"ee-free\"", "scenario = \"base-free\"")
-    );
-    let leader = Proc::spawn(LEADER, &dir, "leader", &cfg);
-    let follower = Proc::spawn(FOLLOWER, &dir, "follower", &cfg);
-    let t = Instant::now();
-    let (mut green_polls, mut polls) = (0u32, 0u32);
-    while t.elapsed().as_secs_f64() < secs {
-        if let Some(s) = status(net.leader_op) {
-            polls += 1;
-            green_polls += u32::from(s["link"] == "green");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let s = status(net.leader_op).unwrap();
-    println!(
-        "baseline {scheme} over TCP, the same 10 % loss, {secs} s: {} sessions, the link green in {green_polls} of {polls} polls, last fault: {}",
-        count(&s["link_stats"], "sessions"),
-        s["fault"]["cause"]
-    );
-    drop((leader, follower));
 }

@@ -3,11 +3,14 @@
 
 mod peer;
 mod proxy;
+mod udp;
 
 #[allow(unused_imports)] // each test file uses a different subset
 pub use peer::*;
 #[allow(unused_imports)]
 pub use proxy::*;
+#[allow(unused_imports)]
+pub use udp::*;
 
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
