@@ -248,7 +248,10 @@ fn duplicated_old_and_forged_datagrams_are_counted_and_a_burst_of_forged_ones_po
             }
             std::thread::sleep(Duration::from_micros(900));
         }
-        (dup, old, forged)
+        // The peer (and its TCP connection) goes back to the test, to be
+        // closed only after the verdict: dropped here, its FIN could reach
+        // the leader before the burst and close the session first.
+        (dup, old, forged, p)
     });
     while progress.load(Ordering::SeqCst) < 1600 {
         std::thread::sleep(Duration::from_millis(10));
@@ -269,7 +272,7 @@ fn duplicated_old_and_forged_datagrams_are_counted_and_a_burst_of_forged_ones_po
     let (code, body) = post(net.leader_op, "/switch-on");
     assert_eq!(code, 200, "{body}");
     forge.store(true, Ordering::SeqCst);
-    let (dup, old, forged) = sender.join().unwrap();
+    let (dup, old, forged, _peer) = sender.join().unwrap();
     println!("sent {dup} duplicates, {old} old, {forged} forged, then 3 forged in a row");
     assert_eq!(
         (
