@@ -313,6 +313,14 @@ pub fn start_teleoperation(net: &Net) {
         std::thread::sleep(Duration::from_millis(10));
     }
     assert_eq!(last.0, 200, "follower Read refused: {}", last.1);
-    assert!(wait_status(net.leader_op, 5.0, |s| s["teleoperating"] == true).is_some());
-    assert!(wait_status(net.follower_op, 5.0, |s| s["teleoperating"] == true).is_some());
+    // Teleoperation starts after the ramped alignment (issue 12), whose path
+    // takes as long as the pose difference needs at the alignment speed, and
+    // more on a loaded host or a lossy link: a generous bound.
+    for op in [net.leader_op, net.follower_op] {
+        assert!(
+            wait_status(op, 20.0, |s| s["teleoperating"] == true).is_some(),
+            "teleoperation did not start within 20 s of Read: {:?}",
+            status(op)
+        );
+    }
 }
