@@ -130,6 +130,38 @@ impl Channel {
         out
     }
 
+    /// The sequence number (or datagram nonce) of a sealed `payload` (`nonce
+    /// ‖ ENCRYPT(…)`, `PROTOCOL.md` §4 and §9.3) and its plaintext, written
+    /// into `plain`, with its length; the stream and the datagrams share it.
+    ///
+    /// # Errors
+    /// [`ProtocolError::Decode`] for a payload too short or too long,
+    /// [`ProtocolError::BadMac`] if the tag does not verify.
+    fn unseal(
+        &self,
+        payload: &[u8],
+        plain: &mut [u8; MAX_PAYLOAD],
+    ) -> Result<(u64, usize), ProtocolError> {
+        let tag = if self.noise.is_some() { TAG_LEN } else { 0 };
+        if payload.len() < 8 + 1 + tag || payload.len() > MAX_PAYLOAD {
+            return Err(ProtocolError::Decode);
+        }
+        let mut s = [0u8; 8];
+        s.copy_from_slice(&payload[..8]);
+        let nonce = u64::from_le_bytes(s);
+        let n = match &self.noise {
+            Some(t) => t
+                .read_message(nonce, &payload[8..], plain)
+                .map_err(|_| ProtocolError::BadMac)?,
+            None => {
+                let body = &payload[8..];
+                plain[..body.len()].copy_from_slice(body);
+                body.len()
+            }
+        };
+        Ok((nonce, n))
+    }
+
     /// Check and decode one sealed payload.
     ///
     /// # Errors
@@ -138,24 +170,8 @@ impl Channel {
     /// accepted, [`ProtocolError::Gap`] for one beyond the next due,
     /// [`ProtocolError::Decode`] for a short or malformed frame.
     pub fn open(&mut self, payload: &[u8]) -> Result<Message, ProtocolError> {
-        let tag = if self.noise.is_some() { TAG_LEN } else { 0 };
-        if payload.len() < 8 + 1 + tag || payload.len() > MAX_PAYLOAD {
-            return Err(ProtocolError::Decode);
-        }
-        let mut s = [0u8; 8];
-        s.copy_from_slice(&payload[..8]);
-        let seq = u64::from_le_bytes(s);
         let mut plain = [0u8; MAX_PAYLOAD];
-        let n = match &self.noise {
-            Some(t) => t
-                .read_message(seq, &payload[8..], &mut plain)
-                .map_err(|_| ProtocolError::BadMac)?,
-            None => {
-                let body = &payload[8..];
-                plain[..body.len()].copy_from_slice(body);
-                body.len()
-            }
-        };
+        let (seq, n) = self.unseal(payload, &mut plain)?;
         if seq > LAST_SEQ {
             return Err(ProtocolError::Decode);
         }

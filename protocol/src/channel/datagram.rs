@@ -189,24 +189,8 @@ impl Channel {
     /// or an undecodable message, [`ProtocolError::BadMac`],
     /// [`ProtocolError::Duplicate`], [`ProtocolError::TooOld`].
     pub fn open_datagram(&mut self, datagram: &[u8]) -> Result<(Message, Arrival), ProtocolError> {
-        let tag = if self.noise.is_some() { TAG_LEN } else { 0 };
-        if datagram.len() < 8 + 1 + tag || datagram.len() > MAX_PAYLOAD {
-            return Err(ProtocolError::Decode);
-        }
-        let mut s = [0u8; 8];
-        s.copy_from_slice(&datagram[..8]);
-        let nonce = u64::from_le_bytes(s);
         let mut plain = [0u8; MAX_PAYLOAD];
-        let n = match &self.noise {
-            Some(t) => t
-                .read_message(nonce, &datagram[8..], &mut plain)
-                .map_err(|_| ProtocolError::BadMac)?,
-            None => {
-                let body = &datagram[8..];
-                plain[..body.len()].copy_from_slice(body);
-                body.len()
-            }
-        };
+        let (nonce, n) = self.unseal(datagram, &mut plain)?;
         if !(FIRST_DATAGRAM..=LAST_DATAGRAM).contains(&nonce) {
             // A stream frame's sequence number, or the reserved nonce.
             return Err(ProtocolError::Decode);
