@@ -130,8 +130,16 @@ pub struct ContactMetrics {
     peak_estimate: f64,
     peak_reflected: f64,
     peak_felt: f64,
+    /// Peak hold of |τ_e| decaying with [`RELEASE_PEAK_DECAY_S`] (N·m).
+    recent_peak: f64,
+    last_t: f64,
     release_max_error: f64,
 }
+
+/// Time constant (s) of the decaying peak that marks the end of the hold:
+/// long against the ripple of a hold (tens of ms), short against the seconds
+/// between an impact's spike and the lighter hold that follows it.
+const RELEASE_PEAK_DECAY_S: f64 = 1.0;
 
 impl ContactMetrics {
     /// Add one tick: true and estimated contact torque (N·m), the torque the
@@ -139,8 +147,12 @@ impl ContactMetrics {
     /// operator feels beyond the leader's own spring, `τ_h − K θ_m` (N·m),
     /// and the contact joint's tracking error (rad).
     ///
-    /// The release runs from the last tick at which `|τ_e|` is at least 90 %
-    /// of its peak so far to 1 s after the last tick with contact.
+    /// The release runs from the end of the hold, the last tick at which
+    /// `|τ_e|` is at least 90 % of its recent peak (a peak hold that decays
+    /// with a 1 s time constant), to 1 s after the last tick with contact.
+    /// With the peak of the whole contact instead, an impact's spike (three
+    /// times the hold's torque in `ee-impact`) would start the "release" at
+    /// the impact and count its rebound.
     pub fn add(
         &mut self,
         t: f64,
@@ -157,7 +169,10 @@ impl ContactMetrics {
         if self.start.is_none() {
             return;
         }
-        if touching && tau_true.abs() >= 0.9 * self.peak_true.max(tau_true.abs()) {
+        let decay = (-(t - self.last_t).max(0.0) / RELEASE_PEAK_DECAY_S).exp();
+        self.last_t = t;
+        self.recent_peak = (self.recent_peak * decay).max(tau_true.abs());
+        if touching && tau_true.abs() >= 0.9 * self.recent_peak {
             self.release_max_error = 0.0;
         } else if t <= self.end + 1.0 {
             self.release_max_error = self.release_max_error.max(error.abs());
@@ -229,8 +244,9 @@ pub struct ReactionReport {
     /// `rmse_nm / peak_true_nm`.
     pub relative_rmse: f64,
     /// Max |leader − follower| of the contact joint during the release, from
-    /// the end of the hold (last tick at ≥ 90 % of the peak contact torque)
-    /// to 1 s after the contact ends (deg).
+    /// the end of the hold (last tick at ≥ 90 % of the contact torque's
+    /// recent peak, [`ContactMetrics::add`]) to 1 s after the contact ends
+    /// (deg).
     pub release_max_abs_error_deg: f64,
     /// What the operator felt.
     pub felt: FeltReport,
@@ -422,5 +438,36 @@ impl Report {
             );
         }
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ContactMetrics;
+
+    /// An impact's spike (600 N·m, with a 1 rad rebound error), a lighter
+    /// hold (200 N·m, 0.1 rad), and a release (0.3 rad): the release is
+    /// measured from the end of the hold, not from the spike, so the rebound
+    /// does not count; a release with a larger error is still seen.
+    #[test]
+    fn release_starts_at_the_end_of_the_hold_not_at_an_impact_spike() {
+        let run = |release_error: f64| {
+            let mut m = ContactMetrics::default();
+            for k in 0..8000 {
+                let t = k as f64 * 1e-3;
+                let (tau, e) = match t {
+                    t if t < 1.0 => (0.0, 0.0),
+                    t if t < 1.1 => (600.0, 0.2),
+                    t if t < 1.5 => (200.0, 1.0),
+                    t if t < 5.0 => (200.0, 0.1),
+                    t if t < 5.2 => (200.0 * (5.2 - t) / 0.2, release_error),
+                    _ => (0.0, 0.05),
+                };
+                m.add(t, tau, tau, 0.0, 0.0, e);
+            }
+            m.release_max_error
+        };
+        assert_eq!(run(0.3), 0.3);
+        assert_eq!(run(2.0), 2.0);
     }
 }

@@ -107,7 +107,11 @@ pub struct FollowerConfig {
     pub delta_deg: [f64; 3],
     /// Reaching gain `η3` of eq 26, 0 ..= 1e4.
     pub eta3: [f64; 3],
-    /// Perturbation bound `Γ` of eq 26 (rad/s²), 0 ..= 1e5.
+    /// Perturbation bound `Γ` of eq 26 (rad/s²), 0 ..= 1e5. Default 10, 10
+    /// and 20: the end effector, the lightest joint and the one that meets
+    /// the wall, leaves the most residual after the SPO; 20 halves its
+    /// free-motion error and its release from the wall, and the sweep stays
+    /// bounded (README, "Results"); 20 on link 2 too sets it oscillating.
     pub gamma: [f64; 3],
     /// Boundary layer on `ŝ` (deg/s); 0 = pure sign. 0 ..= 1000.
     pub boundary_layer_deg_s: [f64; 3],
@@ -151,7 +155,7 @@ impl Default for FollowerConfig {
             r: [0.7; 3],
             delta_deg: [1e-3; 3],
             eta3: [5.0; 3],
-            gamma: [10.0; 3],
+            gamma: [10.0, 10.0, 20.0],
             boundary_layer_deg_s: [60.0; 3],
             feedforward: ImpedanceFeedforward::LeaderRate,
             // 60 rad/s: at 150 a plant whose valve gain (flow gain × bulk modulus)
