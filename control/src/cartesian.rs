@@ -11,6 +11,8 @@
 //!   filtered derivative, the 200 Hz Jacobian, the reflected wrench as
 //!   `τ = Jᵀ F`);
 //! * [`identify`]: the joints' friction fitted from a slow sweep;
+//! * [`scheme`]: the schemes of 001 in Cartesian form (KFB, PEB, wave
+//!   variables) beside the TSMCSPO, one selector for both sides;
 //! * [`follower`]: the slave side (clutch and motion scale, the 8-solution
 //!   inverse kinematics with least-motion selection, TSMCSPO, the joint-limit
 //!   torque safety of Table 4.3, the wrench estimate sent back).
@@ -19,6 +21,7 @@ pub mod follower;
 pub mod identify;
 pub mod leader;
 pub mod packet;
+pub mod scheme;
 pub mod slave;
 
 /// A 6-vector `[v; ω]` or `[f; m]` (base frame).

@@ -3,37 +3,41 @@
 //! first-order low-pass of bandwidth `bandwidth_hz` on the true contact
 //! torque, plus a constant bias and white Gaussian noise per joint.
 //! Deterministic for a seed; allocation-free.
+//!
+//! `N` is the number of channels: 3 joint torques for the 3-DOF arm (the
+//! default), 6 for the six-axis wrist sensor of 001's CRS A465, whose
+//! channels are the wrench `[f; m]` at the tool (N, N·m).
 
-use nalgebra::Vector3;
+use nalgebra::SVector;
 use rand::rngs::SmallRng;
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 
 /// Sensor parameters (joint space, N·m).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ForceSensorParams {
-    /// Constant offset per joint (N·m).
-    pub bias: Vector3<f64>,
-    /// Noise standard deviation per joint (N·m).
-    pub noise_std: Vector3<f64>,
+pub struct ForceSensorParams<const N: usize = 3> {
+    /// Constant offset per channel (N·m, or N).
+    pub bias: SVector<f64, N>,
+    /// Noise standard deviation per channel (N·m, or N).
+    pub noise_std: SVector<f64, N>,
     /// First-order bandwidth (Hz), > 0.
     pub bandwidth_hz: f64,
 }
 
 /// The sensor's state.
 #[derive(Debug, Clone)]
-pub struct ForceSensor {
-    params: ForceSensorParams,
-    filtered: Vector3<f64>,
+pub struct ForceSensor<const N: usize = 3> {
+    params: ForceSensorParams<N>,
+    filtered: SVector<f64, N>,
     rng: SmallRng,
 }
 
-impl ForceSensor {
+impl<const N: usize> ForceSensor<N> {
     /// A sensor at rest (reading its bias), seeded.
-    pub fn new(params: ForceSensorParams, seed: u64) -> Self {
+    pub fn new(params: ForceSensorParams<N>, seed: u64) -> Self {
         Self {
             params,
-            filtered: Vector3::zeros(),
+            filtered: SVector::zeros(),
             rng: SmallRng::seed_from_u64(seed),
         }
     }
@@ -41,12 +45,12 @@ impl ForceSensor {
     /// Sample the true contact torque `truth` (N·m) held for `dt` (s) and
     /// return the reading (N·m). The filter is the exact zero-order-hold
     /// discretisation of `1/(1 + s/ω)`, `ω = 2π·bandwidth_hz`.
-    pub fn read(&mut self, truth: &Vector3<f64>, dt: f64) -> Vector3<f64> {
+    pub fn read(&mut self, truth: &SVector<f64, N>, dt: f64) -> SVector<f64, N> {
         let p = self.params;
         let a = -(-2.0 * std::f64::consts::PI * p.bandwidth_hz * dt).exp_m1();
         self.filtered += (truth - self.filtered) * a;
         let mut out = self.filtered + p.bias;
-        for j in 0..3 {
+        for j in 0..N {
             if p.noise_std[j] > 0.0 {
                 let n: f64 = StandardNormal.sample(&mut self.rng);
                 out[j] += p.noise_std[j] * n;
@@ -59,6 +63,7 @@ impl ForceSensor {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Vector3;
 
     #[test]
     fn settles_on_the_truth_plus_bias_with_the_stated_bandwidth() {

@@ -14,10 +14,11 @@
 //! same power pairing, up to the scale on the force).
 
 use super::packet::{DownPacket, UpPacket};
+use super::scheme::{CartesianScheme, SchemeParams, SlaveInput, SlaveOutput, SlaveScheme};
 use super::slave::{CrsOutput, CrsTsmcspo, IkTracker, JointReference};
 use super::Twist;
 use crate::clutch::{Clutch, ClutchParams, Phase};
-use crate::error::ControlError;
+use crate::error::{check_range, ControlError};
 use crate::kinematics::crs_a465::{self, Joints};
 use crate::kinematics::dls::Damping;
 use crate::kinematics::limit_safety::{Guard, LimitSafety};
@@ -80,8 +81,12 @@ pub struct FollowerOutput {
     pub no_solution: bool,
     /// Table 4.3's action per joint.
     pub guard: [Guard; 6],
-    /// The TSMCSPO tick (torque before the safety, `τ̂_e`, the wrench estimate).
+    /// The TSMCSPO tick (torque before the safety, `τ̂_e`, the wrench
+    /// estimate). Under another scheme the SPO still observes (its estimate
+    /// is there for comparison), and `torque` is the scheme's.
     pub law: CrsOutput,
+    /// The scheme's tick under PEB, wave or KFB (`None` under the TSMCSPO).
+    pub scheme: Option<SlaveOutput>,
 }
 
 /// The slave-side law.
@@ -92,8 +97,25 @@ pub struct CartesianFollower {
     ik: IkTracker,
     law: CrsTsmcspo,
     jacobian: SlowHold<CrsJacobian>,
+    scheme: Option<SlaveScheme>,
+    /// Time constant of the joint reference's low-pass (s), 0 for none.
+    reference_tau: f64,
+    /// The low-passed joint reference (rad).
+    filtered: Option<Joints>,
     tick: u64,
 }
+
+/// Default time constant of the low-pass on the joint reference (s): none.
+/// The master's encoder steps (2000 counts per turn, 0.6 mm at the handle)
+/// reach the slave's reference as steps; on the 5·10⁴ N/m table they are
+/// ±5 N of contact force at 10-25 Hz that the SPO's estimate cannot follow.
+/// A low-pass of the master's `τ_c` (25 ms, which gives the position
+/// reference the lag the rate reference `J⁻¹ ẋ_m` already has) took the
+/// bilateral test's estimate RMSE from 15.0 % to 14.0 % of the peak force,
+/// and the free-motion tool error against the unfiltered master from 0.9 to
+/// 4.8 mm: offered ([`CartesianFollower::with_reference_filter`]), not the
+/// default.
+pub const REFERENCE_TIME_CONSTANT: f64 = 0.0;
 
 impl CartesianFollower {
     /// The law starting with the arm at `q0` (rad): the clutch holds its pose
@@ -107,9 +129,47 @@ impl CartesianFollower {
             ik: IkTracker::new(*q0),
             law,
             jacobian: SlowHold::new(&params.rates)?,
+            scheme: None,
+            reference_tau: REFERENCE_TIME_CONSTANT,
+            filtered: None,
             params,
             tick: 0,
         })
+    }
+
+    /// The same law with another time constant (s, 0 = none) of the
+    /// low-pass on the joint reference ([`REFERENCE_TIME_CONSTANT`]).
+    ///
+    /// # Errors
+    /// [`ControlError::OutOfRange`] (`follower.reference_tau`) outside 0..=1 s.
+    pub fn with_reference_filter(mut self, tau: f64) -> Result<Self, ControlError> {
+        self.reference_tau = check_range(usize::MAX, "follower.reference_tau", tau, 0.0, 1.0)?;
+        Ok(self)
+    }
+
+    /// The same law under another scheme ([`super::scheme`]; default
+    /// [`CartesianScheme::TsmcspoImpedance`]). The leader must run the same
+    /// one ([`super::leader::CartesianLeader::with_scheme`]). Under
+    /// [`CartesianScheme::Kfb`] every tick needs the sensor's wrench.
+    ///
+    /// # Errors
+    /// [`ControlError::OutOfRange`] for a scheme gain out of range.
+    pub fn with_scheme(mut self, scheme: &SchemeParams) -> Result<Self, ControlError> {
+        self.scheme = match scheme.scheme {
+            CartesianScheme::TsmcspoImpedance => {
+                scheme.validate()?;
+                None
+            }
+            _ => Some(SlaveScheme::new(*scheme)?),
+        };
+        Ok(self)
+    }
+
+    /// The scheme in use.
+    pub fn scheme(&self) -> CartesianScheme {
+        self.scheme
+            .as_ref()
+            .map_or(CartesianScheme::TsmcspoImpedance, |s| s.params().scheme)
     }
 
     /// The clutch's phase.
@@ -123,7 +183,8 @@ impl CartesianFollower {
     /// [`WrenchSource::Sensor`]), and the period `dt` (s).
     ///
     /// # Errors
-    /// [`ControlError::OutOfRange`] for a non-finite master pose.
+    /// [`ControlError::OutOfRange`] for a non-finite master pose, and
+    /// (`kfb.sensor`) for a missing sensor wrench under KFB.
     pub fn step(
         &mut self,
         theta: &Joints,
@@ -132,12 +193,35 @@ impl CartesianFollower {
         sensor: Option<&Twist>,
         dt: f64,
     ) -> Result<FollowerOutput, ControlError> {
+        if self.scheme() == CartesianScheme::Kfb && sensor.is_none() {
+            return Err(ControlError::OutOfRange {
+                joint: usize::MAX,
+                name: "kfb.sensor (no wrench reading this tick)",
+                value: f64::NAN,
+                min: f64::MIN,
+                max: f64::MAX,
+            });
+        }
         let damping = self.params.damping;
         let jac = *self.jacobian.tick(|| CrsJacobian::at(theta, &damping));
         let clutch = self.clutch.step(&down.pose, down.button)?;
         let engaged = clutch.phase == Phase::Engaged;
         let solved = self.ik.solve(&clutch.reference);
-        let position = solved.unwrap_or_else(|| self.ik.previous());
+        let selected = solved.unwrap_or_else(|| self.ik.previous());
+        // The first-order low-pass of the selected solution, exact for a
+        // held input (`a = 1 − e^{−dt/τ}`).
+        let a = if self.reference_tau > 0.0 {
+            -(-dt / self.reference_tau).exp_m1()
+        } else {
+            1.0
+        };
+        let position = match self.filtered {
+            Some(f) if a.is_finite() => f + (selected - f) * a,
+            _ => selected,
+        };
+        if position.iter().all(|x| x.is_finite()) {
+            self.filtered = Some(position);
+        }
         let velocity = if engaged && solved.is_some() {
             let v = Vector3::new(down.twist[0], down.twist[1], down.twist[2])
                 * self.params.clutch.scale;
@@ -152,13 +236,45 @@ impl CartesianFollower {
             Joints::zeros()
         };
         let reference = JointReference { position, velocity };
-        let law = self.law.step(theta, &reference, applied, &jac, dt);
+        let (law, scheme) = match self.scheme.as_mut() {
+            None => (self.law.step(theta, &reference, applied, &jac, dt), None),
+            Some(scheme) => {
+                let gravity = self.law.nominal().rigid.gravity_torque(theta);
+                let desired = if engaged {
+                    let s = self.params.clutch.scale;
+                    Twist::from_fn(|i, _| if i < 3 { s * down.twist[i] } else { down.twist[i] })
+                } else {
+                    Twist::zeros()
+                };
+                let out = scheme.step(&SlaveInput {
+                    theta,
+                    jacobian: &jac,
+                    reference: &clutch.reference,
+                    desired_twist: &desired,
+                    joint_reference: &position,
+                    wave: &down.wave,
+                    engaged,
+                    scale: self.params.clutch.scale,
+                    gravity: &gravity,
+                    dt,
+                });
+                let mut law = self.law.observe(theta, applied, &jac, &out.torque, dt);
+                law.velocity = out.velocity;
+                (law, Some(out))
+            }
+        };
         let (torque, guard) = self.params.safety.apply(&law.torque, theta, &law.velocity);
-        let measured = match (self.params.source, sensor) {
-            (WrenchSource::Sensor, Some(s)) => *s,
+        let kfb = self.scheme() == CartesianScheme::Kfb;
+        let measured = match (scheme, sensor) {
+            (Some(s), _) if !kfb => -s.force,
+            (_, Some(w)) if kfb || self.params.source == WrenchSource::Sensor => *w,
             _ => law.wrench,
         };
         let wrench = if engaged { measured } else { Twist::zeros() };
+        let wave = match scheme {
+            Some(s) if engaged => s.wave,
+            _ => Twist::zeros(),
+        };
         self.tick += 1;
         Ok(FollowerOutput {
             torque,
@@ -166,6 +282,7 @@ impl CartesianFollower {
                 tick: self.tick,
                 wrench,
                 engaged,
+                wave,
             },
             reference: clutch.reference,
             joint_reference: reference,
@@ -173,6 +290,7 @@ impl CartesianFollower {
             no_solution: solved.is_none(),
             guard,
             law,
+            scheme,
         })
     }
 }
@@ -201,6 +319,7 @@ mod tests {
             pose,
             twist: Twist::zeros(),
             button,
+            wave: Twist::zeros(),
         }
     }
 
@@ -272,5 +391,34 @@ mod tests {
             .unwrap();
         assert!(out.packet.engaged);
         assert_eq!(out.packet.wrench, sensed);
+    }
+
+    #[test]
+    fn kfb_without_a_sensor_reading_is_an_error_not_a_torque() {
+        use crate::cartesian::scheme::{CartesianScheme, SchemeParams};
+        let mut f = follower()
+            .with_scheme(&SchemeParams::with(CartesianScheme::Kfb))
+            .unwrap();
+        assert_eq!(f.scheme(), CartesianScheme::Kfb);
+        let home = PantographParams::default().home();
+        let e = f
+            .step(&q0(), &packet(home, false), &Joints::zeros(), None, DT)
+            .unwrap_err();
+        assert!(
+            matches!(e, ControlError::OutOfRange { name, .. } if name.starts_with("kfb.sensor")),
+            "{e}"
+        );
+        let sensed = Twist::from([0.0, 0.0, 4.0, 0.0, 0.0, 0.0]);
+        for button in [true, false, false] {
+            let out = f
+                .step(&q0(), &packet(home, button), &Joints::zeros(), Some(&sensed), DT)
+                .unwrap();
+            if !button && out.packet.engaged {
+                assert_eq!(out.packet.wrench, sensed);
+                // Held at the start joints: eq 4.1 gives gravity alone.
+                let g = f.law.nominal().rigid.gravity_torque(&q0());
+                assert!((out.law.torque - g).norm() < 1e-6, "{}", out.law.torque - g);
+            }
+        }
     }
 }

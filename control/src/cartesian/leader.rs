@@ -13,6 +13,7 @@
 //! the device in its safe state, never a panic.
 
 use super::packet::{DownPacket, UpPacket};
+use super::scheme::{MasterScheme, SchemeParams};
 use super::Twist;
 use crate::error::{check_range, ControlError};
 use crate::kinematics::multirate::{Rates, SlowHold};
@@ -77,6 +78,7 @@ pub struct CartesianLeader {
     params: LeaderParams,
     derivative: FilteredDerivative<7>,
     jacobian: SlowHold<Result<PantographJacobian, PantographError>>,
+    scheme: MasterScheme,
     tick: u64,
 }
 
@@ -99,15 +101,28 @@ impl CartesianLeader {
         Ok(Self {
             derivative: FilteredDerivative::new(nalgebra::SVector::repeat(params.tau_c)),
             jacobian: SlowHold::new(&params.rates)?,
+            scheme: MasterScheme::new(&SchemeParams::default())?,
             params,
             tick: 0,
         })
+    }
+
+    /// The same law under another scheme ([`super::scheme`]; default the
+    /// TSMCSPO's, which reflects the slave's wrench). The follower must run
+    /// the same one ([`super::follower::CartesianFollower::with_scheme`]).
+    ///
+    /// # Errors
+    /// [`ControlError::OutOfRange`] for a scheme gain out of range.
+    pub fn with_scheme(mut self, scheme: &SchemeParams) -> Result<Self, ControlError> {
+        self.scheme = MasterScheme::new(scheme)?;
+        Ok(self)
     }
 
     /// Forget the derivative's history and the held Jacobian.
     pub fn reset(&mut self) {
         self.derivative.reset();
         self.jacobian.reset();
+        self.scheme.reset();
     }
 
     /// One fast tick: the encoders `q` (rad), the button, the latest packet
@@ -131,12 +146,15 @@ impl CartesianLeader {
             .jacobian
             .tick(|| PantographJacobian::at_state(&geometry, &state)))?;
         let twist = jac.twist(&qdot);
+        let channel = self
+            .scheme
+            .step(&twist, &up.wrench, &up.wave, up.engaged, !button, dt);
         let mut reflected = Twist::zeros();
         if up.engaged && !button {
             let (bv, bw) = p.damping;
             for i in 0..6 {
                 let b = if i < 3 { bv } else { bw };
-                reflected[i] = p.force_gain[i] * up.wrench[i] - b * twist[i];
+                reflected[i] = p.force_gain[i] * channel.channel[i] - b * twist[i];
             }
         }
         let raw = jac.torques(&reflected);
@@ -149,6 +167,7 @@ impl CartesianLeader {
                 pose: state.pose,
                 twist,
                 button,
+                wave: channel.wave,
             },
             reflected,
         })
@@ -187,6 +206,7 @@ mod tests {
             tick: 1,
             wrench: Twist::from([0.0, 0.0, 10.0, 0.0, 0.0, 0.0]),
             engaged: true,
+            wave: Twist::zeros(),
         };
         let out = l.step(&q, false, &up, 1e-3).unwrap();
         assert!((out.reflected[2] - 0.2).abs() < 1e-12);

@@ -17,6 +17,9 @@ pub struct DownPacket {
     pub twist: Twist,
     /// The clutch push-button on the handle.
     pub button: bool,
+    /// The master's outgoing wave `u_m` (√W per DOF, eq 4.4 of 001) under
+    /// [`super::scheme::CartesianScheme::Wave`]; zero otherwise.
+    pub wave: Twist,
 }
 
 /// Slave to master, every fast tick.
@@ -26,10 +29,16 @@ pub struct UpPacket {
     pub tick: u64,
     /// The wrench on the slave's tool to reflect, `[f; m]` (N, N·m, base
     /// frame: the clutch maps the master's motion in the shared base frame).
-    /// Zero while the slave is not following.
+    /// Zero while the slave is not following. Under
+    /// [`super::scheme::CartesianScheme::Peb`] and `Wave` it is `−F_s`, the
+    /// reverse of the slave controller's force (001's `F_md = −F_s`); under
+    /// `Kfb` the wrist sensor's reading.
     pub wrench: Twist,
     /// Whether the slave is following the master (clutch engaged).
     pub engaged: bool,
+    /// The slave's outgoing wave `u_s` (√W per DOF, eq 4.5 of 001) under
+    /// [`super::scheme::CartesianScheme::Wave`]; zero otherwise.
+    pub wave: Twist,
 }
 
 impl UpPacket {
@@ -39,6 +48,7 @@ impl UpPacket {
             tick: 0,
             wrench: Twist::zeros(),
             engaged: false,
+            wave: Twist::zeros(),
         }
     }
 }

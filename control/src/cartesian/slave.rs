@@ -213,6 +213,14 @@ impl CrsTsmcspo {
         })
     }
 
+    /// The same law with its estimation observer (the one `τ̂_e` and the
+    /// wrench estimate come from) on gains of its own
+    /// ([`FollowerController::with_estimation_gains`]; default: the law's).
+    pub fn with_estimation_gains(mut self, gains: SpoGains<6>) -> Self {
+        self.law = self.law.with_estimation_gains(gains);
+        self
+    }
+
     /// The nominal model in use.
     pub fn nominal(&self) -> &CrsNominal {
         &self.nominal
@@ -243,6 +251,37 @@ impl CrsTsmcspo {
             operator_torque: Joints::zeros(),
         };
         let out = self.law.step(theta, &inertia, &known, applied, &leader, dt);
+        if out.estimate.velocity.iter().all(|v| v.is_finite()) {
+            self.velocity = out.estimate.velocity;
+        }
+        CrsOutput {
+            torque: out.torque,
+            reaction_torque: out.reaction_torque,
+            wrench: jacobian.wrench(&(-out.reaction_torque)),
+            velocity: out.estimate.velocity,
+            saturated: out.saturated,
+        }
+    }
+}
+
+impl CrsTsmcspo {
+    /// One tick of another scheme's law ([`super::scheme`]): the drives get
+    /// `torque` (N·m, clamped to the nominal limits) and the two observers
+    /// run on it as in [`Self::step`], so the SPO's wrench estimate is there
+    /// beside the scheme's own force. Arguments as [`Self::step`].
+    pub fn observe(
+        &mut self,
+        theta: &Joints,
+        applied: &Joints,
+        jacobian: &CrsJacobian,
+        torque: &Joints,
+        dt: f64,
+    ) -> CrsOutput {
+        let inertia = self.nominal.inertia(theta);
+        let known = self.nominal.known_torque(theta, &self.velocity);
+        let out = self
+            .law
+            .step_torque(theta, &inertia, &known, applied, dt, |_, _| torque - known);
         if out.estimate.velocity.iter().all(|v| v.is_finite()) {
             self.velocity = out.estimate.velocity;
         }
