@@ -78,41 +78,12 @@ fn run(delay_ticks: usize) -> Measured {
     .unwrap();
     master.set_amplifiers(true);
     let mut leader = CartesianLeader::new(LeaderParams::default()).unwrap();
-    let mut follower_nominal = swept(&truth, true);
-    if std::env::var("TRUTH").is_ok() {
-        follower_nominal.rigid = truth.rigid();
-        follower_nominal.gravity_correction = [SVector::zeros(); 3];
-        follower_nominal.viscous = truth.viscous;
-        follower_nominal.coulomb = truth.coulomb;
-    }
-    if std::env::var("NOGRAVCORR").is_ok() {
-        follower_nominal.rigid = truth.rigid();
-        follower_nominal.gravity_correction = [SVector::zeros(); 3];
-    }
-    let mut diag: Vec<[f64; 9]> = Vec::new();
-    let mut evec: Vec<Vector3<f64>> = Vec::new();
     let mut follower = CartesianFollower::new(
         FollowerParams::default(),
-        {
-            let l = law(follower_nominal, &q0);
-            match std::env::var("LAMBDA").ok().and_then(|v| v.parse::<f64>().ok()) {
-                Some(lam) => l.with_estimation_gains(
-                    teleop_control::spo::SpoGains::from_pole(
-                        SVector::repeat(lam),
-                        SVector::repeat(std::env::var("EPS").ok().and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.2f64).to_radians()),
-                        DT,
-                    )
-                    .unwrap(),
-                ),
-                None => l,
-            }
-        },
+        law(swept(&truth, true), &q0),
         &q0,
     )
     .unwrap();
-    if let Some(tau) = std::env::var("REFTAU").ok().and_then(|v| v.parse::<f64>().ok()) {
-        follower = follower.with_reference_filter(tau).unwrap();
-    }
     let first = leader
         .step(&master.encoders(), false, &UpPacket::idle(), DT)
         .unwrap();
@@ -142,41 +113,16 @@ fn run(delay_ticks: usize) -> Measured {
             .unwrap();
         assert!(!fo.no_solution, "IK failed at {t} s");
         up.push_back(fo.packet);
-        let in_window = t > 3.7 && t < 5.4;
-        if in_window {
+        if t > 3.7 && t < 5.4 {
             peak = peak.max(true_wrench.fixed_rows::<3>(0).norm());
             errs.push((fo.law.wrench - true_wrench).fixed_rows::<3>(0).norm());
-            evec.push((fo.law.wrench - true_wrench).fixed_rows::<3>(0).into_owned());
             reflected_z.push(lo.reflected[2]);
         }
-        let (q_before, qd_before) = (arm.position(), arm.velocity());
-        let w_before = true_wrench;
         arm.step(&fo.torque, DT, 2, |p, v| {
             let w = table.wrench(&p.translation.vector, &Vector3::new(v[0], v[1], v[2]));
             true_wrench = w;
             w
         });
-        if in_window && std::env::var("DIAG").is_ok() {
-            let q = q_before;
-            let jac = teleop_control::kinematics::multirate::CrsJacobian::at(&q, &FollowerParams::default().damping);
-            let tau_true = -jac.jacobian.transpose() * w_before;
-            let e = fo.law.reaction_torque - tau_true;
-            let jv = jac.jacobian.fixed_rows::<3>(0).into_owned();
-            let f_point = -(jv * jv.transpose()).try_inverse().unwrap() * jv * fo.law.reaction_torque;
-            let wts = SVector::<f64,6>::from_fn(|i,_| 1.0 / (truth.coulomb[i] * truth.coulomb[i]));
-            let wm = nalgebra::SMatrix::<f64,6,6>::from_diagonal(&wts);
-            let f_w = -(jv * wm * jv.transpose()).try_inverse().unwrap() * jv * wm * fo.law.reaction_torque;
-            let ft = w_before.fixed_rows::<3>(0).into_owned();
-            let exact = jac.jacobian.transpose().try_inverse().unwrap() * (-fo.law.reaction_torque);
-            let f_w = exact.fixed_rows::<3>(0).into_owned();
-            if k % 400 == 0 { let (lo, hi) = crs_a465::limits(); println!("q {:.3?} lo {:.3?} hi {:.3?} guard {:?}", q.as_slice(), lo.as_slice(), hi.as_slice(), fo.guard); }
-            let d = [e[0].abs(), e[1].abs(), e[2].abs(), e[3].abs(), e[4].abs(), e[5].abs(), (f_point - ft).norm(), (f_w - ft).norm(), (fo.law.wrench.fixed_rows::<3>(0) - ft).norm()];
-            diag.push(d);
-            if (k % 20 == 0 || (4000..4060).contains(&k)) && std::env::var("SERIES").is_ok() {
-                println!("t {t:.3} Fz true {:7.2} est {:7.2} Fy true {:6.2} est {:6.2} | e_tau {:.2} {:.2} {:.2} | qd {:.4} {:.4} {:.4}", w_before[2], fo.law.wrench[2], w_before[1], fo.law.wrench[1], e[0], e[1], e[2], qd_before[0], qd_before[1], qd_before[2]);
-            }
-            let _ = qd_before;
-        }
         let tool = crs_a465::chain()
             .forward(&arm.position())
             .translation
@@ -196,23 +142,6 @@ fn run(delay_ticks: usize) -> Measured {
         }
         if t > 2.4 + d && t < 2.6 + d {
             release_speed = release_speed.max(speed);
-        }
-    }
-    if std::env::var("SEG").is_ok() {
-        for (i, c) in evec.chunks(300).enumerate() {
-            let mean = c.iter().sum::<Vector3<f64>>() / c.len() as f64;
-            let sd: Vec<f64> = c.iter().map(|e| (e - mean).norm()).collect();
-            println!("  seg3 {:.1}: mean err {:.2} {:.2} {:.2}; fluct RMS {:.2}", 3.7 + 0.3 * i as f64, mean.x, mean.y, mean.z, rms(&sd));
-        }
-        for (i, c) in errs.chunks(100).enumerate() {
-            println!("  seg {:.1}: RMS {:.2}", 3.7 + 0.1 * i as f64, rms(c));
-        }
-    }
-    if !diag.is_empty() {
-        let names = ["tau1", "tau2", "tau3", "tau4", "tau5", "tau6", "point LS", "exact J-T", "full J-T"];
-        for (i, n) in names.iter().enumerate() {
-            let v: Vec<f64> = diag.iter().map(|d| d[i]).collect();
-            println!("  diag {n}: RMS {:.2} N", rms(&v));
         }
     }
     Measured {

@@ -242,7 +242,13 @@ impl CartesianFollower {
                 let gravity = self.law.nominal().rigid.gravity_torque(theta);
                 let desired = if engaged {
                     let s = self.params.clutch.scale;
-                    Twist::from_fn(|i, _| if i < 3 { s * down.twist[i] } else { down.twist[i] })
+                    Twist::from_fn(|i, _| {
+                        if i < 3 {
+                            s * down.twist[i]
+                        } else {
+                            down.twist[i]
+                        }
+                    })
                 } else {
                     Twist::zeros()
                 };
@@ -411,7 +417,13 @@ mod tests {
         let sensed = Twist::from([0.0, 0.0, 4.0, 0.0, 0.0, 0.0]);
         for button in [true, false, false] {
             let out = f
-                .step(&q0(), &packet(home, button), &Joints::zeros(), Some(&sensed), DT)
+                .step(
+                    &q0(),
+                    &packet(home, button),
+                    &Joints::zeros(),
+                    Some(&sensed),
+                    DT,
+                )
                 .unwrap();
             if !button && out.packet.engaged {
                 assert_eq!(out.packet.wrench, sensed);

@@ -129,14 +129,20 @@ impl SchemeParams {
         for i in 0..6 {
             check_range(i, "scheme.peb_ki", self.peb_ki[i], 0.0, 1e7)?;
             check_range(i, "scheme.peb_kpi", self.peb_kpi[i], 0.0, 1e6)?;
-            check_range(i, "scheme.wave_impedance", self.wave_impedance[i], 1e-9, 1e7)?;
+            check_range(
+                i,
+                "scheme.wave_impedance",
+                self.wave_impedance[i],
+                1e-9,
+                1e7,
+            )?;
             check_range(i, "scheme.kfb_kp", self.kfb_kp[i], 0.0, 1e6)?;
             check_range(i, "scheme.kfb_kd", self.kfb_kd[i], 0.0, 1e5)?;
             for (name, c) in [
                 ("scheme.master_cutoff", self.master_cutoff[i]),
                 ("scheme.slave_cutoff", self.slave_cutoff[i]),
             ] {
-                if !(c > 0.0) {
+                if c.is_nan() || c <= 0.0 {
                     return Err(ControlError::OutOfRange {
                         joint: i,
                         name,
@@ -297,7 +303,8 @@ impl SlaveScheme {
             } else {
                 *input.desired_twist
             };
-            self.pi.step((&error, &desired), (&Twist::zeros(), &xdot), dt)
+            self.pi
+                .step((&error, &desired), (&Twist::zeros(), &xdot), dt)
         };
         out.controller_error = self.pi.position_error();
         out.torque = j.transpose() * force + input.gravity;
@@ -401,7 +408,14 @@ mod tests {
         p.peb_ki[3] = -1.0;
         let e = SlaveScheme::new(p).unwrap_err();
         assert!(
-            matches!(e, ControlError::OutOfRange { joint: 3, name: "scheme.peb_ki", .. }),
+            matches!(
+                e,
+                ControlError::OutOfRange {
+                    joint: 3,
+                    name: "scheme.peb_ki",
+                    ..
+                }
+            ),
             "{e}"
         );
         let mut p = SchemeParams::default();
@@ -447,9 +461,23 @@ mod tests {
             PebForm::VelocityPi,
         )))
         .unwrap();
-        let r = m.step(&Twist::zeros(), &(-out.force), &Twist::zeros(), true, true, 1e-3);
+        let r = m.step(
+            &Twist::zeros(),
+            &(-out.force),
+            &Twist::zeros(),
+            true,
+            true,
+            1e-3,
+        );
         assert_eq!(r.channel, -out.force);
-        let pressed = m.step(&Twist::zeros(), &(-out.force), &Twist::zeros(), true, false, 1e-3);
+        let pressed = m.step(
+            &Twist::zeros(),
+            &(-out.force),
+            &Twist::zeros(),
+            true,
+            false,
+            1e-3,
+        );
         assert_eq!(pressed.channel, Twist::zeros());
     }
 }
