@@ -179,7 +179,13 @@ fn teleoperation_with_a_50_ms_delay_tracks_clutches_and_reflects_contact() {
         assert!(m.contact_peak > 10.0, "{}", m.contact_peak);
         assert!(m.reflected_z > 0.2, "{}", m.reflected_z);
         // Measured 15-16 % (the target is 10 %, not met in the
-        // bilateral loop).
+        // bilateral loop). With the simulator's true rigid-body model and
+        // friction as the nominal it is still 13.2 %: the error is not the
+        // identification but the contact itself, whose force the slave's
+        // TSMC and its encoder steps (one count of joint 2 is ≈ 1.4 N on
+        // this table) make fluctuate at 10-40 Hz, faster than the 50 ms
+        // observer, plus a 2-3 N bias from the Coulomb friction of the
+        // nearly stationary joints 2-3 (compensated or not, it is wrong).
         assert!(
             m.contact_rmse < 0.25 * m.contact_peak,
             "{} of {}",

@@ -8,6 +8,11 @@
 //! of Table 4.3 → the drives. The wrench sent back is the SPO's estimate
 //! `−J^{−T} τ̂_e`, or a force sensor's reading for the KFB comparison.
 //!
+//! Under another scheme ([`CartesianFollower::with_scheme`]: KFB, PEB, wave
+//! variables, [`super::scheme`]) the same clutch, inverse kinematics, slow
+//! loop and Table 4.3 safety run; the torque is the scheme's, and the SPO
+//! still observes beside it so that its estimate can be compared.
+//!
 //! Frames: the clutch applies the master's motion since the release in the
 //! shared base frame (`p_s = p_0 + s p_m`, `R_s = R_m R_0`), so the reference
 //! twist is `[s v_m; ω_m]` and the wrench goes back as it is, `[f; m]` (the
