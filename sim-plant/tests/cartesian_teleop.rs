@@ -12,11 +12,13 @@ mod common;
 use common::*;
 use nalgebra::{Isometry3, SVector, Translation3, UnitQuaternion, Vector3};
 use std::collections::VecDeque;
-use teleop_control::cartesian::follower::{CartesianFollower, FollowerParams};
+use teleop_control::cartesian::follower::{CartesianFollower, ContactModel, FollowerParams};
 use teleop_control::cartesian::leader::{CartesianLeader, LeaderParams};
 use teleop_control::cartesian::packet::{DownPacket, UpPacket};
+use teleop_control::cartesian::slave::{CrsGains, CrsTsmcspo};
 use teleop_control::clutch::Phase;
 use teleop_control::kinematics::crs_a465;
+use teleop_control::kinematics::crs_a465::Joints;
 use teleop_sim::cartesian_env::StiffSurface;
 use teleop_sim::crs_a465::{CrsA465, CrsA465Params};
 use teleop_sim::pantograph_device::{
@@ -64,7 +66,10 @@ struct Measured {
     engaged_after_startup: bool,
 }
 
-fn run(delay_ticks: usize) -> Measured {
+/// The bilateral run with `delay_ticks` each way; `point`: the point-contact
+/// estimate ([`ContactModel::PointForce`]) with the TSMC's boundary layer on
+/// `ŝ` widened from 0.2 to 2 rad/s (less chatter of the stiff contact).
+fn run(delay_ticks: usize, point: bool) -> Measured {
     let truth = CrsA465Params::default();
     let q0 = start_joints();
     let mut arm = CrsA465::new(truth, q0);
@@ -78,12 +83,21 @@ fn run(delay_ticks: usize) -> Measured {
     .unwrap();
     master.set_amplifiers(true);
     let mut leader = CartesianLeader::new(LeaderParams::default()).unwrap();
-    let mut follower = CartesianFollower::new(
-        FollowerParams::default(),
-        law(swept(&truth, true), &q0),
-        &q0,
-    )
-    .unwrap();
+    let law = if point {
+        let mut gains = CrsGains::standard(DT).unwrap();
+        gains.tsmc.boundary_layer = Joints::repeat(2.0);
+        CrsTsmcspo::new(swept(&truth, true), gains, &q0, DT).unwrap()
+    } else {
+        law(swept(&truth, true), &q0)
+    };
+    let contact = if point {
+        ContactModel::PointForce
+    } else {
+        ContactModel::Wrench
+    };
+    let mut follower = CartesianFollower::new(FollowerParams::default(), law, &q0)
+        .unwrap()
+        .with_contact_model(contact);
     let first = leader
         .step(&master.encoders(), false, &UpPacket::idle(), DT)
         .unwrap();
@@ -115,7 +129,8 @@ fn run(delay_ticks: usize) -> Measured {
         up.push_back(fo.packet);
         if t > 3.7 && t < 5.4 {
             peak = peak.max(true_wrench.fixed_rows::<3>(0).norm());
-            errs.push((fo.law.wrench - true_wrench).fixed_rows::<3>(0).norm());
+            // What is reflected (engaged: the estimate under its model).
+            errs.push((fo.packet.wrench - true_wrench).fixed_rows::<3>(0).norm());
             reflected_z.push(lo.reflected[2]);
         }
         arm.step(&fo.torque, DT, 2, |p, v| {
@@ -157,10 +172,15 @@ fn run(delay_ticks: usize) -> Measured {
 
 #[test]
 fn teleoperation_with_a_50_ms_delay_tracks_clutches_and_reflects_contact() {
-    for delay in [1, 50] {
-        let m = run(delay);
+    for (delay, point) in [(1, false), (50, false), (1, true), (50, true)] {
+        let m = run(delay, point);
+        let label = if point {
+            "point contact, boundary layer 2 rad/s"
+        } else {
+            "defaults"
+        };
         println!(
-            "delay {delay} ms: free-motion tool error max {:.2} mm; drift while clutched {:.3} mm; \
+            "{label}, delay {delay} ms: free-motion tool error max {:.2} mm; drift while clutched {:.3} mm; \
              tool speed after release max {:.1} mm/s; contact peak {:.1} N, estimate RMSE {:.2} N \
              ({:.1} %); mean reflected force on the handle {:.2} N (up)",
             m.free_max * 1e3,
@@ -186,8 +206,11 @@ fn teleoperation_with_a_50_ms_delay_tracks_clutches_and_reflects_contact() {
         // this table) make fluctuate at 10-40 Hz, faster than the 50 ms
         // observer, plus a 2-3 N bias from the Coulomb friction of the
         // nearly stationary joints 2-3 (compensated or not, it is wrong).
+        // With the point contact and the wider boundary layer: 9.4 % (1 ms)
+        // and 12.3 % (50 ms); the 10 % holds at 1 ms only.
+        let bound = if point { 0.14 } else { 0.25 };
         assert!(
-            m.contact_rmse < 0.25 * m.contact_peak,
+            m.contact_rmse < bound * m.contact_peak,
             "{} of {}",
             m.contact_rmse,
             m.contact_peak

@@ -39,6 +39,23 @@ pub enum WrenchSource {
     Sensor,
 }
 
+/// How the SPO's joint torques `τ̂_e` become the reflected estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ContactModel {
+    /// The full wrench, `Ŵ = −J^{−T} τ̂_e` (damped): six torques, six
+    /// unknowns.
+    #[default]
+    Wrench,
+    /// A force at the tool point with no moment there (a tool tip touching
+    /// its environment), fitted by least squares to all six torques
+    /// ([`CrsJacobian::point_force`]); the moment sent is zero. In the
+    /// bilateral writing test (`sim-plant/tests/cartesian_teleop.rs`),
+    /// together with the TSMC's boundary layer on `ŝ` at 2 rad/s instead of
+    /// 0.2, the estimate's RMSE went from 15.0 % / 16.1 % of the peak force
+    /// (1 ms / 50 ms delay) to 9.4 % / 12.3 %.
+    PointForce,
+}
+
 /// Slave-side parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FollowerParams {
@@ -107,6 +124,7 @@ pub struct CartesianFollower {
     reference_tau: f64,
     /// The low-passed joint reference (rad).
     filtered: Option<Joints>,
+    contact: ContactModel,
     tick: u64,
 }
 
@@ -137,6 +155,7 @@ impl CartesianFollower {
             scheme: None,
             reference_tau: REFERENCE_TIME_CONSTANT,
             filtered: None,
+            contact: ContactModel::Wrench,
             params,
             tick: 0,
         })
@@ -168,6 +187,13 @@ impl CartesianFollower {
             _ => Some(SlaveScheme::new(*scheme)?),
         };
         Ok(self)
+    }
+
+    /// The same law reflecting the SPO's estimate under another contact
+    /// model (default [`ContactModel::Wrench`]).
+    pub fn with_contact_model(mut self, contact: ContactModel) -> Self {
+        self.contact = contact;
+        self
     }
 
     /// The scheme in use.
@@ -279,7 +305,13 @@ impl CartesianFollower {
         let measured = match (scheme, sensor) {
             (Some(s), _) if !kfb => -s.force,
             (_, Some(w)) if kfb || self.params.source == WrenchSource::Sensor => *w,
-            _ => law.wrench,
+            _ => match self.contact {
+                ContactModel::Wrench => law.wrench,
+                ContactModel::PointForce => {
+                    let f = jac.point_force(&(-law.reaction_torque), &damping);
+                    Twist::from([f.x, f.y, f.z, 0.0, 0.0, 0.0])
+                }
+            },
         };
         let wrench = if engaged { measured } else { Twist::zeros() };
         let wave = match scheme {

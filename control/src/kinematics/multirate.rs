@@ -153,6 +153,23 @@ impl CrsJacobian {
     pub fn wrench(&self, tau: &Joints) -> SVector<f64, 6> {
         self.damped_inverse_transpose * tau
     }
+
+    /// The force at the tool point, with no moment there (a point contact),
+    /// that best balances the joint torques `tau`: the least-squares
+    /// `f = (J_v J_vᵀ + λ² I)⁻¹ J_v τ`, `J_v` the translational rows, damped
+    /// by `damping`'s rule on `J_v`'s smallest singular value. Six torques
+    /// for three unknowns: an error on one joint's torque is spread instead
+    /// of being read as a moment and a force. Not cached by the slow loop
+    /// (a 3×3 solve per call). NaN only for a non-finite Jacobian.
+    pub fn point_force(&self, tau: &Joints, damping: &Damping) -> nalgebra::Vector3<f64> {
+        let jv = self.jacobian.fixed_rows::<3>(0).into_owned();
+        let lambda2 = damping.lambda_squared(jv.singular_values().min());
+        let gram = jv * jv.transpose() + nalgebra::Matrix3::identity() * lambda2;
+        gram.cholesky()
+            .map_or(nalgebra::Vector3::repeat(f64::NAN), |c| {
+                c.solve(&(jv * tau))
+            })
+    }
 }
 
 #[cfg(test)]
@@ -245,6 +262,16 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn a_point_force_comes_back_from_its_joint_torques() {
+        let q = Joints::from([0.1, 0.4, 0.6, 0.2, 0.8, -0.4]);
+        let held = CrsJacobian::at(&q, &D);
+        let f = nalgebra::Vector3::new(3.0, -2.0, 20.0);
+        let w = SVector::<f64, 6>::from([f.x, f.y, f.z, 0.0, 0.0, 0.0]);
+        let tau = held.torques(&w);
+        assert!((held.point_force(&tau, &D) - f).norm() < 1e-9);
     }
 
     #[test]
