@@ -104,6 +104,23 @@ impl<S: teleop_runtime::node::Side> teleop_runtime::node::Side for Counted<S> {
     fn check_read(&self, r: Option<&S::Remote>) -> Result<(), teleop_protocol::safety::Refused> {
         self.inner.check_read(r)
     }
+    fn gains(
+        &self,
+    ) -> Option<(
+        teleop_runtime::config::GainBounds,
+        teleop_protocol::message::Gains,
+    )> {
+        self.inner.gains()
+    }
+    fn set_gains(
+        &mut self,
+        g: &teleop_protocol::message::Gains,
+    ) -> Result<(), teleop_control::ControlError> {
+        self.inner.set_gains(g)
+    }
+    fn remote_time_us(r: &S::Remote) -> u64 {
+        S::remote_time_us(r)
+    }
     fn tick(
         &mut self,
         r: Option<&S::Remote>,
@@ -228,16 +245,38 @@ fn daemon_control_loop_does_not_allocate() {
         assert!(t.elapsed() < Duration::from_secs(10), "no teleoperation");
         std::thread::sleep(Duration::from_millis(1));
     }
+    // A run-time gain change (POST /gains) ramps inside the loop under test.
+    cmd_tx
+        .push(CommandRequest {
+            seq: 3,
+            command: OperatorCommand::Gains(teleop_runtime::gains::GainRequest {
+                force_gain: Some([0.01; 3]),
+                ..Default::default()
+            }),
+        })
+        .unwrap();
     // keep the partner's state flowing for ~0.5 s of 1 kHz ticks
     for _ in 0..500 {
         // a full ring only drops a state; the loop under test goes on
         let _state_dropped_if_full = in_tx.push(Inbound::Remote(partner));
-        while out_rx.pop().is_ok() {}
+        while let Ok(m) = out_rx.pop() {
+            if let teleop_runtime::bridge::Outbound::GainProposal(p) = m {
+                in_tx
+                    .push(Inbound::GainAnswer {
+                        id: p.id,
+                        verdict: teleop_protocol::GainVerdict::Accepted,
+                    })
+                    .unwrap();
+            }
+        }
         let mut b = [0u8; 64];
         while wake_rx.recv(&mut b).is_ok() {}
         std::thread::sleep(Duration::from_millis(1));
     }
     assert!(status.read().teleoperating);
+    let gains = status.read().gains.unwrap();
+    assert_eq!(gains.changes, 1, "the gain change did not start: {gains:?}");
+    assert!(gains.progress > 0.0, "{gains:?}");
     stop.store(true, Ordering::SeqCst);
     thread.join().unwrap();
     let after = ALLOCATIONS.load(Ordering::SeqCst);

@@ -148,6 +148,23 @@ impl<const N: usize> FollowerController<N> {
         })
     }
 
+    /// Use the leader's target impedance `z` in the feed-forward of eq 41
+    /// from the next tick on (a run-time change, ramped by the caller).
+    ///
+    /// # Errors
+    /// [`ControlError::OutOfRange`] for a parameter out of range; `z` is
+    /// then not used.
+    pub fn set_impedance(&mut self, z: TargetImpedance<N>) -> Result<(), ControlError> {
+        z.validate()?;
+        self.impedance = z;
+        Ok(())
+    }
+
+    /// The leader's target impedance the feed-forward uses.
+    pub fn impedance(&self) -> &TargetImpedance<N> {
+        &self.impedance
+    }
+
     /// The same controller with the model's Coulomb friction compensated
     /// (default: none; see [`step`](Self::step)).
     ///

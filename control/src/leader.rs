@@ -90,6 +90,18 @@ impl<const N: usize> LeaderController<N> {
         &self.impedance
     }
 
+    /// Use the target impedance `z` of eq 38 from the next tick on (a
+    /// run-time change, ramped by the caller); the observer is untouched.
+    ///
+    /// # Errors
+    /// [`ControlError::OutOfRange`] for a parameter out of range; `z` is
+    /// then not used.
+    pub fn set_impedance(&mut self, z: TargetImpedance<N>) -> Result<(), ControlError> {
+        z.validate()?;
+        self.impedance = z;
+        Ok(())
+    }
+
     /// Forget observer state.
     pub fn reset(&mut self) {
         self.spo.reset();

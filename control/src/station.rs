@@ -10,8 +10,10 @@
 //! real-time threads. Nothing here allocates, locks, logs or reads a clock.
 
 use crate::arm::ArmParams;
+use crate::error::ControlError;
 use crate::follower::{FollowerController, FollowerOutput, LeaderState};
 use crate::hydraulic::ForceLoop;
+use crate::impedance::TargetImpedance;
 use crate::leader::{LeaderController, LeaderOutput};
 use crate::scheme::bilateral::{FollowerLaw, LeaderLaw};
 use crate::supervision::RunawaySupervisor;
@@ -139,6 +141,24 @@ impl FollowerStation {
     /// The follower controller.
     pub fn controller(&self) -> &FollowerController<FOLLOWER_JOINTS> {
         &self.controller
+    }
+
+    /// Use the leader's target impedance and force gain `z` from the next
+    /// tick on, in the feed-forward of eq 41 and in the scheme's law (a
+    /// run-time change, ramped by the caller: `PROTOCOL.md` §10).
+    ///
+    /// # Errors
+    /// [`ControlError`] for a value the controller or the law cannot use;
+    /// nothing is changed then.
+    pub fn set_impedance(
+        &mut self,
+        z: TargetImpedance<FOLLOWER_JOINTS>,
+    ) -> Result<(), ControlError> {
+        z.validate()?;
+        if let Some(law) = self.law.as_mut() {
+            law.set_force_gain(z.force_gain)?;
+        }
+        self.controller.set_impedance(z)
     }
 
     /// Enter or leave a controlled stop ([`FollowerController::set_holding`]).
@@ -366,6 +386,26 @@ impl<const N: usize> LeaderStation<N> {
         if let Some(law) = self.law.as_mut() {
             law.reset();
         }
+    }
+
+    /// Use the target impedance and force gain `z` from the next tick on,
+    /// in eq 38 and in the scheme's law (a run-time change, ramped by the
+    /// caller: `PROTOCOL.md` §10).
+    ///
+    /// # Errors
+    /// [`ControlError`] for a value the controller or the law cannot use;
+    /// nothing is changed then.
+    pub fn set_impedance(&mut self, z: TargetImpedance<N>) -> Result<(), ControlError> {
+        z.validate()?;
+        if let Some(law) = self.law.as_mut() {
+            law.set_force_gain(z.force_gain)?;
+        }
+        self.controller.set_impedance(z)
+    }
+
+    /// The target impedance eq 38 uses.
+    pub fn impedance(&self) -> &TargetImpedance<N> {
+        self.controller.impedance()
     }
 
     /// One control period: read → check (own sensors and the follower's

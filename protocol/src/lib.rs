@@ -26,7 +26,7 @@ pub mod session;
 pub mod validity;
 
 pub use error::{CloseCode, ProtocolError};
-pub use message::{FollowerState, LeaderState, Message, SchemeData};
+pub use message::{FollowerState, GainVerdict, Gains, LeaderState, Message, SchemeData};
 
 /// Protocol version exchanged first; a mismatch closes with [`CloseCode::VersionMismatch`].
 pub const PROTOCOL_VERSION: u16 = 5;

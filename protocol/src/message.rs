@@ -119,6 +119,103 @@ pub struct FollowerState {
     pub scheme: SchemeData,
 }
 
+/// The leader's gains that a run-time change moves (`PROTOCOL.md` §10):
+/// the force-reflection gain and the target impedance of eq 38 of 000, the
+/// values the follower's feed-forward of eq 41 uses (SI, per joint).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Gains {
+    /// Force-reflection gain `k_f` (leader N·m per follower N·m).
+    pub force_gain: [f64; 3],
+    /// Target inertia `J_d` (kg·m²).
+    pub target_inertia: [f64; 3],
+    /// Target damping `B_d` (N·m·s/rad).
+    pub target_damping: [f64; 3],
+    /// Target stiffness `K` (N·m/rad).
+    pub target_stiffness: [f64; 3],
+}
+
+/// The configuration keys of [`Gains`]' fields, in their order (the `key`
+/// of [`GainVerdict::OutOfBounds`]).
+pub const GAIN_KEYS: [&str; 4] = [
+    "leader.force_gain",
+    "leader.target_inertia",
+    "leader.target_damping",
+    "leader.target_stiffness",
+];
+
+impl Gains {
+    /// The four fields in [`GAIN_KEYS`] order.
+    pub fn fields(&self) -> [&[f64; 3]; 4] {
+        [
+            &self.force_gain,
+            &self.target_inertia,
+            &self.target_damping,
+            &self.target_stiffness,
+        ]
+    }
+
+    /// The linear blend `self + s (to − self)` of every value, `s` in
+    /// `[0, 1]` (`PROTOCOL.md` §10.3); `s` = 1 gives `to` exactly.
+    pub fn blend(&self, to: &Gains, s: f64) -> Gains {
+        if s >= 1.0 {
+            return *to;
+        }
+        let s = s.max(0.0);
+        let mix = |a: &[f64; 3], b: &[f64; 3]| [0, 1, 2].map(|j| a[j] + s * (b[j] - a[j]));
+        Gains {
+            force_gain: mix(&self.force_gain, &to.force_gain),
+            target_inertia: mix(&self.target_inertia, &to.target_inertia),
+            target_damping: mix(&self.target_damping, &to.target_damping),
+            target_stiffness: mix(&self.target_stiffness, &to.target_stiffness),
+        }
+    }
+}
+
+/// The follower's answer to a [`Message::GainProposal`] (`PROTOCOL.md` §10.2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum GainVerdict {
+    /// 0: accepted; the follower waits for the `GainStart`.
+    Accepted,
+    /// 1: a change is still ramping on the follower.
+    Busy,
+    /// 2: a value is outside the follower's `[gains]` bounds (or not finite).
+    OutOfBounds {
+        /// Which field ([`GAIN_KEYS`] index).
+        key: u8,
+        /// Joint index.
+        joint: u8,
+    },
+    /// 3: `from` is not what the follower uses now: the sides disagree already.
+    Disagree,
+    /// 4: `ramp_ms` differs from the follower's `gains.ramp_ms`.
+    RampDiffers,
+}
+
+impl core::fmt::Display for GainVerdict {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match *self {
+            GainVerdict::Accepted => write!(f, "accepted"),
+            GainVerdict::Busy => write!(f, "a change is still ramping on the follower"),
+            GainVerdict::OutOfBounds { key, joint } => write!(
+                f,
+                "`{}`[{joint}] is outside the follower's bounds (its [gains] section)",
+                GAIN_KEYS
+                    .get(usize::from(key))
+                    .copied()
+                    .unwrap_or("unknown key")
+            ),
+            GainVerdict::Disagree => write!(
+                f,
+                "the follower's current gains differ from the leader's (the sides disagree)"
+            ),
+            GainVerdict::RampDiffers => write!(
+                f,
+                "the follower's `gains.ramp_ms` differs from the leader's"
+            ),
+        }
+    }
+}
+
 /// A Noise handshake message: its bytes, encoded as a postcard byte string
 /// (varint length, then the bytes). Decoding never allocates more than the
 /// frame holds.
@@ -208,6 +305,32 @@ pub enum Message {
     Close {
         /// Why.
         code: CloseCode,
+    },
+    /// 13: leader → follower: a run-time change of the gains (`PROTOCOL.md` §10).
+    GainProposal {
+        /// The change's number, from 1, one more per proposal in the session.
+        id: u32,
+        /// The ramp's duration (ms).
+        ramp_ms: u32,
+        /// The values the leader uses now, where the ramp starts.
+        from: Gains,
+        /// The values the ramp ends at.
+        to: Gains,
+    },
+    /// 14: follower → leader: the answer to proposal `id`.
+    GainAnswer {
+        /// The proposal's `id`.
+        id: u32,
+        /// Accepted, or why not.
+        verdict: GainVerdict,
+    },
+    /// 15: leader → follower: the accepted change `id` ramps from the
+    /// leader's clock time `start_us` (the clock of `LeaderState::time_us`).
+    GainStart {
+        /// The accepted proposal's `id`.
+        id: u32,
+        /// The ramp's start on the leader's clock (µs).
+        start_us: u64,
     },
 }
 

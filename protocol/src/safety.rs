@@ -49,6 +49,9 @@ pub enum Fault {
     ParameterMismatch(Mismatch),
     /// The hardware driver or the machine itself (`HARDWARE.md`).
     Hardware(HardwareFault),
+    /// Follower: the leader started a gain change this side did not accept
+    /// (`PROTOCOL.md` §10.4): the two sides' gains would differ.
+    GainsNotAgreed,
 }
 
 /// What the hardware reported, or failed to report (`HARDWARE.md`). Every
@@ -127,6 +130,7 @@ impl Fault {
             | Fault::ControlFault
             | Fault::Stalled { .. }
             | Fault::ParameterMismatch(_)
+            | Fault::GainsNotAgreed
             | Fault::Hardware(_) => StopCategory::Zero,
         }
     }
@@ -150,6 +154,10 @@ impl core::fmt::Display for Fault {
             }
             Fault::ParameterMismatch(m) => write!(f, "configuration mismatch: {m}"),
             Fault::Hardware(h) => write!(f, "{h}"),
+            Fault::GainsNotAgreed => write!(
+                f,
+                "gain change not agreed: the leader started a change this follower did not accept"
+            ),
         }
     }
 }

@@ -13,7 +13,7 @@ use crate::channel::Channel;
 use crate::error::{CloseCode, ProtocolError};
 use crate::frame::{self, FrameDecoder};
 use crate::keys::{PrivateKey, PublicKey};
-use crate::message::{AuthMode, FollowerState, LeaderState, Message, Role};
+use crate::message::{AuthMode, FollowerState, GainVerdict, Gains, LeaderState, Message, Role};
 use crate::params::{Mismatch, SessionParameters};
 use crate::validity::{Limits, Violation};
 use std::collections::VecDeque;
@@ -68,6 +68,32 @@ pub enum Event {
     PartnerSwitchOff,
     /// The peer announced a graceful stop.
     PartnerShutdown(CloseCode),
+    /// Follower: the leader proposes a change of the gains (`PROTOCOL.md` §10).
+    GainProposal {
+        /// The proposal's number.
+        id: u32,
+        /// Ramp duration (ms).
+        ramp_ms: u32,
+        /// The leader's values now.
+        from: Gains,
+        /// The values asked for.
+        to: Gains,
+    },
+    /// Leader: the follower's answer to proposal `id`.
+    GainAnswer {
+        /// The proposal's number.
+        id: u32,
+        /// Accepted, or why not.
+        verdict: GainVerdict,
+    },
+    /// Follower: the leader starts the accepted change `id` at its clock
+    /// time `start_us`.
+    GainStart {
+        /// The proposal's number.
+        id: u32,
+        /// Start on the leader's clock (µs).
+        start_us: u64,
+    },
     /// A frame was rejected (counted); the session continues unless the streak is too long.
     Rejected(ProtocolError),
     /// A received variable was out of range and not used.
@@ -340,8 +366,10 @@ impl Connection {
     }
 
     /// Send a session message (`LeaderState`, `FollowerState`, `SwitchOff`,
-    /// `Shutdown`). State messages are range-checked first and never sent when
-    /// invalid.
+    /// `Shutdown`, and the gain exchange of `PROTOCOL.md` §10 in its
+    /// direction: `GainProposal` and `GainStart` from the leader,
+    /// `GainAnswer` from the follower). State messages are range-checked
+    /// first and never sent when invalid.
     ///
     /// # Errors
     /// The violation, for a state out of range; [`SendError::NotAuthorised`]
@@ -362,6 +390,9 @@ impl Connection {
                 .check_follower(s)
                 .map_err(SendError::Invalid)?,
             Message::SwitchOff | Message::Shutdown { .. } => {}
+            Message::GainProposal { .. } | Message::GainStart { .. }
+                if self.cfg.role == Role::Leader => {}
+            Message::GainAnswer { .. } if self.cfg.role == Role::Follower => {}
             _ => return Err(SendError::NotAuthorised),
         }
         if self.is_datagram() && datagram::is_state(msg) {

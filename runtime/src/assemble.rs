@@ -138,6 +138,17 @@ pub fn follower_station(
     impedance
         .check_reflected_inertia(&max_inertia, f.inertia_uncertainty)
         .map_err(|e| control_error(&c, "leader.target_inertia", e))?;
+    // The same at the worst corner of what `POST /gains` may reach: the
+    // least J_d with the largest k_f (`[gains]`).
+    let reach = cfg.gains.resolve(&cfg.leader);
+    let corner = TargetImpedance {
+        inertia: v3(reach.min.target_inertia),
+        force_gain: v3(reach.max.force_gain),
+        ..impedance
+    };
+    corner
+        .check_reflected_inertia(&max_inertia, f.inertia_uncertainty)
+        .map_err(|e| control_error(&c, "gains.min_target_inertia", e))?;
     let law = LawChoice {
         controller: f.controller,
         estimator: f.estimator,

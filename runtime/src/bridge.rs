@@ -2,9 +2,11 @@
 //! it travels through preallocated wait-free structures (`rtrb` rings and
 //! `triple_buffer` snapshots): the control thread never blocks, locks or allocates.
 
+use crate::gains::{GainRefusal, GainRequest, GainStatus, Proposal, Ramp};
 use crate::stats::{LinkSummary, LoopSummary};
 use serde::Serialize;
 use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
+use teleop_protocol::message::{GainVerdict, Gains};
 use teleop_protocol::safety::{Change, Fault, Refused};
 use teleop_protocol::CloseCode;
 
@@ -87,19 +89,54 @@ pub enum Inbound<R> {
     PartnerSwitchOff,
     /// The partner announced a graceful stop.
     PartnerShutdown,
+    /// Follower: the leader proposes a gain change (`PROTOCOL.md` §10).
+    GainProposal(Proposal),
+    /// Leader: the follower's answer to proposal `id`.
+    GainAnswer {
+        /// The proposal's number.
+        id: u32,
+        /// Accepted, or why not.
+        verdict: GainVerdict,
+    },
+    /// Follower: the leader starts the accepted change `id` at its clock
+    /// time `start_us`.
+    GainStart {
+        /// The proposal's number.
+        id: u32,
+        /// Start on the leader's clock (µs).
+        start_us: u64,
+    },
 }
 
-/// Control → network: this tick's state for the partner. A full ring drops
-/// it (the network is not draining, so the state is stale anyway); the
-/// messages that must arrive go through [`Signals`].
+/// Control → network: this tick's state for the partner, and the gain
+/// exchange (`PROTOCOL.md` §10). A full ring drops a state (the network is
+/// not draining, so the state is stale anyway); the messages that must
+/// arrive go through [`Signals`]. A gain message the ring refuses is never
+/// acted on as if sent: the change is refused to the operator instead.
 #[derive(Debug, Clone, Copy)]
 pub enum Outbound<L> {
     /// This tick's state for the partner.
     State(L),
+    /// Leader: propose a gain change.
+    GainProposal(Proposal),
+    /// Follower: answer proposal `id`.
+    GainAnswer {
+        /// The proposal's number.
+        id: u32,
+        /// Accepted, or why not.
+        verdict: GainVerdict,
+    },
+    /// Leader: the accepted change `id` ramps from `start_us` (our clock).
+    GainStart {
+        /// The proposal's number.
+        id: u32,
+        /// Start on our clock (µs).
+        start_us: u64,
+    },
 }
 
 /// An operator action.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum OperatorCommand {
     /// SWITCH ON.
@@ -108,6 +145,9 @@ pub enum OperatorCommand {
     SwitchOff,
     /// Read.
     Read,
+    /// Change the gains (`POST /gains`, leader only); answered in
+    /// [`Status::gains_ack`], not [`Status::ack`].
+    Gains(GainRequest),
 }
 
 /// A numbered operator action (the number comes back in [`Status::ack`]).
@@ -146,6 +186,40 @@ pub enum LogEvent {
     ControlledStopDone,
     /// The hardware (driver, e-stop, amplifier, encoders) faulted.
     Hardware(teleop_protocol::safety::HardwareFault),
+    /// A run-time gain change (`PROTOCOL.md` §10).
+    Gains(GainEvent),
+}
+
+/// What a run-time gain change did, for the log and the recording.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum GainEvent {
+    /// Leader: proposed to the follower.
+    Proposed(Proposal),
+    /// Follower: answered a proposal.
+    Answered {
+        /// The proposal's number.
+        id: u32,
+        /// The answer.
+        verdict: GainVerdict,
+    },
+    /// The ramp started (both sides).
+    Started(Ramp),
+    /// The ramp reached its target.
+    Finished {
+        /// The proposal's number.
+        id: u32,
+        /// The values now in use.
+        gains: Gains,
+    },
+    /// Leader: a request was refused (by the bounds, the session, or the follower).
+    Refused(GainRefusal),
+    /// Follower: a `GainStart` for a change it did not accept.
+    NotAgreed {
+        /// The `id` of the `GainStart`.
+        id: u32,
+    },
+    /// A session started: the configured values are back in use.
+    Reset(Gains),
 }
 
 /// Joint values shown in `/status` (SI).
@@ -252,6 +326,11 @@ pub struct Status {
     pub joints: Joints,
     /// Last operator command handled: its sequence number and outcome.
     pub ack: (u64, Option<Refused>),
+    /// Last gain request settled (`POST /gains`): its sequence number and
+    /// outcome; it may settle a round trip after later commands.
+    pub gains_ack: (u64, Option<GainRefusal>),
+    /// The run-time gains, on a side that takes changes.
+    pub gains: Option<GainStatus>,
     /// The control thread has finished (stopped or failed).
     pub finished: bool,
 }
@@ -293,6 +372,65 @@ pub struct StatusReport {
     pub link_auth: Option<LinkAuth>,
     /// The MCAP recording, if `--record` was given.
     pub recording: Option<RecordingReport>,
+    /// The run-time gains (`POST /gains`), on a side that takes changes.
+    pub gains: Option<GainsReport>,
+}
+
+/// The gains as `/status` shows them (SI, as `[leader]`).
+#[derive(Debug, Clone, Serialize)]
+pub struct GainsReport {
+    /// The values in use.
+    pub current: GainValues,
+    /// Where a change is going (the values in use without one).
+    pub target: GainValues,
+    /// Progress of the last change, 0 ..= 1 (1 without one).
+    pub progress: f64,
+    /// Ramp time of a change (ms).
+    pub ramp_ms: u32,
+    /// A change is ramping.
+    pub ramping: bool,
+    /// A proposal awaits the follower's answer (leader) or the leader's start (follower).
+    pub pending: bool,
+    /// Changes started in this session.
+    pub changes: u32,
+}
+
+/// The four values per joint.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct GainValues {
+    /// `k_f` (leader N·m per follower N·m).
+    pub force_gain: [f64; 3],
+    /// `J_d` (kg·m²).
+    pub target_inertia: [f64; 3],
+    /// `B_d` (N·m·s/rad).
+    pub target_damping: [f64; 3],
+    /// `K` (N·m/rad).
+    pub target_stiffness: [f64; 3],
+}
+
+impl From<&Gains> for GainValues {
+    fn from(g: &Gains) -> Self {
+        Self {
+            force_gain: g.force_gain,
+            target_inertia: g.target_inertia,
+            target_damping: g.target_damping,
+            target_stiffness: g.target_stiffness,
+        }
+    }
+}
+
+impl From<&GainStatus> for GainsReport {
+    fn from(g: &GainStatus) -> Self {
+        Self {
+            current: (&g.current).into(),
+            target: (&g.target).into(),
+            progress: g.progress,
+            ramp_ms: g.ramp_ms,
+            ramping: g.progress < 1.0,
+            pending: g.pending,
+            changes: g.changes,
+        }
+    }
 }
 
 /// The recording as `/status` shows it.
@@ -394,6 +532,7 @@ impl StatusReport {
                 file: None,
                 dropped_records,
             }),
+            gains: s.gains.as_ref().map(GainsReport::from),
         }
     }
 }

@@ -11,7 +11,7 @@
 //! checks, in a module of its own: `control` (controllers and plant
 //! settings), `model` (`[nominal]`), `sim_link` (`[sim_link]`), `safety`
 //! (`[follower.safety]`), `daemon` (`[link]` and the two daemon sections),
-//! `realtime` (`[realtime]`), `alignment` (`[alignment]`).
+//! `realtime` (`[realtime]`), `alignment` (`[alignment]`), `gains` (`[gains]`).
 
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -21,6 +21,7 @@ mod alignment;
 mod checker;
 mod control;
 mod daemon;
+mod gains;
 mod model;
 mod realtime;
 mod safety;
@@ -36,6 +37,7 @@ pub use daemon::{
     is_host_port, AuthConfig, FollowerDaemonConfig, HardwareConfig, LeaderDaemonConfig, LinkConfig,
     OnLeaderStop, TransportConfig,
 };
+pub use gains::{GainBounds, GainsConfig, OutOfBounds};
 pub use model::NominalConfig;
 pub use realtime::{RealtimeConfig, RealtimeMode, Scheduling};
 pub use safety::FollowerSafetyConfig;
@@ -130,6 +132,8 @@ pub struct SimConfig {
     pub alignment: AlignmentConfig,
     /// The daemons' control loops.
     pub realtime: RealtimeConfig,
+    /// Bounds and ramp of run-time gain changes (`POST /gains`).
+    pub gains: GainsConfig,
 }
 
 impl SimConfig {
@@ -276,6 +280,8 @@ impl SimConfig {
                 ),
             ));
         }
+        self.gains
+            .validate(&c, &self.leader, self.scheme != scheme)?;
         let d = &self.leader_device;
         c.all("leader_device.inertia", &d.inertia, 1e-5, 10.0)?;
         c.all("leader_device.damping", &d.damping, 0.0, 100.0)?;

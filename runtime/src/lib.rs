@@ -6,6 +6,7 @@ pub mod bridge;
 pub mod clock;
 pub mod config;
 pub mod daemon;
+pub mod gains;
 pub mod hardware;
 pub mod keyfile;
 pub mod link;

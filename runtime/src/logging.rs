@@ -1,7 +1,7 @@
 //! tracing setup and the logger task that turns the control thread's events
 //! into one structured log event each.
 
-use crate::bridge::LogEvent;
+use crate::bridge::{GainEvent, LogEvent};
 use std::time::Duration;
 use teleop_protocol::safety::Change;
 use tracing::{error, info, warn};
@@ -106,6 +106,13 @@ fn emit(side: &'static str, e: LogEvent) {
         LogEvent::Hardware(h) => {
             error!(side, event = "fault", cause = %h, "hardware: {h}; amplifiers off")
         }
+        LogEvent::Gains(g) => match g {
+            GainEvent::Refused(_) | GainEvent::Answered { .. } => {
+                warn!(side, event = "gains", "{g}")
+            }
+            GainEvent::NotAgreed { .. } => error!(side, event = "gains", "{g}"),
+            _ => info!(side, event = "gains", "{g}"),
+        },
         LogEvent::ControlledStopDone => info!(
             side,
             event = "amplifiers",

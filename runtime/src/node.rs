@@ -22,8 +22,9 @@ pub use pacing::{controller_step, Pacer, TickTime, Waker};
 pub use side::{Mode, Side, TickInput};
 
 use crate::bridge::{
-    CommandRequest, Inbound, LogEvent, OperatorCommand, Outbound, Signals, Status, Truth,
+    CommandRequest, GainEvent, Inbound, LogEvent, OperatorCommand, Outbound, Signals, Status, Truth,
 };
+use crate::gains::{Answered, GainRefusal, GainRequest, Proposal, Retune};
 use crate::record::{Record, TickRecord};
 use crate::stats::LoopStats;
 use rtrb::{Consumer, Producer};
@@ -31,7 +32,10 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use teleop_protocol::safety::{Command, Fault, HardwareFault, Refused, Safety, StopCategory};
+use teleop_protocol::message::Gains;
+use teleop_protocol::safety::{
+    Command, Fault, HardwareFault, Refused, Safety, Side as SafetySide, StopCategory,
+};
 use teleop_protocol::CloseCode;
 
 /// Timing of the control loop.
@@ -97,13 +101,23 @@ pub struct Node<S: Side> {
     last_echo_us: u64,
     rtt_us: Option<f64>,
     last_tick: TickTime,
+    /// Run-time gains (`PROTOCOL.md` §10), on a side that takes them.
+    retune: Option<Retune>,
+    /// The last gain request settled.
+    gains_ack: (u64, Option<GainRefusal>),
+    /// The leader clock time the gains were last evaluated at (µs).
+    gains_time_us: u64,
 }
 
 impl<S: Side> Node<S> {
     /// A node; amplifiers are commanded off at once.
     pub fn new(mut side: S, ports: Ports<S>, timing: Timing, epoch: Instant) -> Self {
         side.set_amplifiers(false);
+        let retune = side.gains().map(|(bounds, g)| Retune::new(bounds, g));
         Self {
+            retune,
+            gains_ack: (0, None),
+            gains_time_us: 0,
             side,
             safety: Safety::new(S::SIDE),
             ports,
@@ -267,7 +281,11 @@ impl<S: Side> Node<S> {
                 Inbound::LinkUp => {
                     self.safety.link_up();
                     self.last_remote_us = now_us;
+                    self.gains_session_start();
                 }
+                Inbound::GainProposal(p) => self.gain_proposal(&p),
+                Inbound::GainAnswer { id, verdict } => self.gain_answer(id, verdict),
+                Inbound::GainStart { id, start_us } => self.gain_start(id, start_us, now_us),
                 Inbound::LinkDown(f) => self.link_down(f, now_us),
                 Inbound::Remote(r) => {
                     let (a, read) = S::partner_flags(&r);
@@ -308,6 +326,10 @@ impl<S: Side> Node<S> {
             self.remote = None;
         }
         while let Ok(req) = self.ports.commands.pop() {
+            if let OperatorCommand::Gains(g) = req.command {
+                self.gain_request(&g, req.seq, now_us);
+                continue;
+            }
             let result = match req.command {
                 // Nothing clears a hardware condition but the hardware:
                 // the e-stop released, the driver answering again.
@@ -325,6 +347,7 @@ impl<S: Side> Node<S> {
                     .side
                     .check_read(self.remote.as_ref())
                     .and_then(|()| self.safety.command(Command::Read)),
+                OperatorCommand::Gains(_) => Ok(()),
             };
             self.log(match result {
                 Ok(()) => LogEvent::Accepted(req.command),
@@ -332,11 +355,166 @@ impl<S: Side> Node<S> {
             });
             self.ack = (req.seq, result.err());
         }
+        if let Some(seq) = self.retune.as_mut().and_then(|r| r.overdue(now_us)) {
+            self.gain_refused(seq, GainRefusal::NoAnswer);
+        }
         if self.panicked {
             // A panicked controller is never trusted again in this process.
             let _ = self.safety.command(Command::SwitchOff);
         }
         self.log_changes();
+    }
+
+    /// A session starts with the configured gains (`PROTOCOL.md` §10.1).
+    fn gains_session_start(&mut self) {
+        let Some(r) = self.retune.as_mut() else {
+            return;
+        };
+        let waiting = r.session_start();
+        let g = *r.current();
+        if let Some(seq) = waiting {
+            self.gain_refused(seq, GainRefusal::LinkDown);
+        }
+        self.log(LogEvent::Gains(GainEvent::Reset(g)));
+        self.apply_gains(&g);
+    }
+
+    /// Settle gain request `seq` as refused, and log it.
+    fn gain_refused(&mut self, seq: u64, why: GainRefusal) {
+        self.gains_ack = (seq, Some(why));
+        self.log(LogEvent::Gains(GainEvent::Refused(why)));
+    }
+
+    /// Leader: the operator's `POST /gains`.
+    fn gain_request(&mut self, req: &GainRequest, seq: u64, now_us: u64) {
+        let link = self.safety.link();
+        let proposal = match (S::SIDE, self.retune.as_mut()) {
+            (SafetySide::Leader, Some(r)) => r.request(req, now_us, link),
+            _ => Err(GainRefusal::NotLeader),
+        };
+        match proposal {
+            Ok(p) => {
+                if self.ports.outbound.push(Outbound::GainProposal(p)).is_err() {
+                    self.gain_refused(seq, GainRefusal::NetworkBusy);
+                    return;
+                }
+                self.wake();
+                if let Some(r) = self.retune.as_mut() {
+                    r.proposed(p, seq, now_us);
+                }
+                self.log(LogEvent::Gains(GainEvent::Proposed(p)));
+            }
+            Err(why) => self.gain_refused(seq, why),
+        }
+    }
+
+    /// Follower: the leader's proposal; answered at once.
+    fn gain_proposal(&mut self, p: &Proposal) {
+        let t = self.remote.as_ref().map_or(0, S::remote_time_us);
+        let verdict = match (S::SIDE, self.retune.as_mut()) {
+            (SafetySide::Follower, Some(r)) => r.proposal(p, t),
+            _ => return,
+        };
+        let answer = Outbound::GainAnswer { id: p.id, verdict };
+        if self.ports.outbound.push(answer).is_ok() {
+            self.wake();
+        } else {
+            // The leader gives up after its timeout; nothing was started.
+            self.log(LogEvent::Gains(GainEvent::Refused(
+                GainRefusal::NetworkBusy,
+            )));
+        }
+        self.log(LogEvent::Gains(GainEvent::Answered { id: p.id, verdict }));
+    }
+
+    /// Leader: the follower's answer.
+    fn gain_answer(&mut self, id: u32, verdict: teleop_protocol::GainVerdict) {
+        let Some(r) = self.retune.as_mut() else {
+            return;
+        };
+        match r.answer(id, verdict) {
+            Answered::Accepted => {}
+            Answered::Refused { seq, verdict } => {
+                self.gain_refused(seq, GainRefusal::Follower(verdict));
+            }
+            Answered::Ignored => self.log(LogEvent::Gains(GainEvent::Answered { id, verdict })),
+        }
+    }
+
+    /// Follower: the leader starts change `id`; one this side did not
+    /// accept powers down and closes (`PROTOCOL.md` §10.4).
+    fn gain_start(&mut self, id: u32, start_us: u64, now_us: u64) {
+        let Some(r) = self.retune.as_mut() else {
+            return;
+        };
+        if r.start(id, start_us) {
+            if let Some(ramp) = r.ramp().copied() {
+                self.log(LogEvent::Gains(GainEvent::Started(ramp)));
+            }
+        } else {
+            self.log(LogEvent::Gains(GainEvent::NotAgreed { id }));
+            self.ports.signals.request_close(CloseCode::ConfigMismatch);
+            self.hold_until_us = None;
+            self.fail(Fault::GainsNotAgreed, now_us);
+            self.side.set_amplifiers(false);
+        }
+    }
+
+    /// This tick's gains: the leader starts an accepted change (its
+    /// `GainStart` queued before this tick's state) and evaluates the ramp
+    /// at its clock; the follower at the time of the leader state in hand.
+    fn tick_gains(&mut self, now_us: u64) {
+        let Some(r) = self.retune.as_mut() else {
+            return;
+        };
+        let t = match S::SIDE {
+            SafetySide::Leader => {
+                if let Some((p, seq)) = r.take_start() {
+                    let start = Outbound::GainStart {
+                        id: p.id,
+                        start_us: now_us,
+                    };
+                    if self.ports.outbound.push(start).is_ok() {
+                        r.start_ramp(&p, now_us);
+                        let ramp = r.ramp().copied();
+                        self.gains_ack = (seq, None);
+                        if let Some(ramp) = ramp {
+                            self.log(LogEvent::Gains(GainEvent::Started(ramp)));
+                        }
+                    } else {
+                        r.abandon();
+                        self.gain_refused(seq, GainRefusal::NetworkBusy);
+                    }
+                }
+                now_us
+            }
+            SafetySide::Follower => match self.remote.as_ref() {
+                Some(remote) => S::remote_time_us(remote),
+                None => return,
+            },
+        };
+        self.gains_time_us = t;
+        let Some(r) = self.retune.as_mut() else {
+            return;
+        };
+        let (g, changed) = r.at(t);
+        let finished = r.take_finished(t);
+        if changed {
+            self.apply_gains(&g);
+        }
+        if let Some((id, gains)) = finished {
+            self.log(LogEvent::Gains(GainEvent::Finished { id, gains }));
+        }
+    }
+
+    /// Hand the gains to the side's controller; one it cannot use is a
+    /// station fault (never reached within the checked bounds).
+    fn apply_gains(&mut self, g: &Gains) {
+        if self.side.set_gains(g).is_err() {
+            self.hold_until_us = None;
+            self.fail(Fault::ControlFault, self.now_us);
+            self.side.set_amplifiers(false);
+        }
     }
 
     /// Take the hardware's readings; a new condition powers down at once
@@ -369,6 +547,7 @@ impl<S: Side> Node<S> {
     fn tick(&mut self, now_us: u64, dt: f64, elapsed: f64) {
         self.poll_hardware(now_us);
         self.drain_inputs(now_us);
+        self.tick_gains(now_us);
         let teleop = self.safety.teleoperating();
         if teleop != self.teleoperating {
             self.side.set_teleoperation(teleop);
@@ -449,6 +628,8 @@ impl<S: Side> Node<S> {
             dropped_records: self.ports.record.as_ref().map(|_| self.dropped_records),
             joints: self.side.joints(),
             ack: self.ack,
+            gains_ack: self.gains_ack,
+            gains: self.retune.as_ref().map(|r| r.status(self.gains_time_us)),
             finished,
         };
         let truth = self.side.truth();
@@ -471,6 +652,7 @@ impl<S: Side> Node<S> {
                 rtt_us: self.rtt_us.take(),
                 dropped: self.dropped_records,
                 truth,
+                gains: status.gains.map(|g| (g.current, g.progress)),
             };
             self.record(Record::Tick(tick));
         }

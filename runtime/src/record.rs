@@ -61,6 +61,9 @@ pub struct TickRecord {
     pub dropped: u64,
     /// Simulator ground truth (simulated backends).
     pub truth: Option<Truth>,
+    /// The run-time gains in use and the progress of the last change
+    /// (0 ..= 1), on a side that takes changes (`POST /gains`).
+    pub gains: Option<(teleop_protocol::message::Gains, f64)>,
 }
 
 /// What the control thread hands the writer.

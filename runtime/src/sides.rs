@@ -6,7 +6,7 @@ mod packets;
 
 use crate::assemble::{follower_station, leader_station, v3};
 use crate::bridge::{Joints, Partner, Truth};
-use crate::config::{ConfigError, SimConfig};
+use crate::config::{ConfigError, GainBounds, SimConfig};
 use crate::hardware::{self, advance, FollowerBackend, LeaderBackend};
 use crate::node::{Mode, Side, TickInput};
 use crate::scenario::Scenario;
@@ -17,7 +17,8 @@ use teleop_control::scheme::passivity::PassivityObserver;
 use teleop_control::station::{
     FollowerActuation, FollowerHardware, FollowerStation, LeaderHardware, LeaderStation,
 };
-use teleop_protocol::message::{FollowerState, LeaderState};
+use teleop_control::ControlError;
+use teleop_protocol::message::{FollowerState, Gains, LeaderState};
 use teleop_protocol::safety::{HardwareFault, Refused, Side as SafetySide};
 use teleop_sim::ft_sensor::ForceSensor;
 
@@ -40,6 +41,8 @@ pub struct LeaderSim {
     anchor: Option<Vector3<f64>>,
     device: LeaderBackend,
     inertia: Vector3<f64>,
+    /// `[gains]` and the configured `[leader]` gains.
+    gains: (GainBounds, Gains),
     joints: Joints,
     truth: Truth,
 }
@@ -68,6 +71,7 @@ impl LeaderSim {
             anchor: None,
             device,
             inertia: v3(cfg.nominal.leader_inertia),
+            gains: crate::gains::bounds(cfg),
             joints: Joints::default(),
             truth: Truth::default(),
         })
@@ -100,6 +104,14 @@ impl Side for LeaderSim {
 
     fn check_read(&self, _: Option<&FollowerState>) -> Result<(), Refused> {
         Ok(())
+    }
+
+    fn gains(&self) -> Option<(GainBounds, Gains)> {
+        Some(self.gains)
+    }
+
+    fn set_gains(&mut self, g: &Gains) -> Result<(), ControlError> {
+        self.station.set_impedance(crate::gains::impedance(g))
     }
 
     fn poll_hardware(&mut self) -> Result<(), HardwareFault> {
@@ -230,6 +242,8 @@ pub struct FollowerSim {
     hold: Option<Vector3<f64>>,
     arm: FollowerBackend,
     inertia: Vector3<f64>,
+    /// `[gains]` and the configured `[leader]` gains.
+    gains: (GainBounds, Gains),
     /// The alignment phase's path, and whether its last tick was aligned.
     alignment: FollowerAlignment<3>,
     aligning: bool,
@@ -257,6 +271,7 @@ impl FollowerSim {
             ),
             hold: None,
             inertia: station.controller().model().inertia,
+            gains: crate::gains::bounds(cfg),
             station,
             arm: if cfg.follower_daemon.backend == "external" {
                 FollowerBackend::External(Box::new(hardware::open_external(cfg, false, file)?))
@@ -307,6 +322,18 @@ impl Side for FollowerSim {
 
     fn aligned(&self) -> bool {
         self.aligned
+    }
+
+    fn gains(&self) -> Option<(GainBounds, Gains)> {
+        Some(self.gains)
+    }
+
+    fn set_gains(&mut self, g: &Gains) -> Result<(), ControlError> {
+        self.station.set_impedance(crate::gains::impedance(g))
+    }
+
+    fn remote_time_us(r: &LeaderState) -> u64 {
+        r.time_us
     }
 
     fn check_read(&self, remote: Option<&LeaderState>) -> Result<(), Refused> {

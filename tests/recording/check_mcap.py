@@ -87,8 +87,8 @@ def main():
             topic = f"/{side}/{name}"
             if simulated_only and not args.simulated:
                 continue
-            if name in ("link", "link_stats", "events") and args.lockstep:
-                continue  # the lockstep simulator has no link and no operator
+            if name in ("link", "link_stats", "events", "gains") and args.lockstep:
+                continue  # the lockstep simulator has no link, no operator, no run-time gains
             if counts.get(topic, 0) == 0:
                 problems.append(f"no message on {topic}")
             elif schemas.get(topic, ("", None))[0] != "jsonschema":

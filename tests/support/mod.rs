@@ -252,6 +252,39 @@ pub fn http_auth(
     Some((code, body))
 }
 
+/// A POST of the JSON `body` on loopback with `authorization` as the
+/// `Authorization` header's value, or none; returns (status code, body).
+pub fn post_json_auth(
+    port: u16,
+    path: &str,
+    body: &str,
+    authorization: Option<&str>,
+) -> (u16, String) {
+    let go = || -> Option<(u16, String)> {
+        let mut s = TcpStream::connect(("127.0.0.1", port)).ok()?;
+        s.set_read_timeout(Some(Duration::from_secs(5))).ok()?;
+        let auth = authorization.map_or(String::new(), |a| format!("Authorization: {a}\r\n"));
+        write!(
+            s,
+            "POST {path} HTTP/1.1\r\nHost: 127.0.0.1\r\n{auth}Content-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+            body.len()
+        )
+        .ok()?;
+        let mut text = String::new();
+        s.read_to_string(&mut text).ok()?;
+        let code = text.split_whitespace().nth(1)?.parse().ok()?;
+        let body = text.split("\r\n\r\n").nth(1).unwrap_or("").to_string();
+        Some((code, body))
+    };
+    go().unwrap_or((0, String::new()))
+}
+
+/// [`post_json_auth`] with the test [`token`].
+pub fn post_json(port: u16, path: &str, body: &str) -> (u16, String) {
+    let auth = format!("Bearer {}", token().as_str());
+    post_json_auth(port, path, body, Some(&auth))
+}
+
 pub fn status(port: u16) -> Option<serde_json::Value> {
     http(port, "GET", "/status").and_then(|(_, b)| serde_json::from_str(&b).ok())
 }

@@ -126,6 +126,26 @@ impl Connection {
             },
             (_, M::SwitchOff) => self.events.push_back(Event::PartnerSwitchOff),
             (_, M::Shutdown { reason }) => self.events.push_back(Event::PartnerShutdown(reason)),
+            (
+                Role::Follower,
+                M::GainProposal {
+                    id,
+                    ramp_ms,
+                    from,
+                    to,
+                },
+            ) => self.events.push_back(Event::GainProposal {
+                id,
+                ramp_ms,
+                from,
+                to,
+            }),
+            (Role::Follower, M::GainStart { id, start_us }) => {
+                self.events.push_back(Event::GainStart { id, start_us })
+            }
+            (Role::Leader, M::GainAnswer { id, verdict }) => {
+                self.events.push_back(Event::GainAnswer { id, verdict })
+            }
             _ => {
                 self.unexpected();
                 return false;

@@ -6,6 +6,7 @@ use super::datagram::Udp;
 use super::wire::Wire;
 use super::{lock, now_us, Ended, Net, SharedLinkStats, WireState, RESERVED_SLOTS, TIMER};
 use crate::bridge::{Inbound, Outbound, Signals};
+use crate::gains::Proposal;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use teleop_protocol::message::Message;
@@ -122,14 +123,28 @@ pub(super) async fn session<L: WireState, R: WireState>(
             }
             conn.close(CloseCode::Normal);
         }
-        while let Ok(Outbound::State(mut s)) = net.ports.outbound.pop() {
-            if authorised && !conn.is_closed() {
-                if let Some(&(_, at)) = arrivals.iter().find(|a| a.0 == s.echoed() && a.0 > 0) {
-                    let held = now_us(epoch).saturating_sub(at);
-                    s.set_echo_delay(held.min(u64::from(u32::MAX)) as u32);
-                }
-                send(&mut conn, &s.into_message());
+        while let Ok(out) = net.ports.outbound.pop() {
+            if !authorised || conn.is_closed() {
+                continue;
             }
+            let m = match out {
+                Outbound::State(mut s) => {
+                    if let Some(&(_, at)) = arrivals.iter().find(|a| a.0 == s.echoed() && a.0 > 0) {
+                        let held = now_us(epoch).saturating_sub(at);
+                        s.set_echo_delay(held.min(u64::from(u32::MAX)) as u32);
+                    }
+                    s.into_message()
+                }
+                Outbound::GainProposal(p) => Message::GainProposal {
+                    id: p.id,
+                    ramp_ms: p.ramp_ms,
+                    from: p.from,
+                    to: p.to,
+                },
+                Outbound::GainAnswer { id, verdict } => Message::GainAnswer { id, verdict },
+                Outbound::GainStart { id, start_us } => Message::GainStart { id, start_us },
+            };
+            send(&mut conn, &m);
         }
         if let Some(u) = udp.as_mut() {
             u.flush(&mut conn);
@@ -153,6 +168,45 @@ pub(super) async fn session<L: WireState, R: WireState>(
                     partner_stopped = true;
                     info!(event = "partner", reason = ?reason, "partner shut down");
                     net.event(Inbound::PartnerShutdown);
+                }
+                Event::GainProposal {
+                    id,
+                    ramp_ms,
+                    from,
+                    to,
+                } => {
+                    info!(
+                        event = "gains",
+                        id, ramp_ms, "the leader proposes a gain change"
+                    );
+                    net.event(Inbound::GainProposal(Proposal {
+                        id: *id,
+                        ramp_ms: *ramp_ms,
+                        from: *from,
+                        to: *to,
+                    }));
+                }
+                Event::GainAnswer { id, verdict } => {
+                    info!(event = "gains", id, verdict = %verdict, "the follower answered a gain change");
+                    net.event(Inbound::GainAnswer {
+                        id: *id,
+                        verdict: *verdict,
+                    });
+                }
+                Event::GainStart { id, start_us } => {
+                    let start = Inbound::GainStart {
+                        id: *id,
+                        start_us: *start_us,
+                    };
+                    // Lost, the leader would ramp alone: end the session instead.
+                    if net.ports.inbound.push(start).is_err() {
+                        error!(
+                            event = "gains",
+                            id,
+                            "control ring full: a gain change cannot start on this side; closing"
+                        );
+                        conn.close(CloseCode::ConfigMismatch);
+                    }
                 }
                 Event::Rejected(err) => match super::not_teleop(err, role) {
                     Some(m) => error!(event = "link", peer = %peer, error = %err, "{m}"),

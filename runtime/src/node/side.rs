@@ -2,7 +2,10 @@
 //! behind [`Side`], told what to do each tick ([`Mode`], [`TickInput`]).
 
 use crate::bridge::{Joints, Truth};
+use crate::config::GainBounds;
 use std::time::Duration;
+use teleop_control::error::ControlError;
+use teleop_protocol::message::Gains;
 use teleop_protocol::safety::{HardwareFault, Refused, Side as SafetySide};
 
 /// What a side's hardware does this tick.
@@ -78,6 +81,24 @@ pub trait Side: Send + 'static {
     /// teleoperation); a side without an alignment phase is always aligned.
     fn aligned(&self) -> bool {
         true
+    }
+    /// The bounds of run-time gain changes and the configured gains, on a
+    /// side whose controller takes them (`PROTOCOL.md` §10); `None`: it
+    /// refuses every change.
+    fn gains(&self) -> Option<(GainBounds, Gains)> {
+        None
+    }
+    /// Use the gains `g` from this tick on (a step of a ramp).
+    ///
+    /// # Errors
+    /// A value the controller cannot use (the control thread powers down).
+    fn set_gains(&mut self, _g: &Gains) -> Result<(), ControlError> {
+        Ok(())
+    }
+    /// The partner's clock time in its state (µs): the time a follower
+    /// evaluates the gains' ramp at.
+    fn remote_time_us(_remote: &Self::Remote) -> u64 {
+        0
     }
     /// Write the safe command whatever state the controller is in (after a panic).
     fn emergency_stop(&mut self);

@@ -1,5 +1,6 @@
 //! The local operator endpoint (HTTP + JSON, axum): `GET /status`,
-//! `POST /switch-on`, `/switch-off`, `/read`, `/stop`; the browser console at
+//! `POST /switch-on`, `/switch-off`, `/read`, `/stop`, `/gains` (run-time
+//! gains, `PROTOCOL.md` §10); the browser console at
 //! `GET /` with its live stream `GET /events` ([`console`]); `GET /access`,
 //! which answers 200 only to a request that may operate.
 //!
@@ -19,8 +20,10 @@ pub mod console;
 pub use access::{Access, EndpointError};
 
 use crate::bridge::{CommandRequest, OperatorCommand, Status, StatusReport};
+use crate::gains::GainRequest;
 use crate::link::SharedLinkStats;
 use crate::realtime::RealtimeReport;
+use axum::extract::rejection::JsonRejection;
 use axum::extract::State;
 use axum::http::StatusCode;
 use axum::routing::{get, post};
@@ -162,6 +165,72 @@ impl Operator {
         }
     }
 
+    /// Hand a gain request (`POST /gains`) to the control thread and wait
+    /// until it is settled: the follower's answer takes a round trip, and
+    /// the control thread gives up on it after
+    /// [`crate::gains::ANSWER_TIMEOUT_US`]. Returns the HTTP status and the reply.
+    pub async fn gains(&self, req: GainRequest) -> (StatusCode, Reply) {
+        let refused = |code, error: String| {
+            (
+                code,
+                Reply {
+                    ok: false,
+                    error: Some(error),
+                },
+            )
+        };
+        if req == GainRequest::default() {
+            return refused(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "nothing to change: give any of force_gain, target_inertia, target_damping, target_stiffness (3 numbers each, SI)".into(),
+            );
+        }
+        let seq = self.seq.fetch_add(1, Ordering::Relaxed);
+        let command = OperatorCommand::Gains(req);
+        if self
+            .commands
+            .lock()
+            .await
+            .push(CommandRequest { seq, command })
+            .is_err()
+        {
+            return refused(
+                StatusCode::SERVICE_UNAVAILABLE,
+                "control thread is not taking commands".into(),
+            );
+        }
+        for _ in 0..3000 {
+            let s = self.snapshot();
+            if s.gains_ack.0 >= seq {
+                return match s.gains_ack {
+                    (n, Some(r)) if n == seq => refused(
+                        if r.is_bad_request() {
+                            StatusCode::UNPROCESSABLE_ENTITY
+                        } else {
+                            StatusCode::CONFLICT
+                        },
+                        r.to_string(),
+                    ),
+                    _ => (
+                        StatusCode::OK,
+                        Reply {
+                            ok: true,
+                            error: None,
+                        },
+                    ),
+                };
+            }
+            if s.finished {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(1)).await;
+        }
+        refused(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "control thread did not answer".into(),
+        )
+    }
+
     /// Start a graceful stop.
     pub fn stop(&self) {
         self.stop.send_replace(true);
@@ -193,6 +262,35 @@ async fn switch_off(State(op): State<Arc<Operator>>) -> (StatusCode, Json<Reply>
 
 async fn read(State(op): State<Arc<Operator>>) -> (StatusCode, Json<Reply>) {
     reply(op.command(OperatorCommand::Read).await)
+}
+
+/// `POST /gains` with a JSON body of any of `force_gain`, `target_inertia`,
+/// `target_damping`, `target_stiffness` (three numbers each, SI): 200 once
+/// the follower agreed and the ramp started; 422 for a value out of bounds
+/// (the message gives the range) or a body that is not such JSON; 409 when
+/// the session refuses (link down, a change in progress, the follower's
+/// refusal, or asked of the follower).
+async fn gains(
+    State(op): State<Arc<Operator>>,
+    body: Result<Json<GainRequest>, JsonRejection>,
+) -> (StatusCode, Json<Reply>) {
+    let req = match body {
+        Ok(Json(r)) => r,
+        Err(e) => {
+            return (
+                StatusCode::UNPROCESSABLE_ENTITY,
+                Json(Reply {
+                    ok: false,
+                    error: Some(format!(
+                        "the body must be JSON such as {{\"force_gain\": [0.01, 0.01, 0.01]}} with any of force_gain, target_inertia, target_damping, target_stiffness (3 numbers each, SI): {}",
+                        e.body_text()
+                    )),
+                }),
+            )
+        }
+    };
+    let (code, r) = op.gains(req).await;
+    (code, Json(r))
 }
 
 /// What `GET /access` answers to a request the middleware let through.
@@ -231,6 +329,7 @@ pub fn router(op: Arc<Operator>, access: Access) -> Router {
         .route("/switch-on", post(switch_on))
         .route("/switch-off", post(switch_off))
         .route("/read", post(read))
+        .route("/gains", post(gains))
         .route("/stop", post(stop))
         .layer(axum::middleware::from_fn_with_state(
             Arc::new(access),

@@ -32,7 +32,7 @@ const fn ch(name: &'static str, per_tick: bool, simulated_only: bool) -> Channel
 }
 
 /// Every channel of one side, in the order RECORDING.md lists them.
-pub const CHANNELS: [Channel; 10] = [
+pub const CHANNELS: [Channel; 11] = [
     ch("session", false, false),
     ch("joints", true, false),
     ch("perturbation", true, false),
@@ -42,6 +42,7 @@ pub const CHANNELS: [Channel; 10] = [
     ch("link", false, false),
     ch("link_stats", false, false),
     ch("truth", true, true),
+    ch("gains", true, false),
     ch("events", false, false),
 ];
 
@@ -138,8 +139,15 @@ pub fn schema(side: Side, name: &str) -> Value {
             "tau_e_hat": vec3("estimated reaction torque (N·m; follower)"),
             "tau_h": vec3("hand torque on the leader (N·m; leader)"),
         }),
+        "gains" => json!({
+            "force_gain": vec3("force-reflection gain k_f in use"),
+            "target_inertia": vec3("target inertia J_d in use (kg·m²)"),
+            "target_damping": vec3("target damping B_d in use (N·m·s/rad)"),
+            "target_stiffness": vec3("target stiffness K in use (N·m/rad)"),
+            "progress": num("progress of the last change's ramp, 0 ..= 1 (1 without one)"),
+        }),
         "events" => json!({
-            "event": text("link, amplifiers, teleoperation, command, fault, controlled-stop"),
+            "event": text("link, amplifiers, teleoperation, alignment, command, fault, controlled-stop, gains"),
             "text": text("what happened, in words"),
             "cause": text("the fault or refusal, if any"),
         }),
@@ -296,6 +304,16 @@ pub(super) fn tick_json(
             Some(t) => truth_json(b, t),
             None => return false,
         },
+        "gains" => match &r.gains {
+            Some((g, progress)) => {
+                vec_field(b, true, "force_gain", &g.force_gain);
+                vec_field(b, false, "target_inertia", &g.target_inertia);
+                vec_field(b, false, "target_damping", &g.target_damping);
+                vec_field(b, false, "target_stiffness", &g.target_stiffness);
+                num_field(b, false, "progress", *progress);
+            }
+            None => return false,
+        },
         _ => return false,
     }
     b.push(b'}');
@@ -373,6 +391,17 @@ pub fn event_json(e: &LogEvent) -> (&'static str, String, Option<String>) {
             Some("stall".into()),
         ),
         LogEvent::Hardware(h) => ("fault", "hardware fault".into(), Some(h.to_string())),
+        LogEvent::Gains(g) => (
+            "gains",
+            g.to_string(),
+            match g {
+                crate::bridge::GainEvent::Refused(why) => Some(why.to_string()),
+                crate::bridge::GainEvent::NotAgreed { .. } => {
+                    Some(teleop_protocol::safety::Fault::GainsNotAgreed.to_string())
+                }
+                _ => None,
+            },
+        ),
         LogEvent::ControlledStopDone => (
             "controlled-stop",
             "controlled stop done: pose held, amplifiers off".into(),

@@ -67,6 +67,22 @@ impl<const N: usize> LeaderLaw<N> {
         self.settings.scheme
     }
 
+    /// Scale the channel by the force-reflection gain `k` from the next
+    /// tick on (a run-time change, ramped by the caller).
+    ///
+    /// # Errors
+    /// [`ControlError::OutOfRange`] for a gain the scheme cannot use
+    /// ([`SchemeSettings::validate`]); the gain is then not used.
+    pub fn set_force_gain(&mut self, k: JointVector<N>) -> Result<(), ControlError> {
+        let settings = SchemeSettings {
+            force_gain: k,
+            ..self.settings
+        };
+        settings.validate()?;
+        self.settings = settings;
+        Ok(())
+    }
+
     /// The passivity observer of the leader's port.
     pub fn observer(&self) -> &PassivityObserver {
         &self.port.observer
