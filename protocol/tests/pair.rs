@@ -238,3 +238,116 @@ fn garbage_and_oversized_frames_close_without_panicking() {
         );
     }
 }
+
+fn gains(k: f64) -> teleop_protocol::Gains {
+    teleop_protocol::Gains {
+        force_gain: [k; 3],
+        target_inertia: [0.8; 3],
+        target_damping: [2.0; 3],
+        target_stiffness: [0.5; 3],
+    }
+}
+
+/// The gain exchange of PROTOCOL.md §10 travels sealed, each message in its
+/// own direction only; one sent the other way is refused by the sender and
+/// rejected by the receiver.
+#[test]
+fn gain_messages_travel_in_their_direction_only() {
+    use teleop_protocol::GainVerdict;
+    let (mut l, mut f) = pair();
+    events(&mut l);
+    events(&mut f);
+    let proposal = Message::GainProposal {
+        id: 1,
+        ramp_ms: 1000,
+        from: gains(0.02),
+        to: gains(0.01),
+    };
+    l.send(&proposal).unwrap();
+    drive(&mut l, &mut f, 1000);
+    assert_eq!(
+        events(&mut f),
+        vec![Event::GainProposal {
+            id: 1,
+            ramp_ms: 1000,
+            from: gains(0.02),
+            to: gains(0.01)
+        }]
+    );
+    f.send(&Message::GainAnswer {
+        id: 1,
+        verdict: GainVerdict::OutOfBounds { key: 0, joint: 2 },
+    })
+    .unwrap();
+    l.send(&Message::GainStart {
+        id: 1,
+        start_us: 77,
+    })
+    .unwrap();
+    drive(&mut l, &mut f, 2000);
+    assert_eq!(
+        events(&mut l),
+        vec![Event::GainAnswer {
+            id: 1,
+            verdict: GainVerdict::OutOfBounds { key: 0, joint: 2 }
+        }]
+    );
+    assert_eq!(
+        events(&mut f),
+        vec![Event::GainStart {
+            id: 1,
+            start_us: 77
+        }]
+    );
+    // The wrong direction: refused when sent, rejected when forced.
+    assert_eq!(f.send(&proposal), Err(SendError::NotAuthorised));
+    let answer = Message::GainAnswer {
+        id: 1,
+        verdict: GainVerdict::Accepted,
+    };
+    assert_eq!(l.send(&answer), Err(SendError::NotAuthorised));
+    f.send_unchecked(&proposal);
+    drive(&mut l, &mut f, 3000);
+    let evs = events(&mut l);
+    assert!(
+        matches!(evs.as_slice(), [Event::Rejected(ProtocolError::Unexpected { .. })]),
+        "{evs:?}"
+    );
+    assert!(l.is_authorised(), "one rejection does not close the session");
+}
+
+/// The plaintexts PROTOCOL.md §10.2 gives as examples.
+#[test]
+fn gain_message_plaintexts_are_those_of_the_document() {
+    use teleop_protocol::GainVerdict;
+    let enc = |m: &Message| {
+        let mut b = [0u8; 512];
+        m.encode(&mut b).unwrap().to_vec()
+    };
+    let accepted = Message::GainAnswer {
+        id: 1,
+        verdict: GainVerdict::Accepted,
+    };
+    assert_eq!(enc(&accepted), [0x0e, 0x01, 0x00]);
+    let refused = Message::GainAnswer {
+        id: 1,
+        verdict: GainVerdict::OutOfBounds { key: 0, joint: 2 },
+    };
+    assert_eq!(enc(&refused), [0x0e, 0x01, 0x02, 0x00, 0x02]);
+    let start = Message::GainStart {
+        id: 1,
+        start_us: 1000,
+    };
+    assert_eq!(enc(&start), [0x0f, 0x01, 0xe8, 0x07]);
+    let p = enc(&Message::GainProposal {
+        id: 1,
+        ramp_ms: 1000,
+        from: gains(0.02),
+        to: gains(0.01),
+    });
+    assert_eq!(p.len(), 1 + 1 + 2 + 2 * 96);
+    assert_eq!(&p[..4], [0x0d, 0x01, 0xe8, 0x07]);
+    for m in [accepted, refused, start] {
+        assert_eq!(Message::decode(&enc(&m)).unwrap(), m);
+    }
+}
