@@ -124,6 +124,7 @@ fn a_change_during_teleoperation_ramps_on_both_sides_without_a_torque_step() {
     std::thread::sleep(Duration::from_millis(1500));
     let body = r#"{"force_gain": [0.005, 0.01, 0.005], "target_damping": [4.0, 70.0, 16.0]}"#;
     let (code, reply) = post_json(net.leader_op, "/gains", body);
+    println!("POST /gains {body} → {code} {reply}");
     assert_eq!(code, 200, "{reply}\n{}", leader.log_text());
     // Mid-ramp: both sides show the change under way, toward the same target.
     let mid = wait_status(net.leader_op, 2.0, |s| s["gains"]["ramping"] == true);
@@ -157,6 +158,7 @@ fn a_change_during_teleoperation_ramps_on_both_sides_without_a_torque_step() {
         status(net.leader_op).unwrap(),
         status(net.follower_op).unwrap(),
     );
+    println!("leader /status gains after the ramp: {}", l["gains"]);
     assert_eq!(
         l["gains"]["current"], f["gains"]["current"],
         "sides disagree"
@@ -178,6 +180,7 @@ fn a_change_during_teleoperation_ramps_on_both_sides_without_a_torque_step() {
         "/gains",
         r#"{"force_gain": [0.5, 0.01, 0.01]}"#,
     );
+    println!("POST /gains force_gain [0.5, ..] → {code} {reply}");
     assert_eq!(code, 422, "{reply}");
     assert!(reply.contains("allowed 0.002 ..= 0.02"), "{reply}");
     assert!(reply.contains("leader.force_gain`[0] = 0.5"), "{reply}");
@@ -299,6 +302,7 @@ fn a_change_the_follower_would_disagree_with_is_refused() {
         "/gains",
         r#"{"force_gain": [0.005, 0.02, 0.02]}"#,
     );
+    println!("POST /gains outside the follower's bounds → {code} {reply}");
     assert_eq!(code, 409, "{reply}\n{}", leader.log_text());
     assert!(reply.contains("the follower refused"), "{reply}");
     assert!(reply.contains("leader.force_gain`[0]"), "{reply}");

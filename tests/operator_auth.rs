@@ -90,7 +90,7 @@ fn missing_or_wrong_token_gets_401_and_changes_nothing_and_the_right_one_works()
     ];
     let mut refused = 0;
     for port in [net.leader_op, net.follower_op] {
-        for path in ["/switch-on", "/read", "/switch-off", "/stop"] {
+        for path in ["/switch-on", "/read", "/switch-off", "/stop", "/gains"] {
             for (auth, why) in &cases {
                 let (code, body) = http_auth(port, "POST", path, auth.as_deref()).unwrap();
                 assert_eq!(code, 401, "POST {path} with {auth:?}: {body}");

@@ -310,10 +310,16 @@ fn gain_messages_travel_in_their_direction_only() {
     drive(&mut l, &mut f, 3000);
     let evs = events(&mut l);
     assert!(
-        matches!(evs.as_slice(), [Event::Rejected(ProtocolError::Unexpected { .. })]),
+        matches!(
+            evs.as_slice(),
+            [Event::Rejected(ProtocolError::Unexpected { .. })]
+        ),
         "{evs:?}"
     );
-    assert!(l.is_authorised(), "one rejection does not close the session");
+    assert!(
+        l.is_authorised(),
+        "one rejection does not close the session"
+    );
 }
 
 /// The plaintexts PROTOCOL.md §10.2 gives as examples.
