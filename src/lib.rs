@@ -4,8 +4,10 @@
 
 pub mod bench;
 pub mod calibrate;
+pub mod cartesian_sim;
 pub mod compare;
 pub mod demo;
+pub mod demo_six;
 pub mod identify;
 pub mod kinematics;
 pub mod mock_driver;

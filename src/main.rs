@@ -62,9 +62,13 @@ enum Command {
 
 #[derive(clap::Args)]
 struct DemoArgs {
-    /// Scenario the operator plays.
-    #[arg(long, default_value = "ee-contact")]
-    scenario: String,
+    /// The system: hydraulic-3dof (000, the default) or crs-a465 (001's CRS
+    /// A465 with the twin pantograph, its crs-* scenarios of `teleop sim --list`).
+    #[arg(long, default_value = "hydraulic-3dof")]
+    system: String,
+    /// Scenario the operator plays (default: ee-contact; crs-writing with --system crs-a465).
+    #[arg(long)]
+    scenario: Option<String>,
     /// Play the script this many times faster than real time.
     #[arg(long, default_value_t = 2.0)]
     script_rate: f64,
@@ -238,9 +242,27 @@ fn run_demo(args: DemoArgs) -> Result<()> {
     }
     // The demo's network threads get the same real-time set-up as the daemons'.
     let rt = teleop_runtime::realtime::runtime(&config.realtime, 2)?;
+    let system: teleop::config::System = args
+        .system
+        .parse()
+        .map_err(|e| anyhow::anyhow!("--system: {e}"))?;
+    if system == teleop::config::System::CrsA465 {
+        if args.record.is_some() || args.backend != teleop::demo::Backend::Sim {
+            bail!("--system crs-a465: --record and --backend external are for the 3-DOF system");
+        }
+        let name = args.scenario.as_deref().unwrap_or("crs-writing");
+        let report = rt.block_on(teleop::demo_six::run(name, config))?;
+        if args.json {
+            println!("{}", serde_json::to_string_pretty(&report)?);
+        } else {
+            print!("{}", report.table());
+        }
+        return Ok(());
+    }
+    let scenario = args.scenario.unwrap_or_else(|| "ee-contact".into());
     // The command line's own values are checked here, so that an error
     // names the option, not a configuration key.
-    let sc = teleop::demo::find_scenario(&args.scenario)?;
+    let sc = teleop::demo::find_scenario(&scenario)?;
     if !(0.0..sc.duration).contains(&args.script_start) {
         bail!(
             "--script-start {} is outside the script of {} (0 ..< {:.0} s)",
@@ -250,7 +272,7 @@ fn run_demo(args: DemoArgs) -> Result<()> {
         );
     }
     let opts = teleop::demo::DemoOptions {
-        scenario: args.scenario,
+        scenario,
         script_rate: args.script_rate,
         script_start: args.script_start,
         config,

@@ -9,6 +9,7 @@ pub mod cell;
 pub mod figures;
 pub mod findings;
 pub mod output;
+pub mod six;
 pub mod verdict;
 
 use crate::config::SimConfig;
@@ -23,6 +24,9 @@ use std::time::Instant;
 /// `teleop compare`'s options.
 #[derive(clap::Args, Debug)]
 pub struct CompareArgs {
+    /// The system: hydraulic-3dof (the default: every scheme on the 3-DOF arm) or crs-a465 (the 6-DOF table of `scheme_compare::six`; only --config, --threads and --json apply).
+    #[arg(long)]
+    pub system: Option<String>,
     /// Scheme variants, comma-separated: scheme names (`tsmcspo-impedance`, `peb`, `kfb`, `four-channel`, `wave`, `wave-integral`, `csm`, `model-mediated`), `peb-velocity-pi`, `peb-position-corrected`, each optionally with `+pc` (passivity controller on). Default: every scheme, `peb-velocity-pi` and `tsmcspo-impedance+pc`.
     #[arg(long, value_delimiter = ',')]
     pub schemes: Vec<String>,
@@ -230,6 +234,16 @@ pub fn run(args: &CompareArgs) -> Result<()> {
         Some(p) => SimConfig::load(p)?,
         None => SimConfig::default(),
     };
+    if let Some(s) = &args.system {
+        let system: crate::config::System =
+            s.parse().map_err(|e| anyhow::anyhow!("--system: {e}"))?;
+        if system == crate::config::System::CrsA465 {
+            let threads = args.threads.unwrap_or_else(|| {
+                std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+            });
+            return six::run(&base, threads, args.json);
+        }
+    }
     let names: Vec<String> = if args.schemes.is_empty() {
         cell::DEFAULT_VARIANTS
             .iter()

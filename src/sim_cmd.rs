@@ -4,7 +4,7 @@
 use crate::find_scenario;
 use anyhow::{Context, Result};
 use std::path::PathBuf;
-use teleop::config::SimConfig;
+use teleop::config::{SimConfig, System};
 use teleop::{compare, plot, scenario, sim, sweep};
 
 #[derive(clap::Args)]
@@ -12,6 +12,11 @@ pub struct SimArgs {
     /// Scenario name (see --list); with --sweep, only this scenario.
     #[arg(long, required_unless_present_any = ["list", "show_default_config", "sweep", "merge", "tune_pd"])]
     scenario: Option<String>,
+    /// The system: hydraulic-3dof (000, the default) or crs-a465 (001's CRS
+    /// A465 with the twin pantograph); sets `robot` and `device`. A crs-*
+    /// scenario selects crs-a465 by itself.
+    #[arg(long)]
+    system: Option<String>,
     /// Follower tracking law: tsmcspo (000), or the baselines smcspo, pd (`follower.controller`).
     #[arg(long)]
     controller: Option<String>,
@@ -72,6 +77,13 @@ pub fn run_sim(args: SimArgs) -> Result<()> {
                 s.name, s.experiments, s.duration, s.description
             );
         }
+        // 001's 6-DOF system (`--system crs-a465`).
+        for s in teleop_runtime::cartesian::scenario::all() {
+            println!(
+                "{:<17} system crs-a465 {:>5.1} s  {}",
+                s.name, s.duration, s.description
+            );
+        }
         return Ok(());
     }
     if args.show_default_config {
@@ -92,6 +104,31 @@ pub fn run_sim(args: SimArgs) -> Result<()> {
     }
     if let Some(e) = &args.estimator {
         cfg.follower.estimator = e.parse().map_err(|e| anyhow::anyhow!("--estimator: {e}"))?;
+    }
+    if let Some(s) = &args.system {
+        let system: System = s.parse().map_err(|e| anyhow::anyhow!("--system: {e}"))?;
+        (cfg.robot, cfg.device) = system.keys();
+    }
+    let six = args
+        .scenario
+        .as_deref()
+        .and_then(teleop_runtime::cartesian::scenario::find);
+    if let Some(sc) = six {
+        if args.system.is_some() && System::of_robot(cfg.robot) != System::CrsA465 {
+            anyhow::bail!(
+                "--scenario {}: a scenario of --system crs-a465, not of {}",
+                sc.name,
+                args.system.as_deref().unwrap_or_default()
+            );
+        }
+        (cfg.robot, cfg.device) = System::CrsA465.keys();
+        return run_six(&args, &cfg, &file, &sc);
+    }
+    if cfg.system(&file)? == System::CrsA465 {
+        anyhow::bail!(
+            "the crs-a465 system runs the crs-* scenarios (teleop sim --list), not {:?}",
+            args.scenario.as_deref().unwrap_or("the 3-DOF studies")
+        );
     }
     let threads = args.threads.unwrap_or_else(|| {
         std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
@@ -152,6 +189,37 @@ pub fn run_sim(args: SimArgs) -> Result<()> {
                 eprintln!("wrote {}", p.display());
             }
         }
+    }
+    Ok(())
+}
+
+/// A scenario of the 6-DOF system: one lockstep run and its report.
+fn run_six(
+    args: &SimArgs,
+    cfg: &SimConfig,
+    file: &str,
+    sc: &teleop_runtime::cartesian::scenario::CartesianScenario,
+) -> Result<()> {
+    if args.compare || args.sweep || args.tune_pd || args.out.is_some() || args.plot || args.record.is_some() {
+        anyhow::bail!(
+            "--scenario {}: --compare, --sweep, --tune-pd, --out, --plot and --record are for the 3-DOF system; the 6-DOF run prints its report only",
+            sc.name
+        );
+    }
+    if args.controller.is_some() || args.estimator.is_some() {
+        anyhow::bail!(
+            "--scenario {}: the 6-DOF slave runs TSMCSPO with the SPO's estimate; --controller and --estimator are for the 3-DOF follower",
+            sc.name
+        );
+    }
+    let report = teleop::cartesian_sim::Setup::new(cfg, sc, file)?.run(sc);
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", report.table());
+    }
+    if let Some(f) = &report.fault {
+        anyhow::bail!("{}: {f}", sc.name);
     }
     Ok(())
 }

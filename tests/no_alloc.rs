@@ -131,6 +131,35 @@ impl<S: teleop_runtime::node::Side> teleop_runtime::node::Side for Counted<S> {
 }
 
 #[test]
+fn six_dof_lockstep_ticks_do_not_allocate() {
+    // Writing on the stiff surface with 50 ms delay: the clutch's start-up,
+    // the 8-solution IK, TSMCSPO on six joints, Table 4.3, the contact and
+    // the delayed links. The datasheet model keeps the set-up short.
+    let cfg = SimConfig::parse(
+        "[cartesian]\nidentification = \"datasheet\"\n",
+        "<test>",
+    )
+    .unwrap();
+    let sc = teleop_runtime::cartesian::scenario::find("crs-writing-50ms").unwrap();
+    let mut setup = teleop::cartesian_sim::Setup::new(&cfg, &sc, "<test>").unwrap();
+    let dt = setup.period();
+    for k in 0..10 {
+        setup.step(k as f64 * dt).unwrap();
+    }
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    COUNTING.with(|c| c.set(true));
+    let mut contact = false;
+    for k in 10..2500 {
+        let s = setup.step(k as f64 * dt).unwrap();
+        contact |= s.wrench[2] > 0.0;
+    }
+    COUNTING.with(|c| c.set(false));
+    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    assert!(contact, "the run must reach the surface");
+    assert_eq!(after - before, 0, "the 6-DOF tick allocated {} times", after - before);
+}
+
+#[test]
 fn daemon_control_loop_does_not_allocate() {
     use std::sync::atomic::AtomicBool;
     use std::sync::Arc;

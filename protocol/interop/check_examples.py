@@ -56,7 +56,7 @@ def f64s(values):
 canonical = (varint(1000) + bytes([3]) + varint(20)
              + f64s([0.02] * 3 + [0.06] * 3 + [0.8] * 3 + [0.5] * 3)
              + bytes([0]) + f64s([100.0] * 3 + [10.0] * 3 + [10.0] * 3)
-             + bytes([0]))
+             + bytes([0]) + bytes([0]))  # transport 0, system 0
 assert ex('parameters-canonical') == canonical, "parameters-canonical"
 assert ex('parameters-digest') == hashlib.sha256(canonical).digest(), "parameters-digest"
 # §2 and §2.1: the leader state of §8 from its stated values, then sealed

@@ -119,6 +119,62 @@ pub struct FollowerState {
     pub scheme: SchemeData,
 }
 
+/// What the twin-pantograph leader sends each tick in a session of 001's
+/// 6-DOF system (`PROTOCOL.md` §2.2; SI units, the master's base frame):
+/// 001 Figures 4.2/4.5's pose, twist and clutch button, and the encoders.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CartesianLeaderState {
+    /// As [`LeaderState::time_us`].
+    pub time_us: u64,
+    /// As [`LeaderState::echo_time_us`].
+    pub echo_time_us: u64,
+    /// As [`LeaderState::echo_delay_us`].
+    pub echo_delay_us: u32,
+    /// The master's tick number, from 1, while it runs its law; 0 while not.
+    pub index: u64,
+    /// The handle's position `O8` (m).
+    pub position: [f64; 3],
+    /// The handle's orientation, a unit quaternion `[w, x, y, z]`.
+    pub orientation: [f64; 4],
+    /// The handle's twist `[v; ω]` (m/s, rad/s).
+    pub twist: [f64; 6],
+    /// The clutch push-button on the handle is pressed.
+    pub button: bool,
+    /// The seven motors' encoder angles (rad).
+    pub joints: [f64; 7],
+    /// Leader amplifiers are on.
+    pub amplifiers: bool,
+    /// Read has been pressed on the leader.
+    pub read: bool,
+}
+
+/// What the CRS A465 follower sends each tick in a session of 001's 6-DOF
+/// system (`PROTOCOL.md` §2.2; SI units, the robot's base frame).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CartesianFollowerState {
+    /// As [`FollowerState::time_us`].
+    pub time_us: u64,
+    /// As [`FollowerState::echo_time_us`].
+    pub echo_time_us: u64,
+    /// As [`FollowerState::echo_delay_us`].
+    pub echo_delay_us: u32,
+    /// The slave's tick number, from 1, while it runs its law; 0 while not.
+    pub index: u64,
+    /// The wrench on the tool to reflect `[f; m]` (N, N·m): the estimate
+    /// `−J^{−T} τ̂_e`; zeros while not engaged.
+    pub wrench: [f64; 6],
+    /// The slave follows the master (clutch engaged).
+    pub engaged: bool,
+    /// The six joints' encoder angles (rad).
+    pub joints: [f64; 6],
+    /// The observer's reaction-torque estimate `τ̂_e` per joint (N·m).
+    pub reaction_torque: [f64; 6],
+    /// Follower amplifiers are on.
+    pub amplifiers: bool,
+    /// Read has been pressed on the follower.
+    pub read: bool,
+}
+
 /// A Noise handshake message: its bytes, encoded as a postcard byte string
 /// (varint length, then the bytes). Decoding never allocates more than the
 /// frame holds.
@@ -209,6 +265,10 @@ pub enum Message {
         /// Why.
         code: CloseCode,
     },
+    /// 13: the twin-pantograph leader's tick data (system 1, §2.2).
+    CartesianLeaderState(CartesianLeaderState),
+    /// 14: the CRS A465 follower's tick data (system 1, §2.2).
+    CartesianFollowerState(CartesianFollowerState),
 }
 
 impl Message {

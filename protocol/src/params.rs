@@ -40,6 +40,12 @@ pub struct SessionParameters {
     /// [`TRANSPORTS`]: 0 all on the TCP stream, 1 states in UDP datagrams
     /// (`PROTOCOL.md` §9).
     pub transport: u8,
+    /// The follower robot and leader device, as its index in [`SYSTEMS`]:
+    /// 0 the 3-DOF hydraulic arm with its 3-joint leader device (000), 1 the
+    /// CRS A465 with the twin pantograph (001), whose state frames are the
+    /// Cartesian ones (`PROTOCOL.md` §2.2). Each side derives it from its
+    /// own key (the follower's `robot`, the leader's `device`).
+    pub system: u8,
 }
 
 /// The transport names, in the order of their codes in
@@ -62,6 +68,17 @@ pub const SCHEMES: [&str; 8] = [
     "model-mediated",
 ];
 
+/// The systems, in the order of their codes in
+/// [`SessionParameters::system`]: `(robot, device)` as the configurations
+/// name them.
+pub const SYSTEMS: [(&str, &str); 2] = [
+    ("hydraulic-3dof", "leader-3dof"),
+    ("crs-a465", "twin-pantograph"),
+];
+
+/// [`SessionParameters::system`] of 001's CRS A465 with the twin pantograph.
+pub const SYSTEM_CRS_A465: u8 = 1;
+
 /// A value of a parameter, as a mismatch shows it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Value {
@@ -71,6 +88,8 @@ pub enum Value {
     Scheme(u8),
     /// A transport code ([`TRANSPORTS`]).
     Transport(u8),
+    /// A system code ([`SYSTEMS`]).
+    System(u8),
 }
 
 impl core::fmt::Display for Value {
@@ -84,6 +103,12 @@ impl core::fmt::Display for Value {
             Value::Transport(c) => match TRANSPORTS.get(usize::from(c)) {
                 Some(name) => write!(f, "\"{name}\""),
                 None => write!(f, "unknown transport {c}"),
+            },
+            Value::System(c) => match SYSTEMS.get(usize::from(c)) {
+                Some((robot, device)) => {
+                    write!(f, "robot \"{robot}\" with device \"{device}\"")
+                }
+                None => write!(f, "unknown system {c}"),
             },
         }
     }
@@ -122,7 +147,7 @@ impl SessionParameters {
     /// it from the values it decoded, never from the bytes it received.
     pub fn digest(&self) -> [u8; 32] {
         let mut buf = [0u8; 256];
-        // 5 + 1 + 5 + 21 × 8 + 1 + 1 bytes at most: always fits.
+        // 5 + 1 + 5 + 21 × 8 + 1 + 1 + 1 bytes at most: always fits.
         let bytes = postcard::to_slice(self, &mut buf).map_or(&[][..], |b| &*b);
         Sha256::digest(bytes).into()
     }
@@ -152,11 +177,18 @@ impl SessionParameters {
             ours: Value::Scheme(self.scheme),
             theirs: Value::Scheme(theirs.scheme),
         });
+        let system = (self.system != theirs.system).then_some(Mismatch {
+            key: "robot / device",
+            joint: None,
+            ours: Value::System(self.system),
+            theirs: Value::System(theirs.system),
+        });
         scalar(
             "run.period_ms",
             f64::from(self.period_us) * 1e-3,
             f64::from(theirs.period_us) * 1e-3,
         )
+        .or(system)
         .or_else(|| scalar("joints", self.joints.into(), theirs.joints.into()))
         .or_else(|| {
             scalar(
@@ -226,6 +258,7 @@ mod tests {
             coupling_kd: [10.0; 3],
             wave_impedance: [10.0; 3],
             transport: 0,
+            system: 0,
         }
     }
 
@@ -261,5 +294,13 @@ mod tests {
             "`link.transport` differs: \"tcp\" here, \"udp\" on the peer"
         );
         assert_ne!(a.digest(), e.digest());
+        let mut f = a;
+        f.system = SYSTEM_CRS_A465;
+        f.joints = 6;
+        assert_eq!(
+            a.first_difference(&f).unwrap().to_string(),
+            "`robot / device` differs: robot \"hydraulic-3dof\" with device \"leader-3dof\" here, robot \"crs-a465\" with device \"twin-pantograph\" on the peer"
+        );
+        assert_ne!(a.digest(), f.digest());
     }
 }

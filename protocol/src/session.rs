@@ -13,7 +13,10 @@ use crate::channel::Channel;
 use crate::error::{CloseCode, ProtocolError};
 use crate::frame::{self, FrameDecoder};
 use crate::keys::{PrivateKey, PublicKey};
-use crate::message::{AuthMode, FollowerState, LeaderState, Message, Role};
+use crate::message::{
+    AuthMode, CartesianFollowerState, CartesianLeaderState, FollowerState, LeaderState, Message,
+    Role,
+};
 use crate::params::{Mismatch, SessionParameters};
 use crate::validity::{Limits, Violation};
 use std::collections::VecDeque;
@@ -64,6 +67,10 @@ pub enum Event {
     Leader(LeaderState),
     /// A valid follower state arrived (leader side).
     Follower(FollowerState),
+    /// A valid 6-DOF leader state arrived (follower side, system 1).
+    CartesianLeader(CartesianLeaderState),
+    /// A valid 6-DOF follower state arrived (leader side, system 1).
+    CartesianFollower(CartesianFollowerState),
     /// The peer's operator switched off.
     PartnerSwitchOff,
     /// The peer announced a graceful stop.
@@ -360,6 +367,16 @@ impl Connection {
                 .cfg
                 .limits
                 .check_follower(s)
+                .map_err(SendError::Invalid)?,
+            Message::CartesianLeaderState(s) => self
+                .cfg
+                .limits
+                .check_cartesian_leader(s)
+                .map_err(SendError::Invalid)?,
+            Message::CartesianFollowerState(s) => self
+                .cfg
+                .limits
+                .check_cartesian_follower(s)
                 .map_err(SendError::Invalid)?,
             Message::SwitchOff | Message::Shutdown { .. } => {}
             _ => return Err(SendError::NotAuthorised),

@@ -1,7 +1,9 @@
 //! Data validity (000 §4.1): every variable is checked against configured
 //! ranges before it is sent and again when it is received.
 
-use crate::message::{FollowerState, LeaderState, SchemeData};
+use crate::message::{
+    CartesianFollowerState, CartesianLeaderState, FollowerState, LeaderState, SchemeData,
+};
 
 /// Allowed ranges (SI).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -18,7 +20,51 @@ pub struct Limits {
     pub reaction_torque_max: f64,
     /// Largest |perturbation| (rad/s²).
     pub perturbation_max: f64,
+    /// The ranges of the 6-DOF system's states (`PROTOCOL.md` §2.2).
+    pub cartesian: CartesianLimits,
 }
+
+/// Allowed ranges of the 6-DOF system's states (SI, `PROTOCOL.md` §2.2).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CartesianLimits {
+    /// Lowest angle of each follower joint (rad).
+    pub joint_min: [f64; 6],
+    /// Highest angle of each follower joint (rad).
+    pub joint_max: [f64; 6],
+    /// Largest |angle| of a leader motor (rad).
+    pub master_joint_max: f64,
+    /// Largest |component| of the handle's position (m).
+    pub position_max: f64,
+    /// Largest |v| component of the handle's twist (m/s).
+    pub linear_speed_max: f64,
+    /// Largest |ω| component of the handle's twist (rad/s).
+    pub angular_speed_max: f64,
+    /// Largest |component| of the wrench (N, N·m).
+    pub wrench_max: f64,
+    /// Largest |τ̂_e| (N·m).
+    pub reaction_torque_max: f64,
+}
+
+impl Default for CartesianLimits {
+    /// Joints within ±π, motors within ±4π, the handle within 2 m of the
+    /// master's base, 5 m/s, 50 rad/s, 2000 N or N·m, 2000 N·m.
+    fn default() -> Self {
+        let pi = core::f64::consts::PI;
+        Self {
+            joint_min: [-pi; 6],
+            joint_max: [pi; 6],
+            master_joint_max: 4.0 * pi,
+            position_max: 2.0,
+            linear_speed_max: 5.0,
+            angular_speed_max: 50.0,
+            wrench_max: 2000.0,
+            reaction_torque_max: 2000.0,
+        }
+    }
+}
+
+/// Largest deviation of the orientation quaternion's norm from 1.
+pub const QUATERNION_TOLERANCE: f64 = 1e-6;
 
 /// Which variable broke its range.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -43,7 +89,7 @@ impl core::fmt::Display for Violation {
 
 fn within(
     variable: &'static str,
-    values: &[f64; 3],
+    values: &[f64],
     lo: impl Fn(usize) -> f64,
     hi: impl Fn(usize) -> f64,
 ) -> Result<(), Violation> {
@@ -110,6 +156,53 @@ impl Limits {
             self.operator_torque_max,
         )?;
         self.scheme(&s.scheme)
+    }
+
+    /// Check a 6-DOF leader state: every value finite; position, twist and
+    /// motor angles within their bounds; the orientation a unit quaternion
+    /// (components within ±1, its norm, reported as `orientation_norm[0]`,
+    /// within [`QUATERNION_TOLERANCE`] of 1).
+    ///
+    /// # Errors
+    /// The first variable out of range.
+    pub fn check_cartesian_leader(&self, s: &CartesianLeaderState) -> Result<(), Violation> {
+        let c = &self.cartesian;
+        within("position", &s.position, |_| -c.position_max, |_| c.position_max)?;
+        within("orientation", &s.orientation, |_| -1.0, |_| 1.0)?;
+        let norm = s.orientation.iter().map(|q| q * q).sum::<f64>().sqrt();
+        within(
+            "orientation_norm",
+            &[norm],
+            |_| 1.0 - QUATERNION_TOLERANCE,
+            |_| 1.0 + QUATERNION_TOLERANCE,
+        )?;
+        within(
+            "twist",
+            &s.twist,
+            |j| -if j < 3 { c.linear_speed_max } else { c.angular_speed_max },
+            |j| if j < 3 { c.linear_speed_max } else { c.angular_speed_max },
+        )?;
+        within("joints", &s.joints, |_| -c.master_joint_max, |_| c.master_joint_max)
+    }
+
+    /// Check a 6-DOF follower state: every value finite; joints within
+    /// their limits; wrench and `τ̂_e` within their bounds.
+    ///
+    /// # Errors
+    /// The first variable out of range.
+    pub fn check_cartesian_follower(
+        &self,
+        s: &CartesianFollowerState,
+    ) -> Result<(), Violation> {
+        let c = &self.cartesian;
+        within("joints", &s.joints, |j| c.joint_min[j], |j| c.joint_max[j])?;
+        within("wrench", &s.wrench, |_| -c.wrench_max, |_| c.wrench_max)?;
+        within(
+            "reaction_torque",
+            &s.reaction_torque,
+            |_| -c.reaction_torque_max,
+            |_| c.reaction_torque_max,
+        )
     }
 
     /// Check a follower state.

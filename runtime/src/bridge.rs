@@ -169,6 +169,32 @@ pub struct Joints {
     pub partner: Option<Partner>,
     /// The scheme's passivity observer at this side's port.
     pub passivity: Option<Passivity>,
+    /// The 6-DOF system's values (`robot = "crs-a465"`): then the 3-joint
+    /// arrays above are zeros.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cartesian: Option<CartesianJoints>,
+}
+
+/// What `/status` shows of the 6-DOF system's sides (SI, own base frame).
+#[derive(Debug, Clone, Copy, Default, Serialize, PartialEq)]
+pub struct CartesianJoints {
+    /// Encoder angles (rad): the follower's six joints θ1..θ6 (the seventh
+    /// zero), the leader's seven motors.
+    pub joints: [f64; 7],
+    /// The tool's (follower) or the handle's (leader) position (m).
+    pub position: [f64; 3],
+    /// Its orientation, a unit quaternion `[w, x, y, z]`.
+    pub orientation: [f64; 4],
+    /// Follower: the estimated wrench it sends; leader: the wrench last
+    /// received (N, N·m).
+    pub wrench: [f64; 6],
+    /// The clutch is engaged (the leader: as the follower last reported).
+    pub engaged: bool,
+    /// The clutch button (the follower: as the leader last reported).
+    pub button: bool,
+    /// Follower: ticks on which no inverse-kinematics solution was
+    /// feasible (the arm held its reference).
+    pub no_solution_ticks: u64,
 }
 
 /// One side's time-domain passivity observer (Hannaford & Ryu), J.
@@ -341,6 +367,9 @@ pub struct JointsReport {
     pub partner: Option<PartnerReport>,
     /// The scheme's passivity observer at this side's port (J).
     pub passivity: Option<Passivity>,
+    /// The 6-DOF system's values (absent for the 3-DOF system).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cartesian: Option<CartesianJoints>,
 }
 
 /// [`Partner`] for display.
@@ -387,6 +416,7 @@ impl StatusReport {
                     read: p.read,
                 }),
                 passivity: s.joints.passivity,
+                cartesian: s.joints.cartesian,
             },
             realtime: None,
             link_auth: None,

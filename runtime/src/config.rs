@@ -26,6 +26,7 @@ mod realtime;
 mod safety;
 mod scheme;
 mod sim_link;
+mod system;
 pub use alignment::AlignmentConfig;
 pub use checker::Checker;
 pub use control::{
@@ -44,6 +45,9 @@ pub use scheme::{
     SensorConfig, WaveConfig, WaveIntegralConfig,
 };
 pub use sim_link::SimLinkConfig;
+pub use system::{
+    device_name, robot_name, CartesianConfig, Device, Identification, Robot, System,
+};
 
 /// A configuration error, naming the file and the key.
 #[derive(Debug, thiserror::Error)]
@@ -94,6 +98,12 @@ pub enum ConfigError {
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SimConfig {
+    /// The follower's manipulator: `"hydraulic-3dof"` (000, the default) or
+    /// `"crs-a465"` (001). The follower daemon uses it.
+    pub robot: Robot,
+    /// The leader's device: `"leader-3dof"` (000, the default) or
+    /// `"twin-pantograph"` (001). The leader daemon uses it.
+    pub device: Device,
     /// The bilateral scheme both stations run (both daemons must agree).
     pub scheme: teleop_control::scheme::bilateral::Scheme,
     /// The schemes' gains.
@@ -130,6 +140,8 @@ pub struct SimConfig {
     pub alignment: AlignmentConfig,
     /// The daemons' control loops.
     pub realtime: RealtimeConfig,
+    /// The 6-DOF system's settings (`robot = "crs-a465"`).
+    pub cartesian: CartesianConfig,
 }
 
 impl SimConfig {
@@ -166,6 +178,7 @@ impl SimConfig {
     pub fn validate(&self, file: &str) -> Result<(), ConfigError> {
         let c = Checker { file };
         c.range("run.period_ms", self.run.period_ms, 0.1, 10.0)?;
+        self.cartesian.validate(&c)?;
         for (side, o) in [
             ("follower", &self.follower.observer),
             ("leader", &self.leader.observer),
@@ -436,6 +449,29 @@ impl SimConfig {
     /// or the link watchdog in effect.
     pub fn max_stall_ms(&self) -> f64 {
         self.realtime.max_stall_ms.unwrap_or(self.watchdog_ms())
+    }
+
+    /// The system both sides run, for `teleop sim` (which runs both): the
+    /// `robot` and the `device` must belong to the same one.
+    ///
+    /// # Errors
+    /// [`ConfigError::Invalid`] naming both values when they do not.
+    pub fn system(&self, file: &str) -> Result<System, ConfigError> {
+        let (follower, leader) = (System::of_robot(self.robot), System::of_device(self.device));
+        if follower == leader {
+            return Ok(follower);
+        }
+        let (r, d) = follower.keys();
+        Err(Checker { file }.invalid(
+            "robot",
+            format!(
+                "robot = \"{}\" and device = \"{}\" are not one system; robot = \"{}\" goes with device = \"{}\"",
+                robot_name(self.robot),
+                device_name(self.device),
+                robot_name(r),
+                device_name(d)
+            ),
+        ))
     }
 
     /// Control period (s).

@@ -14,12 +14,13 @@ use security::protocol_config;
 pub use security::session_parameters;
 
 use crate::bridge::{Status, Truth};
-use crate::config::{ConfigError, SimConfig};
-use crate::link::{self, NetPorts, SharedLinkStats};
+use crate::config::{ConfigError, SimConfig, System};
+use crate::link::{self, NetPorts, SharedLinkStats, WireState};
 use crate::node::{Node, Ports, Side, Timing};
 use crate::operator::{self, Access, Operator};
 use crate::realtime::{self, RealtimeReport};
 use crate::scenario;
+use crate::sides::cartesian::{CartesianFollowerSim, CartesianLeaderSim};
 use crate::sides::{FollowerSim, LeaderSim};
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -297,15 +298,39 @@ pub async fn start_leader_with(
     file: &str,
     hooks: Hooks,
 ) -> Result<Running, DaemonError> {
+    match System::of_device(cfg.device) {
+        System::Hydraulic3dof => {
+            let sc = scenario::find(&cfg.leader_daemon.scenario).ok_or_else(|| {
+                ConfigError::Invalid {
+                    file: file.into(),
+                    key: "leader_daemon.scenario".into(),
+                    message: "unknown".into(),
+                }
+            })?;
+            let side = LeaderSim::new(cfg, &sc, file)?;
+            leader_side(cfg, file, hooks, side).await
+        }
+        System::CrsA465 => {
+            let side = CartesianLeaderSim::new(cfg, file)?;
+            leader_side(cfg, file, hooks, side).await
+        }
+    }
+}
+
+/// The leader daemon around `side` (its system's stations and state frames).
+async fn leader_side<S: Side>(
+    cfg: &SimConfig,
+    file: &str,
+    hooks: Hooks,
+    side: S,
+) -> Result<Running, DaemonError>
+where
+    S::Local: WireState,
+    S::Remote: WireState,
+{
     let epoch = Instant::now();
-    let sc = scenario::find(&cfg.leader_daemon.scenario).ok_or_else(|| ConfigError::Invalid {
-        file: file.into(),
-        key: "leader_daemon.scenario".into(),
-        message: "unknown".into(),
-    })?;
-    let side = LeaderSim::new(cfg, &sc, file)?;
     let (pcfg, link_auth) = protocol_config(cfg, file, Role::Leader)?;
-    let r = rings::<LeaderSim>(hooks)?;
+    let r = rings::<S>(hooks)?;
     let stats = SharedLinkStats::default();
     let stats_handle = stats.clone();
     // The link listens before the operator endpoint answers: whoever takes
@@ -391,16 +416,40 @@ pub async fn start_follower_with(
     file: &str,
     hooks: Hooks,
 ) -> Result<Running, DaemonError> {
+    match System::of_robot(cfg.robot) {
+        System::Hydraulic3dof => {
+            let sc = scenario::find(&cfg.follower_daemon.scenario).ok_or_else(|| {
+                ConfigError::Invalid {
+                    file: file.into(),
+                    key: "follower_daemon.scenario".into(),
+                    message: "unknown".into(),
+                }
+            })?;
+            let side = FollowerSim::new(cfg, &sc, file)?;
+            follower_side(cfg, file, hooks, side).await
+        }
+        System::CrsA465 => {
+            let side = CartesianFollowerSim::new(cfg, file)?;
+            follower_side(cfg, file, hooks, side).await
+        }
+    }
+}
+
+/// The follower daemon around `side` (its system's stations and state frames).
+async fn follower_side<S: Side>(
+    cfg: &SimConfig,
+    file: &str,
+    hooks: Hooks,
+    side: S,
+) -> Result<Running, DaemonError>
+where
+    S::Local: WireState,
+    S::Remote: WireState,
+{
     let epoch = Instant::now();
     let fd = &cfg.follower_daemon;
-    let sc = scenario::find(&fd.scenario).ok_or_else(|| ConfigError::Invalid {
-        file: file.into(),
-        key: "follower_daemon.scenario".into(),
-        message: "unknown".into(),
-    })?;
-    let side = FollowerSim::new(cfg, &sc, file)?;
     let (pcfg, link_auth) = protocol_config(cfg, file, Role::Follower)?;
-    let r = rings::<FollowerSim>(hooks)?;
+    let r = rings::<S>(hooks)?;
     let stats = SharedLinkStats::default();
     let stats_handle = stats.clone();
     let access = Access::configure(

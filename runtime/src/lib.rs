@@ -3,6 +3,7 @@
 
 pub mod assemble;
 pub mod bridge;
+pub mod cartesian;
 pub mod clock;
 pub mod config;
 pub mod daemon;

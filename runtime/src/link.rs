@@ -9,7 +9,9 @@ use crate::stats::LinkStats;
 use rtrb::{Consumer, Producer};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
-use teleop_protocol::message::{FollowerState, LeaderState, Message, Role};
+use teleop_protocol::message::{
+    CartesianFollowerState, CartesianLeaderState, FollowerState, LeaderState, Message, Role,
+};
 use teleop_protocol::session::Event;
 use teleop_protocol::{CloseCode, ProtocolError};
 use tracing::warn;
@@ -83,6 +85,34 @@ impl WireState for FollowerState {
     fn from_event(e: &Event) -> Option<Self> {
         match e {
             Event::Follower(s) => Some(*s),
+            _ => None,
+        }
+    }
+    wire_state_times!();
+}
+
+impl WireState for CartesianLeaderState {
+    const ROLE: Role = Role::Leader;
+    fn into_message(self) -> Message {
+        Message::CartesianLeaderState(self)
+    }
+    fn from_event(e: &Event) -> Option<Self> {
+        match e {
+            Event::CartesianLeader(s) => Some(*s),
+            _ => None,
+        }
+    }
+    wire_state_times!();
+}
+
+impl WireState for CartesianFollowerState {
+    const ROLE: Role = Role::Follower;
+    fn into_message(self) -> Message {
+        Message::CartesianFollowerState(self)
+    }
+    fn from_event(e: &Event) -> Option<Self> {
+        match e {
+            Event::CartesianFollower(s) => Some(*s),
             _ => None,
         }
     }

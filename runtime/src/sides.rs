@@ -2,6 +2,7 @@
 //! `teleop-sim` in real time (`backend = "sim"`), or a driver process
 //! (`backend = "external"`, [`crate::hardware`]).
 
+pub mod cartesian;
 mod packets;
 
 use crate::assemble::{follower_station, leader_station, v3};

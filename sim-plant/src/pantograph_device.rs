@@ -231,6 +231,12 @@ impl PantographDevice {
         })
     }
 
+    /// The hand on the handle, to move its script in time (a daemon starts
+    /// the operator's script when teleoperation starts).
+    pub fn hand_mut(&mut self) -> &mut CartesianHand {
+        &mut self.hand
+    }
+
     /// Power the motor drives; off, they give no torque.
     pub fn set_amplifiers(&mut self, on: bool) {
         self.amplifiers = on;

@@ -19,6 +19,7 @@ pub fn limits() -> Limits {
         operator_torque_max: 500.0,
         reaction_torque_max: 8000.0,
         perturbation_max: 1e6,
+        cartesian: Default::default(),
     }
 }
 
@@ -40,7 +41,7 @@ pub fn peer_config(keys: &Keys, key: PrivateKey, identity: &str) -> Config {
             // what the daemons of `config()` share
             let mut c = teleop_runtime::config::SimConfig::default();
             c.link.watchdog_ms = Some(200.0);
-            teleop_runtime::daemon::session_parameters(&c)
+            teleop_runtime::daemon::session_parameters(&c, Role::Follower)
         },
     }
 }

@@ -12,6 +12,13 @@ pub enum RemoteVariable {
     OperatorTorque,
     /// Follower reaction-torque estimate `τ̂_e` (N·m).
     ReactionTorque,
+    /// The 6-DOF master's handle pose: a position component (m) or a
+    /// quaternion component (dimensionless).
+    MasterPose,
+    /// The 6-DOF master's handle twist: `v` (m/s) or `ω` (rad/s).
+    MasterTwist,
+    /// The 6-DOF slave's wrench estimate: force (N) or moment (N·m).
+    Wrench,
 }
 
 impl RemoteVariable {
@@ -21,6 +28,9 @@ impl RemoteVariable {
             RemoteVariable::Velocity => ("velocity", value.to_degrees(), "deg/s"),
             RemoteVariable::OperatorTorque => ("operator torque", value, "N·m"),
             RemoteVariable::ReactionTorque => ("reaction torque", value, "N·m"),
+            RemoteVariable::MasterPose => ("master pose component", value, "(m or quaternion)"),
+            RemoteVariable::MasterTwist => ("master twist component", value, "(m/s or rad/s)"),
+            RemoteVariable::Wrench => ("wrench component", value, "(N or N·m)"),
         }
     }
 }
@@ -120,6 +130,18 @@ pub enum Fault {
         limit: f64,
         /// How long it stayed saturated (s).
         seconds: f64,
+    },
+    /// The twin pantograph's kinematics refused the encoder readings (the
+    /// tip-distance check of 001 §3.2, a NaN, a linkage that cannot close,
+    /// a singular Jacobian): a sensor fault of the 6-DOF master.
+    MasterKinematics(crate::kinematics::pantograph::PantographError),
+    /// The 6-DOF slave's tool is further from the clutch's reference than
+    /// allowed (m).
+    ToolFollowingError {
+        /// `‖p − p_ref‖` (m).
+        value: f64,
+        /// Limit (m).
+        limit: f64,
     },
     /// The passivity observer of the scheme's channel stayed negative for
     /// longer than allowed (`[passivity] max_streak`): the channel has
@@ -244,6 +266,13 @@ impl core::fmt::Display for Fault {
             } => write!(
                 f,
                 "joint {joint} torque command held at its limit {limit:.0} N·m for {seconds:.3} s"
+            ),
+            Fault::MasterKinematics(e) => write!(f, "master kinematics: {e}"),
+            Fault::ToolFollowingError { value, limit } => write!(
+                f,
+                "tool {:.1} mm from its reference, above the limit {:.1} mm",
+                value * 1e3,
+                limit * 1e3
             ),
             Fault::Passivity { energy, ticks } => write!(
                 f,

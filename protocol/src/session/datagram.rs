@@ -11,7 +11,13 @@ use crate::params::TRANSPORT_UDP;
 
 /// Whether `m` is a state frame: the only messages that travel in datagrams.
 pub(super) fn is_state(m: &Message) -> bool {
-    matches!(m, Message::LeaderState(_) | Message::FollowerState(_))
+    matches!(
+        m,
+        Message::LeaderState(_)
+            | Message::FollowerState(_)
+            | Message::CartesianLeaderState(_)
+            | Message::CartesianFollowerState(_)
+    )
 }
 
 impl Connection {
@@ -93,6 +99,8 @@ impl Connection {
                     (self.cfg.role, &m),
                     (Role::Follower, Message::LeaderState(_))
                         | (Role::Leader, Message::FollowerState(_))
+                        | (Role::Follower, Message::CartesianLeaderState(_))
+                        | (Role::Leader, Message::CartesianFollowerState(_))
                 );
                 if !partner_state {
                     self.reject(ProtocolError::Unexpected {

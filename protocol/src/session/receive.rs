@@ -6,6 +6,7 @@ use super::{Connection, Event, State};
 use crate::error::{CloseCode, ProtocolError};
 use crate::frame;
 use crate::message::{Message, Role};
+use crate::params::SYSTEM_CRS_A465;
 use crate::validity::Violation;
 
 impl Connection {
@@ -103,8 +104,35 @@ impl Connection {
     /// Returns whether it was accepted and used.
     pub(super) fn handle_session(&mut self, m: Message) -> bool {
         use Message as M;
+        // The session's system (§3.5) decides which state frames it carries:
+        // the other system's are not allowed (counted as rejected).
+        let cartesian = self.cfg.parameters.system == SYSTEM_CRS_A465;
         match (self.cfg.role, m) {
-            (Role::Follower, M::LeaderState(s)) => match self.cfg.limits.check_leader(&s) {
+            (Role::Follower, M::CartesianLeaderState(s)) if cartesian => {
+                match self.cfg.limits.check_cartesian_leader(&s) {
+                    Ok(()) => {
+                        self.invalid_streak = 0;
+                        self.events.push_back(Event::CartesianLeader(s));
+                    }
+                    Err(v) => {
+                        self.invalid(v);
+                        return false;
+                    }
+                }
+            }
+            (Role::Leader, M::CartesianFollowerState(s)) if cartesian => {
+                match self.cfg.limits.check_cartesian_follower(&s) {
+                    Ok(()) => {
+                        self.invalid_streak = 0;
+                        self.events.push_back(Event::CartesianFollower(s));
+                    }
+                    Err(v) => {
+                        self.invalid(v);
+                        return false;
+                    }
+                }
+            }
+            (Role::Follower, M::LeaderState(s)) if !cartesian => match self.cfg.limits.check_leader(&s) {
                 Ok(()) => {
                     self.invalid_streak = 0;
                     self.events.push_back(Event::Leader(s));
@@ -114,7 +142,7 @@ impl Connection {
                     return false;
                 }
             },
-            (Role::Leader, M::FollowerState(s)) => match self.cfg.limits.check_follower(&s) {
+            (Role::Leader, M::FollowerState(s)) if !cartesian => match self.cfg.limits.check_follower(&s) {
                 Ok(()) => {
                     self.invalid_streak = 0;
                     self.events.push_back(Event::Follower(s));

@@ -30,6 +30,7 @@ pub fn limits() -> Limits {
         operator_torque_max: 100.0,
         reaction_torque_max: 5000.0,
         perturbation_max: 1e4,
+        cartesian: Default::default(),
     }
 }
 
@@ -78,6 +79,7 @@ pub fn cfg(role: Role, auth: AuthMode) -> Config {
             coupling_kd: [10.0; 3],
             wave_impedance: [10.0; 3],
             transport: 0,
+            system: 0,
         },
     }
 }

@@ -162,19 +162,47 @@ pub(super) fn protocol_config(
             operator_torque_max: 500.0,
             reaction_torque_max: 2.0 * max_torque,
             perturbation_max: 1e6,
+            cartesian: cartesian_limits(cfg),
         },
-        parameters: session_parameters(cfg),
+        parameters: session_parameters(cfg, role),
     };
     Ok((config, status))
 }
 
-/// What both sides must share, from the configuration (compared in the handshake).
-pub fn session_parameters(cfg: &SimConfig) -> teleop_protocol::params::SessionParameters {
+/// The ranges of the 6-DOF system's states: the slave station's own
+/// (joint limits plus margin, the handle's speeds), and its bounds on the
+/// wrench and `τ̂_e`.
+fn cartesian_limits(cfg: &SimConfig) -> teleop_protocol::validity::CartesianLimits {
+    let s = crate::cartesian::station::SlaveLimits::crs_a465(cfg.cartesian.max_following_error_m);
+    let torque = teleop_sim::crs_a465::CrsA465Params::default().torque_limit;
+    teleop_protocol::validity::CartesianLimits {
+        joint_min: s.position.0.into(),
+        joint_max: s.position.1.into(),
+        master_joint_max: 4.0 * std::f64::consts::PI,
+        position_max: s.pose_max,
+        linear_speed_max: s.linear_speed_max,
+        angular_speed_max: s.angular_speed_max,
+        wrench_max: crate::cartesian::setup::WRENCH_MAX,
+        reaction_torque_max: 2.0 * torque.max(),
+    }
+}
+
+/// What both sides must share, from the configuration (compared in the
+/// handshake). The system is the one of this side's own key: the leader's
+/// `device`, the follower's `robot`.
+pub fn session_parameters(
+    cfg: &SimConfig,
+    role: Role,
+) -> teleop_protocol::params::SessionParameters {
     let l = &cfg.leader;
+    let system = match role {
+        Role::Leader => crate::config::System::of_device(cfg.device),
+        Role::Follower => crate::config::System::of_robot(cfg.robot),
+    };
     let k = crate::assemble::coupling(cfg);
     teleop_protocol::params::SessionParameters {
         period_us: (cfg.period() * 1e6).round() as u32,
-        joints: 3,
+        joints: system.joints(),
         watchdog_ms: cfg.watchdog_ms().round() as u32,
         force_gain: l.force_gain,
         target_inertia: l.target_inertia,
@@ -185,5 +213,6 @@ pub fn session_parameters(cfg: &SimConfig) -> teleop_protocol::params::SessionPa
         coupling_kd: k.kd.into(),
         wave_impedance: k.wave_impedance.into(),
         transport: cfg.link.transport.code(),
+        system: system.code(),
     }
 }

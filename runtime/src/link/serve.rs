@@ -12,11 +12,10 @@ use super::datagram::Udp;
 use super::handshakes::{self, Authenticated};
 use super::session::{link_loss_taken, session};
 use super::wire::{handshake, Wire};
-use super::{lock, now_us, Ended, Net, NetPorts, OnPartnerStop, SharedLinkStats};
+use super::{lock, now_us, Ended, Net, NetPorts, OnPartnerStop, SharedLinkStats, WireState};
 use crate::config::OnLeaderStop;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use teleop_protocol::message::{FollowerState, LeaderState};
 use teleop_protocol::session::{Config, Connection};
 use teleop_protocol::CloseCode;
 use tokio::net::{TcpListener, TcpStream};
@@ -47,11 +46,11 @@ pub struct Handshakes {
 /// the datagram socket on the link address ([`super::bind_datagrams`]) when
 /// `link.transport = "udp"`.
 #[allow(clippy::too_many_arguments)]
-pub async fn serve(
+pub async fn serve<L: WireState, R: WireState>(
     listener: TcpListener,
     udp: Option<std::net::UdpSocket>,
     cfg: Config,
-    ports: NetPorts<LeaderState, FollowerState>,
+    ports: NetPorts<L, R>,
     stats: SharedLinkStats,
     epoch: Instant,
     admission: Handshakes,
@@ -118,9 +117,9 @@ pub async fn serve(
     let _ = tokio::time::timeout(Duration::from_secs(2), slot.lock()).await;
 }
 
-async fn serve_one(
+async fn serve_one<L: WireState, R: WireState>(
     a: Authenticated,
-    slot: Arc<tokio::sync::Mutex<Net<LeaderState, FollowerState>>>,
+    slot: Arc<tokio::sync::Mutex<Net<L, R>>>,
     stats: SharedLinkStats,
     epoch: Instant,
     mut stop: watch::Receiver<bool>,
@@ -154,10 +153,10 @@ fn conn_is_datagram(cfg: &Config) -> bool {
 
 /// The follower's connect loop: reconnects with exponential backoff after every
 /// loss; the amplifiers stay down until the operator acts.
-pub async fn connect(
+pub async fn connect<L: WireState, R: WireState>(
     addr: String,
     cfg: Config,
-    ports: NetPorts<FollowerState, LeaderState>,
+    ports: NetPorts<L, R>,
     stats: SharedLinkStats,
     epoch: Instant,
     backoff: (Duration, Duration),

@@ -1,0 +1,194 @@
+//! Which system the toolkit runs: the follower's `robot` and the leader's
+//! `device` (issue 10), and the `[cartesian]` section of 001's 6-DOF system.
+//!
+//! The default is the 3-DOF hydraulic arm of 000 with its 3-joint leader
+//! device; `robot = "crs-a465"` with `device = "twin-pantograph"` is 001's
+//! system, teleoperated in Cartesian space. A daemon uses its own key (the
+//! follower `robot`, the leader `device`) and the handshake compares the
+//! system each side derived from it (`PROTOCOL.md` §3.5); `teleop sim`, which
+//! runs both sides, needs the two keys to name the same system.
+
+use super::{Checker, ConfigError};
+use serde::{Deserialize, Serialize};
+
+/// The follower's manipulator (`robot`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Robot {
+    /// 000's 3-DOF hydraulic arm (electric base, two hydraulic joints).
+    #[default]
+    Hydraulic3dof,
+    /// 001's CRS A465, 6-DOF electric, 1:100 harmonic drives.
+    CrsA465,
+}
+
+/// The leader's haptic device (`device`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Device {
+    /// 000's 3-joint leader device, joint for joint with the hydraulic arm.
+    #[default]
+    Leader3dof,
+    /// 001's twin-pantograph master (7 motors, 6-DOF handle, clutch button).
+    TwinPantograph,
+}
+
+/// A leader device and follower robot that work together.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum System {
+    /// `robot = "hydraulic-3dof"`, `device = "leader-3dof"`: joint space (000).
+    #[default]
+    Hydraulic3dof,
+    /// `robot = "crs-a465"`, `device = "twin-pantograph"`: Cartesian space (001).
+    CrsA465,
+}
+
+impl System {
+    /// Every system, in the order of its code in the session parameters.
+    pub const ALL: [System; 2] = [System::Hydraulic3dof, System::CrsA465];
+
+    /// The system of a follower with `robot`.
+    pub fn of_robot(robot: Robot) -> Self {
+        match robot {
+            Robot::Hydraulic3dof => System::Hydraulic3dof,
+            Robot::CrsA465 => System::CrsA465,
+        }
+    }
+
+    /// The system of a leader with `device`.
+    pub fn of_device(device: Device) -> Self {
+        match device {
+            Device::Leader3dof => System::Hydraulic3dof,
+            Device::TwinPantograph => System::CrsA465,
+        }
+    }
+
+    /// Its code in [`teleop_protocol::params::SessionParameters::system`]
+    /// (the index in [`teleop_protocol::params::SYSTEMS`]).
+    pub fn code(self) -> u8 {
+        match self {
+            System::Hydraulic3dof => 0,
+            System::CrsA465 => 1,
+        }
+    }
+
+    /// The name of `--system` (the follower's robot).
+    pub fn name(self) -> &'static str {
+        match self {
+            System::Hydraulic3dof => "hydraulic-3dof",
+            System::CrsA465 => "crs-a465",
+        }
+    }
+
+    /// The `robot` and `device` values of the system.
+    pub fn keys(self) -> (Robot, Device) {
+        match self {
+            System::Hydraulic3dof => (Robot::Hydraulic3dof, Device::Leader3dof),
+            System::CrsA465 => (Robot::CrsA465, Device::TwinPantograph),
+        }
+    }
+
+    /// Number of follower joints in the state frames.
+    pub fn joints(self) -> u8 {
+        match self {
+            System::Hydraulic3dof => 3,
+            System::CrsA465 => 6,
+        }
+    }
+}
+
+impl std::str::FromStr for System {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        System::ALL
+            .into_iter()
+            .find(|x| x.name() == s)
+            .ok_or_else(|| format!("unknown system {s:?}; expected \"hydraulic-3dof\" or \"crs-a465\""))
+    }
+}
+
+/// The `robot` or `device` value as the configuration spells it.
+pub fn robot_name(r: Robot) -> &'static str {
+    match r {
+        Robot::Hydraulic3dof => "hydraulic-3dof",
+        Robot::CrsA465 => "crs-a465",
+    }
+}
+
+/// The `device` value as the configuration spells it.
+pub fn device_name(d: Device) -> &'static str {
+    match d {
+        Device::Leader3dof => "leader-3dof",
+        Device::TwinPantograph => "twin-pantograph",
+    }
+}
+
+/// How the follower's nominal CRS A465 model is obtained.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Identification {
+    /// The identified masses (±10-12 % off the truth) with each joint's
+    /// friction and a local gravity correction fitted from a slow sweep of
+    /// that joint in the simulator at start-up (5 s per joint, simulated),
+    /// as an integrator would identify the arm before use.
+    #[default]
+    Sweep,
+    /// The identified masses and the datasheet friction (30 % low) only.
+    Datasheet,
+}
+
+/// `[cartesian]`: the 6-DOF system's settings that are not in the pure
+/// laws' defaults (`teleop_control::cartesian`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CartesianConfig {
+    /// Master-to-slave translation scale (dimensionless), 0.1 ..= 10.
+    pub motion_scale: f64,
+    /// Force-reflection gains on the estimated force `[f_x, f_y, f_z]`
+    /// (handle N per tool N), 0 ..= 1.
+    pub force_gain: [f64; 3],
+    /// Cartesian damping on the handle (N·s/m), 0 ..= 1000.
+    pub handle_damping: f64,
+    /// How the nominal model is obtained.
+    pub identification: Identification,
+    /// Height of the table top of `crs-writing` and of the box lid of
+    /// `crs-lid` above the robot's base (m), 0.0 ..= 0.4. The start pose is
+    /// 10 cm above it.
+    pub surface_height_m: f64,
+    /// Follower station: largest distance of the tool from the clutch's
+    /// reference before the station faults (m), 0.01 ..= 1.
+    pub max_following_error_m: f64,
+}
+
+impl Default for CartesianConfig {
+    fn default() -> Self {
+        Self {
+            motion_scale: 1.0,
+            force_gain: [0.02; 3],
+            handle_damping: 20.0,
+            identification: Identification::Sweep,
+            surface_height_m: 0.15,
+            max_following_error_m: 0.1,
+        }
+    }
+}
+
+impl CartesianConfig {
+    /// Range checks.
+    ///
+    /// # Errors
+    /// [`ConfigError::OutOfRange`] naming the key.
+    pub fn validate(&self, c: &Checker<'_>) -> Result<(), ConfigError> {
+        c.range("cartesian.motion_scale", self.motion_scale, 0.1, 10.0)?;
+        c.all("cartesian.force_gain", &self.force_gain, 0.0, 1.0)?;
+        c.range("cartesian.handle_damping", self.handle_damping, 0.0, 1000.0)?;
+        c.range("cartesian.surface_height_m", self.surface_height_m, 0.0, 0.4)?;
+        c.range(
+            "cartesian.max_following_error_m",
+            self.max_following_error_m,
+            0.01,
+            1.0,
+        )
+    }
+}

@@ -1,0 +1,259 @@
+//! The 6-DOF run's report: tracking of the tool against its reference (mm,
+//! degrees), the sensorless Cartesian force estimate against the
+//! simulator's true contact force, and what went wrong.
+//!
+//! What is measured and what is not: the slave has no force sensor at the
+//! tool. The estimate is the SPO's `τ̂_e` through the damped `J^{−T}`; the
+//! "true" force is the simulated environment's, which only the simulator
+//! knows; a real arm offers no such comparison. Tracking is the true tool
+//! pose (forward kinematics of the true joint angles) against the clutch's
+//! reference, i.e. the master's pose as the slave received it (after the
+//! link's delay), so it measures the slave's tracking and not the delay.
+
+use super::{RunFault, TickSample};
+use serde::Serialize;
+use teleop_control::clutch::Phase;
+use teleop_runtime::cartesian::scenario::CartesianScenario;
+
+/// Running sums over a run (no allocation per tick).
+#[derive(Debug, Clone)]
+pub struct Metrics {
+    name: &'static str,
+    window: Option<(f64, f64)>,
+    last_t: f64,
+    engaged_at: Option<f64>,
+    free_ticks: u64,
+    max_position: f64,
+    max_position_at: f64,
+    sum_position: f64,
+    max_angle: f64,
+    sum_angle: f64,
+    free_estimate_sq: f64,
+    contact_ticks: u64,
+    contact_err_sq: f64,
+    peak_true: f64,
+    peak_estimate: f64,
+    sum_reflected_z: f64,
+    limit_guard_ticks: u64,
+}
+
+/// Tracking of the tool while engaged, out of contact and with the button up.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Tracking {
+    /// Ticks counted.
+    pub ticks: u64,
+    /// Largest ‖p − p_ref‖ (mm).
+    pub max_position_mm: f64,
+    /// When (s).
+    pub max_position_at_s: f64,
+    /// Mean ‖p − p_ref‖ (mm).
+    pub mean_position_mm: f64,
+    /// Largest angle between the tool's orientation and its reference (deg).
+    pub max_orientation_deg: f64,
+    /// Mean angle (deg).
+    pub mean_orientation_deg: f64,
+    /// RMS of the force estimate ‖F̂‖ where the true force is zero (N): the
+    /// estimate's false force in free motion.
+    pub free_estimate_rms_n: f64,
+}
+
+/// The force estimate over the scenario's contact window.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ForceEstimate {
+    /// The window (s).
+    pub window_s: (f64, f64),
+    /// RMSE of ‖F̂ − F‖ (N), force part of the wrench.
+    pub rmse_n: f64,
+    /// Peak true ‖F‖ (N).
+    pub peak_true_n: f64,
+    /// Peak ‖F̂‖ (N).
+    pub peak_estimate_n: f64,
+    /// RMSE as % of the peak true force.
+    pub rmse_percent_of_peak: f64,
+    /// Mean upward force reflected on the handle (N).
+    pub mean_reflected_z_n: f64,
+}
+
+/// A 6-DOF run's report.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CartesianReport {
+    /// Scenario.
+    pub scenario: &'static str,
+    /// Simulated time covered (s).
+    pub sim_seconds: f64,
+    /// Wall time (s).
+    pub wall_seconds: f64,
+    /// When the clutch first engaged (the start-up release), s.
+    pub engaged_at_s: Option<f64>,
+    /// Tracking out of contact.
+    pub tracking: Tracking,
+    /// The force estimate in contact (contact scenarios).
+    pub force: Option<ForceEstimate>,
+    /// Ticks with no feasible inverse-kinematics solution (reference held).
+    pub no_solution_ticks: u64,
+    /// Ticks on which Table 4.3's holding torque replaced a joint's command.
+    pub limit_guard_ticks: u64,
+    /// The station fault that ended the run, if any.
+    pub fault: Option<String>,
+}
+
+impl Metrics {
+    /// Empty sums for `scenario`.
+    pub fn new(scenario: &CartesianScenario) -> Self {
+        Self {
+            name: scenario.name,
+            window: scenario.contact_window,
+            last_t: 0.0,
+            engaged_at: None,
+            free_ticks: 0,
+            max_position: 0.0,
+            max_position_at: 0.0,
+            sum_position: 0.0,
+            max_angle: 0.0,
+            sum_angle: 0.0,
+            free_estimate_sq: 0.0,
+            contact_ticks: 0,
+            contact_err_sq: 0.0,
+            peak_true: 0.0,
+            peak_estimate: 0.0,
+            sum_reflected_z: 0.0,
+            limit_guard_ticks: 0,
+        }
+    }
+
+    /// Add the tick at `t` (s).
+    pub fn add(&mut self, t: f64, s: &TickSample) {
+        self.last_t = t;
+        let engaged = s.phase == Phase::Engaged;
+        if engaged && self.engaged_at.is_none() {
+            self.engaged_at = Some(t);
+        }
+        self.limit_guard_ticks += u64::from(s.limit_guard);
+        let force = |w: &teleop_control::cartesian::Twist| w.fixed_rows::<3>(0).norm();
+        let (f, f_hat) = (force(&s.wrench), force(&s.estimate));
+        if engaged && !s.button && f == 0.0 {
+            self.free_ticks += 1;
+            let e = s.position_error.norm();
+            if e > self.max_position {
+                self.max_position = e;
+                self.max_position_at = t;
+            }
+            self.sum_position += e;
+            self.max_angle = self.max_angle.max(s.orientation_error);
+            self.sum_angle += s.orientation_error;
+            self.free_estimate_sq += f_hat * f_hat;
+        }
+        if let Some((a, b)) = self.window {
+            if t >= a && t <= b {
+                self.contact_ticks += 1;
+                let e = (s.estimate - s.wrench).fixed_rows::<3>(0).norm();
+                self.contact_err_sq += e * e;
+                self.peak_true = self.peak_true.max(f);
+                self.peak_estimate = self.peak_estimate.max(f_hat);
+                self.sum_reflected_z += s.reflected[2];
+            }
+        }
+    }
+
+    /// The report, with the run's wall time, its fault and the IK count.
+    pub fn report(
+        &self,
+        wall_seconds: f64,
+        fault: Option<RunFault>,
+        no_solution_ticks: u64,
+    ) -> CartesianReport {
+        let n = self.free_ticks.max(1) as f64;
+        let c = self.contact_ticks.max(1) as f64;
+        let rmse = (self.contact_err_sq / c).sqrt();
+        CartesianReport {
+            scenario: self.name,
+            sim_seconds: self.last_t,
+            wall_seconds,
+            engaged_at_s: self.engaged_at,
+            tracking: Tracking {
+                ticks: self.free_ticks,
+                max_position_mm: self.max_position * 1e3,
+                max_position_at_s: self.max_position_at,
+                mean_position_mm: self.sum_position / n * 1e3,
+                max_orientation_deg: self.max_angle.to_degrees(),
+                mean_orientation_deg: (self.sum_angle / n).to_degrees(),
+                free_estimate_rms_n: (self.free_estimate_sq / n).sqrt(),
+            },
+            force: self.window.map(|w| ForceEstimate {
+                window_s: w,
+                rmse_n: rmse,
+                peak_true_n: self.peak_true,
+                peak_estimate_n: self.peak_estimate,
+                rmse_percent_of_peak: 100.0 * rmse / self.peak_true.max(1e-9),
+                mean_reflected_z_n: self.sum_reflected_z / c,
+            }),
+            no_solution_ticks,
+            limit_guard_ticks: self.limit_guard_ticks,
+            fault: fault.map(|f| f.to_string()),
+        }
+    }
+}
+
+impl CartesianReport {
+    /// The report as text.
+    pub fn table(&self) -> String {
+        use std::fmt::Write;
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "scenario {} (CRS A465 + twin pantograph): {:.1} s simulated in {:.3} s wall ({:.0}x real time)",
+            self.scenario,
+            self.sim_seconds,
+            self.wall_seconds,
+            self.sim_seconds / self.wall_seconds.max(1e-9)
+        );
+        let _ = match self.engaged_at_s {
+            Some(t) => writeln!(s, "clutch engaged at the start-up release, t = {t:.3} s"),
+            None => writeln!(s, "clutch never engaged (no start-up release inside the workspace)"),
+        };
+        let t = &self.tracking;
+        let _ = writeln!(
+            s,
+            "tracking, engaged, out of contact, button up ({} ticks): tool vs its reference max {:.3} mm (at {:.2} s), mean {:.3} mm; orientation max {:.3} deg, mean {:.3} deg",
+            t.ticks,
+            t.max_position_mm,
+            t.max_position_at_s,
+            t.mean_position_mm,
+            t.max_orientation_deg,
+            t.mean_orientation_deg
+        );
+        let _ = writeln!(
+            s,
+            "force estimate in free motion (true force 0): RMS {:.2} N",
+            t.free_estimate_rms_n
+        );
+        if let Some(f) = &self.force {
+            let _ = writeln!(
+                s,
+                "contact {:.2} .. {:.2} s: sensorless estimate vs true force RMSE {:.2} N, peak true {:.1} N, peak estimate {:.1} N, RMSE/peak {:.1}%; mean force reflected up on the handle {:.3} N",
+                f.window_s.0,
+                f.window_s.1,
+                f.rmse_n,
+                f.peak_true_n,
+                f.peak_estimate_n,
+                f.rmse_percent_of_peak,
+                f.mean_reflected_z_n
+            );
+        }
+        let _ = writeln!(
+            s,
+            "IK without a feasible solution: {} ticks; Table 4.3 holding torque used: {} ticks",
+            self.no_solution_ticks, self.limit_guard_ticks
+        );
+        let _ = writeln!(
+            s,
+            "fault: {}",
+            self.fault.as_deref().unwrap_or("none")
+        );
+        let _ = writeln!(
+            s,
+            "(measured in simulation: no force sensor at the tool; the estimate is the SPO's τ̂_e through the damped J^-T, the true force is the simulated environment's; tracking is the true tool pose against the master's pose as the slave received it)"
+        );
+        s
+    }
+}

@@ -1,0 +1,87 @@
+//! 001's 6-DOF system through `teleop sim`'s lockstep simulator (the
+//! stations and plants of `teleop_runtime::cartesian`, which the daemons
+//! build too): the start-up release engages the clutch, the tool tracks its
+//! reference in free motion, the sensorless force estimate follows the true
+//! contact force, the lid gives way at its 7 N; and the command line runs
+//! it and refuses a system mismatch naming both values.
+
+use std::process::Command;
+use teleop::cartesian_sim::{CartesianReport, Setup};
+use teleop::config::SimConfig;
+use teleop_runtime::cartesian::scenario;
+
+fn run(name: &str) -> CartesianReport {
+    let cfg = SimConfig::default();
+    let sc = scenario::find(name).unwrap();
+    let r = Setup::new(&cfg, &sc, "<defaults>").unwrap().run(&sc);
+    println!("{}", r.table());
+    r
+}
+
+#[test]
+fn free_motion_engages_at_the_start_up_release_and_tracks() {
+    let r = run("crs-free-50ms");
+    assert_eq!(r.fault, None);
+    // The script presses 0.1-0.2 s; the slave hears the release 50 ms later.
+    let t = r.engaged_at_s.unwrap();
+    assert!((0.2..0.3).contains(&t), "{t}");
+    assert!(r.tracking.ticks > 3000, "{}", r.tracking.ticks);
+    assert!(r.tracking.max_position_mm < 5.0, "{:?}", r.tracking);
+    assert!(r.tracking.max_orientation_deg < 3.0, "{:?}", r.tracking);
+    assert_eq!(r.no_solution_ticks, 0);
+}
+
+#[test]
+fn the_estimate_follows_the_contact_force_on_the_stiff_surface() {
+    for name in ["crs-writing", "crs-writing-50ms"] {
+        let r = run(name);
+        assert_eq!(r.fault, None, "{name}");
+        let f = r.force.unwrap();
+        assert!(f.peak_true_n > 10.0, "{name}: {f:?}");
+        // The reflected force pushes the handle up.
+        assert!(f.mean_reflected_z_n > 0.1, "{name}: {f:?}");
+        // Measured 15-16 % with the default model (issue 10 asks 10 %, not
+        // met in the bilateral loop yet): this bound catches a regression.
+        assert!(f.rmse_percent_of_peak < 25.0, "{name}: {f:?}");
+    }
+}
+
+#[test]
+fn the_lid_gives_way_at_its_yield_force() {
+    let r = run("crs-lid");
+    assert_eq!(r.fault, None);
+    let f = r.force.unwrap();
+    assert!(f.peak_true_n > 5.0 && f.peak_true_n < 7.5, "{f:?}");
+    assert!(f.peak_estimate_n > 3.0, "{f:?}");
+}
+
+fn teleop(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_teleop"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn the_command_line_runs_it_and_refuses_a_mismatched_pair() {
+    let out = teleop(&["sim", "--scenario", "crs-lid", "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["scenario"], "crs-lid");
+    assert!(v["force"]["rmse_percent_of_peak"].as_f64().unwrap() > 0.0);
+    let out = teleop(&["sim", "--scenario", "crs-lid", "--system", "hydraulic-3dof"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("crs-a465"), "{err}");
+    let dir = std::env::temp_dir().join(format!("six-dof-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("mixed.toml");
+    std::fs::write(&file, "robot = \"crs-a465\"\n").unwrap();
+    let out = teleop(&["sim", "--scenario", "ee-free", "--config", file.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("robot = \"crs-a465\"") && err.contains("device = \"leader-3dof\""),
+        "{err}"
+    );
+}
