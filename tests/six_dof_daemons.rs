@@ -25,8 +25,15 @@ fn six(net: &Net, k: &Keys, robot: bool, device: bool) -> String {
     }
     // The datasheet model: no identification sweep at start on a loaded host.
     top.push_str("[cartesian]\nidentification = \"datasheet\"\n");
-    let scenario = if robot || device { "crs-writing" } else { "ee-free" };
-    top + &config(net, k, net.link, "").replace("scenario = \"ee-free\"", &format!("scenario = \"{scenario}\""))
+    // Each daemon plays a scenario of its own system.
+    let pick = |six: bool| {
+        let name = if six { "crs-writing" } else { "ee-free" };
+        format!("scenario = \"{name}\"")
+    };
+    let base = config(net, k, net.link, "");
+    let (l, f) = base.split_at(base.find("[follower_daemon]").unwrap());
+    let at = "scenario = \"ee-free\"";
+    top + &l.replace(at, &pick(device)) + &f.replace(at, &pick(robot))
 }
 
 #[test]

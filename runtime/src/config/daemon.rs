@@ -380,11 +380,15 @@ impl super::SimConfig {
         ] {
             c.range(key, f64::from(hw.stall_periods), 1.0, 100.0)?;
         }
-        for (key, name) in [
-            ("leader_daemon.scenario", &ld.scenario),
-            ("follower_daemon.scenario", &fd.scenario),
+        // Each daemon plays a scenario of its own system (`device`, `robot`);
+        // the 6-DOF daemons check theirs at start (`sides::cartesian`), so a
+        // configuration for `teleop sim --system crs-a465` needs no daemon keys.
+        use super::System;
+        for (key, name, system) in [
+            ("leader_daemon.scenario", &ld.scenario, System::of_device(self.device)),
+            ("follower_daemon.scenario", &fd.scenario, System::of_robot(self.robot)),
         ] {
-            if crate::scenario::find(name).is_none() {
+            if system == System::Hydraulic3dof && crate::scenario::find(name).is_none() {
                 return Err(c.invalid(key, format!("unknown scenario {name:?}")));
             }
         }

@@ -17,6 +17,7 @@ use serde::{Deserialize, Serialize};
 pub enum Robot {
     /// 000's 3-DOF hydraulic arm (electric base, two hydraulic joints).
     #[default]
+    #[serde(rename = "hydraulic-3dof")]
     Hydraulic3dof,
     /// 001's CRS A465, 6-DOF electric, 1:100 harmonic drives.
     CrsA465,
@@ -28,6 +29,7 @@ pub enum Robot {
 pub enum Device {
     /// 000's 3-joint leader device, joint for joint with the hydraulic arm.
     #[default]
+    #[serde(rename = "leader-3dof")]
     Leader3dof,
     /// 001's twin-pantograph master (7 motors, 6-DOF handle, clutch button).
     TwinPantograph,
@@ -39,6 +41,7 @@ pub enum Device {
 pub enum System {
     /// `robot = "hydraulic-3dof"`, `device = "leader-3dof"`: joint space (000).
     #[default]
+    #[serde(rename = "hydraulic-3dof")]
     Hydraulic3dof,
     /// `robot = "crs-a465"`, `device = "twin-pantograph"`: Cartesian space (001).
     CrsA465,
@@ -190,5 +193,36 @@ impl CartesianConfig {
             0.01,
             1.0,
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::SimConfig;
+
+    #[test]
+    fn the_names_are_those_the_documents_use_and_a_mixed_pair_is_named() {
+        let cfg = SimConfig::parse(
+            "robot = \"crs-a465\"\ndevice = \"twin-pantograph\"\n[follower_daemon]\nscenario = \"crs-lid\"\n[leader_daemon]\nscenario = \"crs-lid\"\n",
+            "t.toml",
+        )
+        .unwrap();
+        assert_eq!(cfg.system("t.toml").unwrap(), System::CrsA465);
+        let d = SimConfig::default();
+        assert_eq!(d.system("d").unwrap(), System::Hydraulic3dof);
+        let text = toml::to_string(&d).unwrap();
+        assert!(
+            text.contains("robot = \"hydraulic-3dof\"") && text.contains("device = \"leader-3dof\""),
+            "{text}"
+        );
+        let mixed = SimConfig::parse("device = \"twin-pantograph\"\n", "m.toml").unwrap();
+        let e = mixed.system("m.toml").unwrap_err().to_string();
+        assert!(
+            e.contains("robot = \"hydraulic-3dof\"") && e.contains("device = \"twin-pantograph\""),
+            "{e}"
+        );
+        assert_eq!("crs-a465".parse::<System>(), Ok(System::CrsA465));
+        assert!("6dof".parse::<System>().is_err());
     }
 }
