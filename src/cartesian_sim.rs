@@ -112,7 +112,9 @@ impl Setup {
         let l = &cfg.sim_link;
         let (down_ms, up_ms) = scenario
             .delay_ms
-            .map_or((l.leader_to_follower_ms, l.follower_to_leader_ms), |d| (d, d));
+            .map_or((l.leader_to_follower_ms, l.follower_to_leader_ms), |d| {
+                (d, d)
+            });
         let mut device = setup::master_plant(scenario, file)?;
         let mut arm = setup::slave_plant(cfg, scenario, &q0);
         // As `teleop sim` for the 3-DOF system: the operator procedure done,

@@ -196,7 +196,8 @@ async fn run_in(
             }
         }
         if let Some(c) = l.joints.cartesian {
-            peak = peak.max((c.wrench[0].powi(2) + c.wrench[1].powi(2) + c.wrench[2].powi(2)).sqrt());
+            peak =
+                peak.max((c.wrench[0].powi(2) + c.wrench[1].powi(2) + c.wrench[2].powi(2)).sqrt());
         }
     }
     let teleoperated = start.elapsed().as_secs_f64();

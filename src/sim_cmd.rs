@@ -200,7 +200,13 @@ fn run_six(
     file: &str,
     sc: &teleop_runtime::cartesian::scenario::CartesianScenario,
 ) -> Result<()> {
-    if args.compare || args.sweep || args.tune_pd || args.out.is_some() || args.plot || args.record.is_some() {
+    if args.compare
+        || args.sweep
+        || args.tune_pd
+        || args.out.is_some()
+        || args.plot
+        || args.record.is_some()
+    {
         anyhow::bail!(
             "--scenario {}: --compare, --sweep, --tune-pd, --out, --plot and --record are for the 3-DOF system; the 6-DOF run prints its report only",
             sc.name

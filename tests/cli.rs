@@ -18,7 +18,11 @@ fn list_names_every_scenario_with_the_comparisons() {
         .into_iter()
         .chain(teleop_runtime::scenario::comparison())
         .map(|s| s.name)
-        .chain(teleop_runtime::cartesian::scenario::all().into_iter().map(|s| s.name));
+        .chain(
+            teleop_runtime::cartesian::scenario::all()
+                .into_iter()
+                .map(|s| s.name),
+        );
     for name in names {
         assert!(text.contains(name), "{text}");
     }

@@ -135,11 +135,7 @@ fn six_dof_lockstep_ticks_do_not_allocate() {
     // Writing on the stiff surface with 50 ms delay: the clutch's start-up,
     // the 8-solution IK, TSMCSPO on six joints, Table 4.3, the contact and
     // the delayed links. The datasheet model keeps the set-up short.
-    let cfg = SimConfig::parse(
-        "[cartesian]\nidentification = \"datasheet\"\n",
-        "<test>",
-    )
-    .unwrap();
+    let cfg = SimConfig::parse("[cartesian]\nidentification = \"datasheet\"\n", "<test>").unwrap();
     let sc = teleop_runtime::cartesian::scenario::find("crs-writing-50ms").unwrap();
     let mut setup = teleop::cartesian_sim::Setup::new(&cfg, &sc, "<test>").unwrap();
     let dt = setup.period();
@@ -156,7 +152,12 @@ fn six_dof_lockstep_ticks_do_not_allocate() {
     COUNTING.with(|c| c.set(false));
     let after = ALLOCATIONS.load(Ordering::SeqCst);
     assert!(contact, "the run must reach the surface");
-    assert_eq!(after - before, 0, "the 6-DOF tick allocated {} times", after - before);
+    assert_eq!(
+        after - before,
+        0,
+        "the 6-DOF tick allocated {} times",
+        after - before
+    );
 }
 
 #[test]

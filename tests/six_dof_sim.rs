@@ -65,7 +65,11 @@ fn teleop(args: &[&str]) -> std::process::Output {
 #[test]
 fn the_command_line_runs_it_and_refuses_a_mismatched_pair() {
     let out = teleop(&["sim", "--scenario", "crs-lid", "--json"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["scenario"], "crs-lid");
     assert!(v["force"]["rmse_percent_of_peak"].as_f64().unwrap() > 0.0);
@@ -77,7 +81,13 @@ fn the_command_line_runs_it_and_refuses_a_mismatched_pair() {
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("mixed.toml");
     std::fs::write(&file, "robot = \"crs-a465\"\n").unwrap();
-    let out = teleop(&["sim", "--scenario", "ee-free", "--config", file.to_str().unwrap()]);
+    let out = teleop(&[
+        "sim",
+        "--scenario",
+        "ee-free",
+        "--config",
+        file.to_str().unwrap(),
+    ]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(

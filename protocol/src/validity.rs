@@ -167,7 +167,12 @@ impl Limits {
     /// The first variable out of range.
     pub fn check_cartesian_leader(&self, s: &CartesianLeaderState) -> Result<(), Violation> {
         let c = &self.cartesian;
-        within("position", &s.position, |_| -c.position_max, |_| c.position_max)?;
+        within(
+            "position",
+            &s.position,
+            |_| -c.position_max,
+            |_| c.position_max,
+        )?;
         within("orientation", &s.orientation, |_| -1.0, |_| 1.0)?;
         let norm = s.orientation.iter().map(|q| q * q).sum::<f64>().sqrt();
         within(
@@ -179,10 +184,27 @@ impl Limits {
         within(
             "twist",
             &s.twist,
-            |j| -if j < 3 { c.linear_speed_max } else { c.angular_speed_max },
-            |j| if j < 3 { c.linear_speed_max } else { c.angular_speed_max },
+            |j| {
+                -if j < 3 {
+                    c.linear_speed_max
+                } else {
+                    c.angular_speed_max
+                }
+            },
+            |j| {
+                if j < 3 {
+                    c.linear_speed_max
+                } else {
+                    c.angular_speed_max
+                }
+            },
         )?;
-        within("joints", &s.joints, |_| -c.master_joint_max, |_| c.master_joint_max)
+        within(
+            "joints",
+            &s.joints,
+            |_| -c.master_joint_max,
+            |_| c.master_joint_max,
+        )
     }
 
     /// Check a 6-DOF follower state: every value finite; joints within
@@ -190,10 +212,7 @@ impl Limits {
     ///
     /// # Errors
     /// The first variable out of range.
-    pub fn check_cartesian_follower(
-        &self,
-        s: &CartesianFollowerState,
-    ) -> Result<(), Violation> {
+    pub fn check_cartesian_follower(&self, s: &CartesianFollowerState) -> Result<(), Violation> {
         let c = &self.cartesian;
         within("joints", &s.joints, |j| c.joint_min[j], |j| c.joint_max[j])?;
         within("wrench", &s.wrench, |_| -c.wrench_max, |_| c.wrench_max)?;

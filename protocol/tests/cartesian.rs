@@ -56,7 +56,8 @@ fn cartesian_states_flow_in_a_system_1_session() {
     events(&mut l);
     events(&mut f);
     l.send(&Message::CartesianLeaderState(leader())).unwrap();
-    f.send(&Message::CartesianFollowerState(follower())).unwrap();
+    f.send(&Message::CartesianFollowerState(follower()))
+        .unwrap();
     drive(&mut l, &mut f, 1000);
     assert_eq!(events(&mut f), vec![Event::CartesianLeader(leader())]);
     assert_eq!(events(&mut l), vec![Event::CartesianFollower(follower())]);
@@ -65,7 +66,10 @@ fn cartesian_states_flow_in_a_system_1_session() {
     l.send_unchecked(&Message::LeaderState(leader_state(0.5)));
     drive(&mut l, &mut f, 2000);
     let evs = events(&mut f);
-    assert!(!evs.iter().any(|e| matches!(e, Event::Leader(_))), "{evs:?}");
+    assert!(
+        !evs.iter().any(|e| matches!(e, Event::Leader(_))),
+        "{evs:?}"
+    );
     assert_eq!(f.counters().rejected, before + 1);
 }
 
@@ -101,7 +105,8 @@ fn invalid_cartesian_values_are_not_sent_and_not_used() {
     drive(&mut l, &mut f, 1000);
     let evs = events(&mut l);
     assert!(
-        evs.iter().any(|e| matches!(e, Event::InvalidData(v) if v.variable == "wrench" && v.joint == 4)),
+        evs.iter()
+            .any(|e| matches!(e, Event::InvalidData(v) if v.variable == "wrench" && v.joint == 4)),
         "{evs:?}"
     );
     assert!(!evs.iter().any(|e| matches!(e, Event::CartesianFollower(_))));
@@ -120,7 +125,11 @@ fn a_system_mismatch_closes_the_handshake_naming_both_pairs() {
     let mut f = Connection::client(cfg(Role::Follower, AuthMode::Keyed), EF, 0);
     drive(&mut l, &mut f, 0);
     let evs = events(&mut l);
-    assert_eq!(closed_code(&evs), Some(CloseCode::ConfigMismatch), "{evs:?}");
+    assert_eq!(
+        closed_code(&evs),
+        Some(CloseCode::ConfigMismatch),
+        "{evs:?}"
+    );
     let m = evs
         .iter()
         .find_map(|e| match e {

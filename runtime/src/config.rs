@@ -45,9 +45,7 @@ pub use scheme::{
     SensorConfig, WaveConfig, WaveIntegralConfig,
 };
 pub use sim_link::SimLinkConfig;
-pub use system::{
-    device_name, robot_name, CartesianConfig, Device, Identification, Robot, System,
-};
+pub use system::{device_name, robot_name, CartesianConfig, Device, Identification, Robot, System};
 
 /// A configuration error, naming the file and the key.
 #[derive(Debug, thiserror::Error)]

@@ -209,7 +209,10 @@ impl CartesianReport {
         );
         let _ = match self.engaged_at_s {
             Some(t) => writeln!(s, "clutch engaged at the start-up release, t = {t:.3} s"),
-            None => writeln!(s, "clutch never engaged (no start-up release inside the workspace)"),
+            None => writeln!(
+                s,
+                "clutch never engaged (no start-up release inside the workspace)"
+            ),
         };
         let t = &self.tracking;
         let _ = writeln!(
@@ -245,11 +248,7 @@ impl CartesianReport {
             "IK without a feasible solution: {} ticks; Table 4.3 holding torque used: {} ticks",
             self.no_solution_ticks, self.limit_guard_ticks
         );
-        let _ = writeln!(
-            s,
-            "fault: {}",
-            self.fault.as_deref().unwrap_or("none")
-        );
+        let _ = writeln!(s, "fault: {}", self.fault.as_deref().unwrap_or("none"));
         let _ = writeln!(
             s,
             "(measured in simulation: no force sensor at the tool; the estimate is the SPO's τ̂_e through the damped J^-T, the true force is the simulated environment's; tracking is the true tool pose against the master's pose as the slave received it)"

@@ -68,7 +68,10 @@ pub fn rows(base: &SimConfig, threads: usize) -> Result<Vec<Row>> {
             .collect();
         handles
             .into_iter()
-            .flat_map(|h| h.join().unwrap_or_else(|_| vec![Err(anyhow::anyhow!("a worker panicked"))]))
+            .flat_map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| vec![Err(anyhow::anyhow!("a worker panicked"))])
+            })
             .collect()
     });
     results.into_iter().collect()
@@ -89,17 +92,19 @@ pub fn table(rows: &[Row]) -> String {
     );
     for r in rows {
         let t = &r.report.tracking;
-        let delay = r.delay_ms.map_or("link".to_string(), |d| format!("{d:.0} ms"));
-        let (peak, rmse, pct) = r.report.force.map_or(
-            ("-".to_string(), "-".to_string(), "-".to_string()),
-            |f| {
-                (
-                    format!("{:.1}", f.peak_true_n),
-                    format!("{:.2}", f.rmse_n),
-                    format!("{:.1}%", f.rmse_percent_of_peak),
-                )
-            },
-        );
+        let delay = r
+            .delay_ms
+            .map_or("link".to_string(), |d| format!("{d:.0} ms"));
+        let (peak, rmse, pct) =
+            r.report
+                .force
+                .map_or(("-".to_string(), "-".to_string(), "-".to_string()), |f| {
+                    (
+                        format!("{:.1}", f.peak_true_n),
+                        format!("{:.2}", f.rmse_n),
+                        format!("{:.1}%", f.rmse_percent_of_peak),
+                    )
+                });
         let _ = writeln!(
             s,
             "{:<21} {:<6} {:>6} | {:>9.3} {:>9.3} {:>9.3} | {:>8} {:>8} {:>9} | {}",

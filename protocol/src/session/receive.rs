@@ -132,26 +132,30 @@ impl Connection {
                     }
                 }
             }
-            (Role::Follower, M::LeaderState(s)) if !cartesian => match self.cfg.limits.check_leader(&s) {
-                Ok(()) => {
-                    self.invalid_streak = 0;
-                    self.events.push_back(Event::Leader(s));
+            (Role::Follower, M::LeaderState(s)) if !cartesian => {
+                match self.cfg.limits.check_leader(&s) {
+                    Ok(()) => {
+                        self.invalid_streak = 0;
+                        self.events.push_back(Event::Leader(s));
+                    }
+                    Err(v) => {
+                        self.invalid(v);
+                        return false;
+                    }
                 }
-                Err(v) => {
-                    self.invalid(v);
-                    return false;
+            }
+            (Role::Leader, M::FollowerState(s)) if !cartesian => {
+                match self.cfg.limits.check_follower(&s) {
+                    Ok(()) => {
+                        self.invalid_streak = 0;
+                        self.events.push_back(Event::Follower(s));
+                    }
+                    Err(v) => {
+                        self.invalid(v);
+                        return false;
+                    }
                 }
-            },
-            (Role::Leader, M::FollowerState(s)) if !cartesian => match self.cfg.limits.check_follower(&s) {
-                Ok(()) => {
-                    self.invalid_streak = 0;
-                    self.events.push_back(Event::Follower(s));
-                }
-                Err(v) => {
-                    self.invalid(v);
-                    return false;
-                }
-            },
+            }
             (_, M::SwitchOff) => self.events.push_back(Event::PartnerSwitchOff),
             (_, M::Shutdown { reason }) => self.events.push_back(Event::PartnerShutdown(reason)),
             _ => {

@@ -160,10 +160,11 @@ pub fn slave_station(
     q0: &SlaveJoints,
     file: &str,
 ) -> Result<SlaveStation, ConfigError> {
-    let nominal = nominal(cfg, &truth(), q0)
-        .map_err(|m| invalid(file, "cartesian.identification", m))?;
+    let nominal =
+        nominal(cfg, &truth(), q0).map_err(|m| invalid(file, "cartesian.identification", m))?;
     let dt = cfg.period();
-    let gains = CrsGains::standard(dt).map_err(|e| invalid(file, "run.period_ms", e.to_string()))?;
+    let gains =
+        CrsGains::standard(dt).map_err(|e| invalid(file, "run.period_ms", e.to_string()))?;
     let params = FollowerParams {
         clutch: ClutchParams {
             scale: cfg.cartesian.motion_scale,
@@ -230,10 +231,7 @@ pub fn slave_plant(cfg: &SimConfig, scenario: &CartesianScenario, q0: &SlaveJoin
 ///
 /// # Errors
 /// [`ConfigError::Invalid`] if the device's default geometry is refused.
-pub fn master_plant(
-    scenario: &CartesianScenario,
-    file: &str,
-) -> Result<MasterPlant, ConfigError> {
+pub fn master_plant(scenario: &CartesianScenario, file: &str) -> Result<MasterPlant, ConfigError> {
     let p = PantographDeviceParams::default();
     PantographDevice::new(
         p,

@@ -21,12 +21,12 @@
 
 use nalgebra::{Isometry3, SVector};
 use teleop_control::cartesian::follower::{CartesianFollower, FollowerOutput, FollowerParams};
-use teleop_control::cartesian::slave::{CrsGains, CrsNominal, CrsTsmcspo};
-use teleop_control::error::ControlError;
 use teleop_control::cartesian::leader::{CartesianLeader, LeaderOutput};
 use teleop_control::cartesian::packet::{DownPacket, UpPacket};
+use teleop_control::cartesian::slave::{CrsGains, CrsNominal, CrsTsmcspo};
 use teleop_control::cartesian::Twist;
 use teleop_control::clutch::Phase;
+use teleop_control::error::ControlError;
 use teleop_control::kinematics::crs_a465;
 use teleop_control::station::{Fault, RemoteVariable};
 
@@ -160,11 +160,7 @@ impl MasterStation {
     ///
     /// # Errors
     /// The latched [`Fault`]; zero torque has been written.
-    pub fn step(
-        &mut self,
-        hw: &mut impl MasterHardware,
-        dt: f64,
-    ) -> Result<MasterTick, Fault> {
+    pub fn step(&mut self, hw: &mut impl MasterHardware, dt: f64) -> Result<MasterTick, Fault> {
         let (encoders, button) = hw.read();
         let result = match self.fault {
             Some(f) => Err(f),
@@ -506,7 +502,13 @@ mod tests {
         let sc = scenario::find("crs-free").unwrap();
         let q0 = setup::slave_start(&cfg, &sc, "<test>").unwrap();
         let station = setup::slave_station(&cfg, &q0, "<test>").unwrap();
-        (station, Slave { q: q0, written: None })
+        (
+            station,
+            Slave {
+                q: q0,
+                written: None,
+            },
+        )
     }
 
     #[test]

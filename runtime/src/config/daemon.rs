@@ -385,8 +385,16 @@ impl super::SimConfig {
         // configuration for `teleop sim --system crs-a465` needs no daemon keys.
         use super::System;
         for (key, name, system) in [
-            ("leader_daemon.scenario", &ld.scenario, System::of_device(self.device)),
-            ("follower_daemon.scenario", &fd.scenario, System::of_robot(self.robot)),
+            (
+                "leader_daemon.scenario",
+                &ld.scenario,
+                System::of_device(self.device),
+            ),
+            (
+                "follower_daemon.scenario",
+                &fd.scenario,
+                System::of_robot(self.robot),
+            ),
         ] {
             if system == System::Hydraulic3dof && crate::scenario::find(name).is_none() {
                 return Err(c.invalid(key, format!("unknown scenario {name:?}")));

@@ -107,7 +107,9 @@ impl std::str::FromStr for System {
         System::ALL
             .into_iter()
             .find(|x| x.name() == s)
-            .ok_or_else(|| format!("unknown system {s:?}; expected \"hydraulic-3dof\" or \"crs-a465\""))
+            .ok_or_else(|| {
+                format!("unknown system {s:?}; expected \"hydraulic-3dof\" or \"crs-a465\"")
+            })
     }
 }
 
@@ -186,7 +188,12 @@ impl CartesianConfig {
         c.range("cartesian.motion_scale", self.motion_scale, 0.1, 10.0)?;
         c.all("cartesian.force_gain", &self.force_gain, 0.0, 1.0)?;
         c.range("cartesian.handle_damping", self.handle_damping, 0.0, 1000.0)?;
-        c.range("cartesian.surface_height_m", self.surface_height_m, 0.0, 0.4)?;
+        c.range(
+            "cartesian.surface_height_m",
+            self.surface_height_m,
+            0.0,
+            0.4,
+        )?;
         c.range(
             "cartesian.max_following_error_m",
             self.max_following_error_m,
@@ -213,7 +220,8 @@ mod tests {
         assert_eq!(d.system("d").unwrap(), System::Hydraulic3dof);
         let text = toml::to_string(&d).unwrap();
         assert!(
-            text.contains("robot = \"hydraulic-3dof\"") && text.contains("device = \"leader-3dof\""),
+            text.contains("robot = \"hydraulic-3dof\"")
+                && text.contains("device = \"leader-3dof\""),
             "{text}"
         );
         let mixed = SimConfig::parse("device = \"twin-pantograph\"\n", "m.toml").unwrap();

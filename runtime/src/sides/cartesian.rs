@@ -15,13 +15,13 @@
 //! the encoders, so an arm that moved while unpowered never jumps back.
 //! Only `backend = "sim"`: the external driver frame is the 3-DOF one.
 
+use crate::bridge::{CartesianJoints, Joints, Partner, Truth};
 use crate::cartesian::plant::{MasterPlant, SlavePlant};
 use crate::cartesian::scenario::{self, CartesianScenario};
 use crate::cartesian::setup;
 use crate::cartesian::station::{
     MasterHardware, MasterStation, SlaveHardware, SlaveJoints, SlaveStation,
 };
-use crate::bridge::{CartesianJoints, Joints, Partner, Truth};
 use crate::config::{ConfigError, SimConfig};
 use crate::node::{Mode, Side, TickInput};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
@@ -36,7 +36,12 @@ use teleop_protocol::safety::{Refused, Side as SafetySide};
 const PARKED: f64 = 1e7;
 
 /// The scenario of a daemon of the 6-DOF system.
-fn find(cfg: &SimConfig, name: &str, key: &str, file: &str) -> Result<CartesianScenario, ConfigError> {
+fn find(
+    cfg: &SimConfig,
+    name: &str,
+    key: &str,
+    file: &str,
+) -> Result<CartesianScenario, ConfigError> {
     if cfg.leader_daemon.backend == "external" || cfg.follower_daemon.backend == "external" {
         return Err(ConfigError::Invalid {
             file: file.into(),
@@ -101,7 +106,12 @@ impl CartesianLeaderSim {
     /// # Errors
     /// [`ConfigError`] for an unknown scenario or a bad value.
     pub fn new(cfg: &SimConfig, file: &str) -> Result<Self, ConfigError> {
-        let sc = find(cfg, &cfg.leader_daemon.scenario, "leader_daemon.scenario", file)?;
+        let sc = find(
+            cfg,
+            &cfg.leader_daemon.scenario,
+            "leader_daemon.scenario",
+            file,
+        )?;
         let mut device = setup::master_plant(&sc, file)?;
         device.shift_script(PARKED);
         Ok(Self {
@@ -248,7 +258,12 @@ impl CartesianFollowerSim {
     /// [`ConfigError`] for an unknown scenario, a refused identification or
     /// a bad value.
     pub fn new(cfg: &SimConfig, file: &str) -> Result<Self, ConfigError> {
-        let sc = find(cfg, &cfg.follower_daemon.scenario, "follower_daemon.scenario", file)?;
+        let sc = find(
+            cfg,
+            &cfg.follower_daemon.scenario,
+            "follower_daemon.scenario",
+            file,
+        )?;
         let q0 = setup::slave_start(cfg, &sc, file)?;
         Ok(Self {
             station: setup::slave_station(cfg, &q0, file)?,
