@@ -12,7 +12,7 @@ def ex(name):
     return bytes(int(h, 16) for h in m.group(1).split())
 keys = ex('public-keys'); leader_pub = keys[:32]
 hello_f, hello_l = ex('hello')[4:], ex('leader-hello')[4:]
-prologue = b'teleop/5' + hello_f + hello_l
+prologue = b'teleop/6' + hello_f + hello_l
 assert prologue == ex('prologue')
 i = NoiseConnection.from_name(b'Noise_IK_25519_ChaChaPoly_BLAKE2s')
 i.set_as_initiator()

@@ -29,4 +29,4 @@ pub use error::{CloseCode, ProtocolError};
 pub use message::{FollowerState, GainVerdict, Gains, LeaderState, Message, SchemeData};
 
 /// Protocol version exchanged first; a mismatch closes with [`CloseCode::VersionMismatch`].
-pub const PROTOCOL_VERSION: u16 = 5;
+pub const PROTOCOL_VERSION: u16 = 6;

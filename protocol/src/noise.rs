@@ -16,7 +16,7 @@ use snow::{HandshakeState, StatelessTransportState};
 /// The Noise protocol name.
 pub const PARAMS: &str = "Noise_IK_25519_ChaChaPoly_BLAKE2s";
 /// What the prologue starts with, before the two Hello payloads.
-pub const PROLOGUE_LABEL: &[u8] = b"teleop/5";
+pub const PROLOGUE_LABEL: &[u8] = b"teleop/6";
 /// Bytes of the initiator's (follower's) first message: `e`, encrypted `s`
 /// and the tag of an empty payload.
 pub const MSG1_LEN: usize = 32 + 32 + 16 + 16;

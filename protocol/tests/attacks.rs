@@ -155,14 +155,15 @@ fn with_rewritten_hello(rewrite: impl Fn(&mut Vec<u8>)) -> (Vec<Event>, Vec<Even
 
 #[test]
 fn a_man_in_the_middle_rewriting_hello_makes_the_handshake_fail() {
-    // Hello{version 5, Follower, Keyed} = len 4 ‖ 00 05 01 00
+    // Hello{version V, Follower, Keyed} = len 4 ‖ 00 V 01 00
+    let v = teleop_protocol::PROTOCOL_VERSION as u8;
     let (l, _) = with_rewritten_hello(|b| b[5] = 2);
     assert_eq!(closed_code(&l), Some(CloseCode::VersionMismatch));
     let (l, _) = with_rewritten_hello(|b| b[7] = 1); // auth → PuzzleOnly
     assert_eq!(closed_code(&l), Some(CloseCode::ConfigMismatch));
-    // The same Hello in other bytes (version as the two-byte varint 85 00)
+    // The same Hello in other bytes (version as the two-byte varint 80|V 00)
     // passes every field check, but the prologue binds the bytes: Noise fails.
-    let (l, f) = with_rewritten_hello(|b| *b = vec![5, 0, 0, 0, 0, 0x85, 0x00, 1, 0]);
+    let (l, f) = with_rewritten_hello(|b| *b = vec![5, 0, 0, 0, 0, 0x80 | v, 0x00, 1, 0]);
     assert_eq!(closed_code(&l), Some(CloseCode::HandshakeFailed), "{l:?}");
     assert_eq!(closed_code(&f), Some(CloseCode::HandshakeFailed), "{f:?}");
     // Rewriting the leader's Hello on its way to the follower fails the same way.
@@ -170,8 +171,8 @@ fn a_man_in_the_middle_rewriting_hello_makes_the_handshake_fail() {
     let mut f = Connection::client(cfg(Role::Follower, AuthMode::Keyed), EF, 0);
     l.handle_bytes(&f.poll_transmit().unwrap(), 0);
     let hello = l.poll_transmit().unwrap();
-    assert_eq!(hello, frame::encode(&[0, 5, 0, 0]));
-    f.handle_bytes(&[5, 0, 0, 0, 0, 0x85, 0x00, 0, 0], 0);
+    assert_eq!(hello, frame::encode(&[0, v, 0, 0]));
+    f.handle_bytes(&[5, 0, 0, 0, 0, 0x80 | v, 0x00, 0, 0], 0);
     drive(&mut l, &mut f, 0);
     assert_eq!(
         closed_code(&events(&mut l)),

@@ -406,6 +406,7 @@ impl SlaveStation {
             pose: tool,
             twist: Twist::zeros(),
             button: false,
+            wave: Twist::zeros(),
         });
         let output = self
             .law

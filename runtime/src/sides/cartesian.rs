@@ -62,7 +62,9 @@ fn find(
     })
 }
 
-/// The packet a leader state carries.
+/// The packet a leader state carries. The wire carries no wave variable
+/// (`PROTOCOL.md` §2.2): the daemons run the sensorless TSMCSPO-impedance
+/// scheme of the 6-DOF system, which does not use it.
 pub fn downlink(s: &CartesianLeaderState) -> DownPacket {
     let [w, x, y, z] = s.orientation;
     DownPacket {
@@ -73,15 +75,17 @@ pub fn downlink(s: &CartesianLeaderState) -> DownPacket {
         ),
         twist: Twist::from(s.twist),
         button: s.button,
+        wave: Twist::zeros(),
     }
 }
 
-/// The packet a follower state carries.
+/// The packet a follower state carries (no wave variable, as [`downlink`]).
 pub fn uplink(s: &CartesianFollowerState) -> UpPacket {
     UpPacket {
         tick: s.index,
         wrench: Twist::from(s.wrench),
         engaged: s.engaged,
+        wave: Twist::zeros(),
     }
 }
 

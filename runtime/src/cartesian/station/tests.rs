@@ -115,6 +115,7 @@ fn a_bad_master_pose_or_an_encoder_out_of_range_stops_the_slave() {
         pose: ok.tool,
         twist: Twist::zeros(),
         button: false,
+        wave: Twist::zeros(),
     };
     down.pose.translation.vector.x = f64::NAN;
     s.receive(&down);
