@@ -7,7 +7,8 @@
 //! health (a new frame within `stall_periods`, e-stop released, amplifier
 //! ready, encoders not wrapped); the station reads the calibrated sensors
 //! and writes its command, which goes out at once with the amplifier-enable
-//! line. Two syscalls or so per tick; no allocation, no lock.
+//! line. Two syscalls or so per tick (the socket is connected to the
+//! driver's once, so a send does not resolve its path); no allocation, no lock.
 
 use super::calibration::{Calibration, JOINTS};
 use super::frame::{
@@ -32,6 +33,9 @@ fn now_ns() -> u64 {
 pub struct External {
     socket: UnixDatagram,
     driver: SocketAddr,
+    /// The socket is connected to the driver's: `send` instead of a
+    /// `sendto` that resolves the driver's path again every tick.
+    connected: bool,
     own_path: PathBuf,
     calibration: Calibration,
     stall_periods: u32,
@@ -64,9 +68,13 @@ impl External {
         let _ = std::fs::remove_file(own);
         let socket = UnixDatagram::bind(own)?;
         socket.set_nonblocking(true)?;
+        let driver = SocketAddr::from_pathname(driver)?;
+        // A driver not there yet: connected on the first send it answers.
+        let connected = socket.connect_addr(&driver).is_ok();
         Ok(Self {
             socket,
-            driver: SocketAddr::from_pathname(driver)?,
+            driver,
+            connected,
             own_path: own.to_path_buf(),
             calibration,
             stall_periods: stall_periods.max(1),
@@ -218,8 +226,17 @@ impl External {
             command,
         };
         // A driver that is not there (yet, or any more) shows as stalled;
-        // a full socket buffer means it is not reading, the same.
-        let _absent = self.socket.send_to_addr(&frame.encode(), &self.driver);
+        // a full socket buffer means it is not reading, the same. A
+        // restarted driver has a new socket at the same path: a send to
+        // the old one is refused, and the next tick connects again.
+        if !self.connected {
+            self.connected = self.socket.connect_addr(&self.driver).is_ok();
+        }
+        if self.connected {
+            if let Err(e) = self.socket.send(&frame.encode()) {
+                self.connected = e.kind() == io::ErrorKind::WouldBlock;
+            }
+        }
     }
 }
 
