@@ -243,11 +243,12 @@ impl Setup {
 
     /// The channel's energies as the two passivity observers see them.
     fn channel(&self) -> ChannelSample {
-        let energies = |o: Option<&teleop_control::scheme::passivity::PassivityObserver>| {
-            o.map_or((0.0, 0.0), |o| (o.observed(), o.local().net_input()))
-        };
-        let (lo, ln) = energies(self.leader.law().map(|l| l.observer()));
-        let (fo, fnet) = energies(self.follower.law().map(|l| l.observer()));
+        let (lo, ln) = self.leader.law().map_or((0.0, 0.0), |l| {
+            (l.observer().observed(), l.port_energy().net_input())
+        });
+        let (fo, fnet) = self.follower.law().map_or((0.0, 0.0), |l| {
+            (l.observer().observed(), l.port_energy().net_input())
+        });
         ChannelSample {
             leader_observed: lo,
             follower_observed: fo,

@@ -58,8 +58,10 @@ pub struct SchemeData {
     pub wave: [f64; 3],
     /// The integral of `½u²` (J) under `wave-integral`, ≥ 0.
     pub wave_energy: [f64; 3],
-    /// Energy the sender's device has put into the channel (J), ≥ 0: the
-    /// passivity observer's input.
+    /// Energy the sender has put into the channel (J), ≥ 0: the partner's
+    /// passivity observer's input. Under `wave`, `wave-integral` and `csm`
+    /// the energy `∫½uᵀu dt` of the waves sent, otherwise what the sender's
+    /// device put in through its port.
     pub energy_in: f64,
     /// Model-mediated contact model per joint (follower; the leader sends
     /// zeros): stiffness (N·m/rad), ≥ 0.

@@ -175,7 +175,9 @@ pub struct Joints {
 #[derive(Debug, Clone, Copy, Default, Serialize, PartialEq)]
 pub struct Passivity {
     /// Observed energy `E_in,partner(t − T) − E_out,here(t)`: negative means
-    /// the channel has given this side more than the partner put in.
+    /// the channel has given this side more than the partner put in. Under
+    /// `wave`, `wave-integral` and `csm` the energies are the waves' (sent by
+    /// the partner, used here), otherwise the devices' port energies.
     pub observed_j: f64,
     /// The lowest observed energy since start.
     pub lowest_j: f64,

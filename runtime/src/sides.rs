@@ -13,7 +13,7 @@ use crate::scenario::Scenario;
 use nalgebra::Vector3;
 use teleop_control::align::{FollowerAlignment, HoldSpring};
 use teleop_control::follower;
-use teleop_control::scheme::passivity::PassivityObserver;
+use teleop_control::scheme::passivity::{PassivityObserver, PortEnergy};
 use teleop_control::station::{
     FollowerActuation, FollowerHardware, FollowerStation, LeaderHardware, LeaderStation,
 };
@@ -21,13 +21,13 @@ use teleop_protocol::message::{FollowerState, LeaderState};
 use teleop_protocol::safety::{HardwareFault, Refused, Side as SafetySide};
 use teleop_sim::ft_sensor::ForceSensor;
 
-/// What `/status` shows of a passivity observer.
-fn passivity(o: Option<&PassivityObserver>) -> Option<crate::bridge::Passivity> {
-    o.map(|o| crate::bridge::Passivity {
+/// What `/status` shows of a passivity observer and the device port's energies.
+fn passivity(o: Option<(&PassivityObserver, PortEnergy)>) -> Option<crate::bridge::Passivity> {
+    o.map(|(o, port)| crate::bridge::Passivity {
         observed_j: o.observed(),
         lowest_j: o.lowest(),
-        input_j: o.local().input,
-        output_j: o.local().output,
+        input_j: port.input,
+        output_j: port.output,
     })
 }
 
@@ -187,7 +187,7 @@ impl Side for LeaderSim {
             Ok(())
         };
         self.joints.positions = state.positions;
-        self.joints.passivity = passivity(self.station.law().map(|l| l.observer()));
+        self.joints.passivity = passivity(self.station.law().map(|l| (l.observer(), l.port_energy())));
         self.joints.following_error = match remote {
             Some(r) => [0, 1, 2].map(|j| state.positions[j] - r.positions[j]),
             None => [0.0; 3],
@@ -434,7 +434,7 @@ impl Side for FollowerSim {
                 Ok(())
             }
         };
-        self.joints.passivity = passivity(self.station.law().map(|l| l.observer()));
+        self.joints.passivity = passivity(self.station.law().map(|l| (l.observer(), l.port_energy())));
         self.joints.positions = state.positions;
         self.joints.following_error = match remote {
             Some(r) => [0, 1, 2].map(|j| state.positions[j] - r.positions[j]),

@@ -14,10 +14,32 @@
 //! the channel must never hand this device more energy than the other device
 //! has put in.
 //!
+//! Splitting the port power by its sign is one way to tell the two
+//! directions of flow apart, and a conservative one: energy a side put in and
+//! got back from storage on its own side of the channel (its local
+//! controller's integral, a wave reflected by the far end) counts as coming
+//! from the other side. A passive wave channel then reads negative (the
+//! `schemes_1dof` test `the_split_observer_is_conservative`, and in CI the
+//! wave integral over a lossy UDP link, −8.18 J). Where the channel carries
+//! waves the direction of flow is explicit, `P = ½uᵀu − ½vᵀv` at each port
+//! (001 eq 1.8), so the wave schemes observe the waves instead
+//! ([`PassivityObserver::observe_waves`]): the input is the energy of the
+//! wave a side sends, `∫½uᵀu dt`, the output that of the wave its transform
+//! uses, `∫½vᵀv dt`, and `E_obs = E_sent,remote(t − T) − E_used,local(t)`
+//! is the energy balance of the communication channel itself (link, loss,
+//! reordering, the receivers' filters and FIFOs), split by direction as the
+//! waves themselves split it. Both observers ≥ 0 make
+//! the two-port passive: each port's power is `½u_raw² − ½v²`, and the
+//! outgoing low-pass filter (gain ≤ 1) only lowers `∫½u²` between the raw and
+//! the sent wave; the slave's PI between `ẋ_sd` and `ẋ_s` is a passive
+//! spring-damper that starts empty.
+//!
 //! The passivity controller ([`PassivityController`]) adds the least
 //! damping that brings `E_obs` back to zero when it goes negative: on a port
 //! that outputs a force (impedance causality) a damping force `α q̇`, on a
-//! port that outputs a velocity (admittance causality) a velocity `β F`.
+//! port that outputs a velocity (admittance causality) a velocity `β F`; on
+//! a wave channel it scales the wave used down to the energy available
+//! ([`PassivityController::wave`]).
 //! A streak of negative `E_obs` longer than a configured number of ticks is a
 //! fault ([`PassivityObserver::violation`]).
 
@@ -117,6 +139,29 @@ impl PassivityObserver {
     /// passivity control, and return the observed energy `E_obs` (J).
     pub fn observe(&mut self, power: f64, dt: f64) -> f64 {
         self.local.add(power, dt);
+        self.update()
+    }
+
+    /// Record this tick's wave powers on a wave channel (see the module
+    /// documentation): `sent = ½uᵀu` of the wave this side sends and
+    /// `used = ½vᵀv` of the wave its transform used (W, both ≥ 0), over `dt`
+    /// (s); returns `E_obs` (J). A non-finite power is not recorded.
+    pub fn observe_waves(&mut self, sent: f64, used: f64, dt: f64) -> f64 {
+        if sent.is_finite() && used.is_finite() {
+            self.local.input += sent.max(0.0) * dt;
+            self.local.output += used.max(0.0) * dt;
+        }
+        self.update()
+    }
+
+    /// The energy the channel may still hand this side (J): the other side's
+    /// input as last received less this side's output, `E_obs` before this
+    /// tick's output.
+    pub fn available(&self) -> f64 {
+        self.remote_input - self.local.output
+    }
+
+    fn update(&mut self) -> f64 {
         self.observed = self.remote_input - self.local.output;
         self.lowest = self.lowest.min(self.observed);
         if self.observed < -self.limits.tolerance {
@@ -180,6 +225,27 @@ impl PassivityController {
         }
         let alpha = (-e / (dt * v2)).min(self.max_damping);
         torque - alpha * velocity
+    }
+
+    /// A wave channel: the wave `v` (√W) this side's transform is about to
+    /// use for `dt` (s), scaled down so that its energy `½vᵀv dt` does not
+    /// exceed what the observer says is available (zero when nothing is):
+    /// the least change that keeps `E_obs ≥ 0` (the passivity controller
+    /// moved into the wave domain, where the energy-conserving filter of the
+    /// wave integral already works).
+    /// `max_damping` does not apply: scaling a wave adds no gain.
+    pub fn wave<const N: usize>(
+        &self,
+        observer: &PassivityObserver,
+        v: &JointVector<N>,
+        dt: f64,
+    ) -> JointVector<N> {
+        let want = 0.5 * v.norm_squared() * dt;
+        let available = observer.available().max(0.0);
+        if want <= available || !(want > 0.0) {
+            return *v;
+        }
+        v * (available / want).sqrt()
     }
 
     /// Admittance causality (the port outputs the velocity `velocity` for the

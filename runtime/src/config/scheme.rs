@@ -132,16 +132,17 @@ impl Default for WaveConfig {
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct WaveIntegralConfig {
-    /// Horizon over which the energy-conserving filter closes the gap to
-    /// the received integral (ms), 0 ..= 1000.
-    pub convergence_ms: f64,
+    /// Playout delay of the energy-conserving filter (ms), 0 ..= 100: it
+    /// plays the received integral this long behind the newest sample, so a
+    /// loss burst shorter than it is bridged exactly
+    /// (`teleop_control::scheme::wave_integral`). 20 ms: at 10 % loss in
+    /// bursts of 10 on average, 12 % of the bursts are longer.
+    pub playout_ms: f64,
 }
 
 impl Default for WaveIntegralConfig {
     fn default() -> Self {
-        Self {
-            convergence_ms: 5.0,
-        }
+        Self { playout_ms: 20.0 }
     }
 }
 
@@ -285,10 +286,10 @@ impl SchemesConfig {
         c.all("schemes.wave.master_cutoff", &w.master_cutoff, 1e-3, 1e6)?;
         c.all("schemes.wave.slave_cutoff", &w.slave_cutoff, 1e-3, 1e6)?;
         c.range(
-            "schemes.wave_integral.convergence_ms",
-            self.wave_integral.convergence_ms,
+            "schemes.wave_integral.playout_ms",
+            self.wave_integral.playout_ms,
             0.0,
-            1000.0,
+            100.0,
         )?;
         let m = &self.model_mediated;
         c.range("schemes.model_mediated.threshold", m.threshold, 0.0, 1e6)?;

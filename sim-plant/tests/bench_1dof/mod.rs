@@ -189,11 +189,11 @@ pub fn run_lossy(scheme: Scheme, wall: f64, delay_ms: usize, loss: f64) -> Outco
         // What has arrived by this tick; the lossy-network variants take
         // every packet, the others the newest (held across losses).
         for m in down.arrived(time) {
-            ecf_s.receive(&m.integral);
+            ecf_s.receive(&m.integral, m.csm.index);
             csm_rx_s.receive(&m.csm);
         }
         for m in up.arrived(time) {
-            ecf_m.receive(&m.integral);
+            ecf_m.receive(&m.integral, m.csm.index);
             csm_rx_m.receive(&m.csm);
         }
         let (from_master, from_slave) = (down.held, up.held);

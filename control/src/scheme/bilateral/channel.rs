@@ -5,7 +5,7 @@
 use super::{Scheme, SchemeSettings};
 use crate::scheme::csm::{CsmPacket, CsmReceiver, CsmSender};
 use crate::scheme::filter::FilteredDerivative;
-use crate::scheme::passivity::{PassivityController, PassivityObserver};
+use crate::scheme::passivity::{PassivityController, PassivityObserver, PortEnergy};
 use crate::scheme::wave_integral::{EnergyConservingFilter, WaveIntegral, WaveIntegrator};
 use crate::JointVector;
 
@@ -22,10 +22,11 @@ pub(super) struct WaveLink<const N: usize> {
 }
 
 impl<const N: usize> WaveLink<N> {
-    pub(super) fn new(convergence: f64) -> Self {
+    /// `playout`: the energy-conserving filter's playout delay (s).
+    pub(super) fn new(playout: f64) -> Self {
         Self {
             integral_tx: WaveIntegrator::default(),
-            integral_rx: EnergyConservingFilter::new(convergence),
+            integral_rx: EnergyConservingFilter::new(playout),
             csm_tx: CsmSender::default(),
             csm_rx: CsmReceiver::default(),
         }
@@ -41,10 +42,13 @@ impl<const N: usize> WaveLink<N> {
         index: u64,
     ) {
         match scheme {
-            Scheme::WaveIntegral => self.integral_rx.receive(&WaveIntegral {
-                integral: *wave,
-                energy: *energy,
-            }),
+            Scheme::WaveIntegral => self.integral_rx.receive(
+                &WaveIntegral {
+                    integral: *wave,
+                    energy: *energy,
+                },
+                index,
+            ),
             Scheme::Csm => self.csm_rx.receive(&CsmPacket { sum: *wave, index }),
             _ => {}
         }
@@ -85,12 +89,22 @@ impl<const N: usize> WaveLink<N> {
 }
 
 /// One side's port: the encoder's filtered rate, the passivity observer
-/// and, if configured, the passivity controller (impedance causality).
+/// and, if configured, the passivity controller (impedance causality, or on
+/// the waves of a wave channel).
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Port<const N: usize> {
     derivative: FilteredDerivative<N>,
     pub(super) observer: PassivityObserver,
     controller: Option<PassivityController>,
+    /// Energies through the device port, split by the sign of `τ · q̇` (J):
+    /// the two-port's own balance, whichever flow the observer watches.
+    pub(super) energy: PortEnergy,
+    /// The channel carries waves: the observer and the controller work on
+    /// them ([`PassivityObserver::observe_waves`]).
+    waves: bool,
+    /// This tick's wave powers, `(½uᵀu` of the wave sent, `½vᵀv` of the wave
+    /// used`)` (W).
+    wave_power: (f64, f64),
     /// Ticks sent so far.
     pub(super) index: u64,
     /// The filtered rate of this tick (rad/s).
@@ -105,6 +119,9 @@ impl<const N: usize> Port<N> {
             controller: s
                 .passivity_controller
                 .map(|max_damping| PassivityController { max_damping }),
+            energy: PortEnergy::default(),
+            waves: s.scheme.uses_waves(),
+            wave_power: (0.0, 0.0),
             index: 0,
             velocity: JointVector::zeros(),
         }
@@ -124,22 +141,48 @@ impl<const N: usize> Port<N> {
     /// The channel torque `torque` (channel → device) after the passivity
     /// controller, if any: `τ − α q̇` with the least `α ≥ 0` that keeps the
     /// observed energy non-negative (Hannaford & Ryu).
+    /// On a wave channel the torque is left alone: the controller acts on
+    /// the incoming wave instead ([`Port::passive_wave`]).
     pub(super) fn passive(&self, torque: &JointVector<N>, dt: f64) -> JointVector<N> {
         match &self.controller {
-            Some(pc) => pc.impedance(&self.observer, torque, &self.velocity, dt),
-            None => *torque,
+            Some(pc) if !self.waves => pc.impedance(&self.observer, torque, &self.velocity, dt),
+            _ => *torque,
         }
     }
 
-    /// Record this tick's channel power `torque · velocity` (W) and count
-    /// the tick; returns the packet index.
+    /// The incoming wave `v` (√W) after the passivity controller, if any,
+    /// on a wave channel: scaled to the energy the observer has available.
+    pub(super) fn passive_wave(&self, v: &JointVector<N>, dt: f64) -> JointVector<N> {
+        match &self.controller {
+            Some(pc) if self.waves => pc.wave(&self.observer, v, dt),
+            _ => *v,
+        }
+    }
+
+    /// This tick's waves on a wave channel: `sent` (√W, after the outgoing
+    /// filter: what the packet carries) and `used` (√W, what the transform
+    /// took in).
+    pub(super) fn waves(&mut self, sent: &JointVector<N>, used: &JointVector<N>) {
+        self.wave_power = (0.5 * sent.norm_squared(), 0.5 * used.norm_squared());
+    }
+
+    /// Record this tick's channel power `torque · velocity` (W) and, on a
+    /// wave channel, its wave powers ([`Port::waves`]) for the observer, and
+    /// count the tick; returns the packet index.
     pub(super) fn account(
         &mut self,
         torque: &JointVector<N>,
         velocity: &JointVector<N>,
         dt: f64,
     ) -> u64 {
-        self.observer.observe(torque.dot(velocity), dt);
+        let power = torque.dot(velocity);
+        self.energy.add(power, dt);
+        if self.waves {
+            let (sent, used) = self.wave_power;
+            self.observer.observe_waves(sent, used, dt);
+        } else {
+            self.observer.observe(power, dt);
+        }
         self.index += 1;
         self.index
     }

@@ -6,7 +6,7 @@ use crate::error::ControlError;
 use crate::follower::LeaderState;
 use crate::scheme::kfb::{FourChannel, KfbSlave};
 use crate::scheme::model_mediated::{ContactEstimator, JointContact};
-use crate::scheme::passivity::PassivityObserver;
+use crate::scheme::passivity::{PassivityObserver, PortEnergy};
 use crate::scheme::peb::{PdCoupling, PebForm, VelocityPi};
 use crate::scheme::wave::{WaveSlave, WaveTransform};
 use crate::JointVector;
@@ -73,7 +73,7 @@ impl<const N: usize> FollowerLaw<N> {
             settings,
             held: Downlink::at_rest(start),
             port: Port::new(&settings),
-            waves: WaveLink::new(settings.convergence),
+            waves: WaveLink::new(settings.playout),
             slave: WaveSlave::new(transform, settings.slave_cutoff),
             pi: VelocityPi::new(settings.kp, settings.kd, form),
             kfb: KfbSlave::new(settings.kp, settings.kd, tau_c),
@@ -90,9 +90,15 @@ impl<const N: usize> FollowerLaw<N> {
         self.settings.scheme
     }
 
-    /// The passivity observer of the follower's port.
+    /// The passivity observer of the follower's side of the channel (as
+    /// [`super::LeaderLaw::observer`]).
     pub fn observer(&self) -> &PassivityObserver {
         &self.port.observer
+    }
+
+    /// The energies through the follower's port (J).
+    pub fn port_energy(&self) -> PortEnergy {
+        self.port.energy
     }
 
     /// The newest packet from the leader.
@@ -180,10 +186,12 @@ impl<const N: usize> FollowerLaw<N> {
             ),
             Scheme::Wave | Scheme::WaveIntegral | Scheme::Csm => {
                 let incoming = self.waves.incoming(st.scheme, &h.wave, dt);
+                let incoming = self.port.passive_wave(&incoming, dt);
                 let (gain, offset) = self.pi.affine(&v, dt);
                 let s = self.slave.step_affine(&gain, &offset, &incoming, dt);
                 self.pi.commit(&s.velocity, &v, dt);
                 self.wave = s.wave;
+                self.port.waves(&s.wave, &incoming);
                 s.force
             }
             Scheme::ModelMediated => {

@@ -5,7 +5,7 @@ use super::{Downlink, Scheme, SchemeSettings, Uplink};
 use crate::error::ControlError;
 use crate::scheme::kfb::FourChannel;
 use crate::scheme::model_mediated::render;
-use crate::scheme::passivity::PassivityObserver;
+use crate::scheme::passivity::{PassivityObserver, PortEnergy};
 use crate::scheme::peb::PdCoupling;
 use crate::scheme::wave::{WaveMaster, WaveTransform};
 use crate::JointVector;
@@ -55,7 +55,7 @@ impl<const N: usize> LeaderLaw<N> {
             settings,
             held: Uplink::at_rest(start),
             port: Port::new(&settings),
-            waves: WaveLink::new(settings.convergence),
+            waves: WaveLink::new(settings.playout),
             master: WaveMaster::new(transform, settings.master_cutoff),
             channel: JointVector::zeros(),
             wave: JointVector::zeros(),
@@ -67,9 +67,15 @@ impl<const N: usize> LeaderLaw<N> {
         self.settings.scheme
     }
 
-    /// The passivity observer of the leader's port.
+    /// The passivity observer of the leader's side of the channel (on the
+    /// waves under `wave`, `wave-integral` and `csm`, on the port otherwise).
     pub fn observer(&self) -> &PassivityObserver {
         &self.port.observer
+    }
+
+    /// The energies through the leader device's port (J).
+    pub fn port_energy(&self) -> PortEnergy {
+        self.port.energy
     }
 
     /// The newest packet from the follower.
@@ -145,8 +151,10 @@ impl<const N: usize> LeaderLaw<N> {
             ),
             Scheme::Wave | Scheme::WaveIntegral | Scheme::Csm => {
                 let incoming = self.waves.incoming(st.scheme, &h.wave, dt);
+                let incoming = self.port.passive_wave(&incoming, dt);
                 let m = self.master.step(&v, &incoming, dt);
                 self.wave = m.wave;
+                self.port.waves(&m.wave, &incoming);
                 -m.force
             }
             Scheme::ModelMediated => render(&h.contact, q),

@@ -23,8 +23,9 @@ pub struct Downlink<const N: usize> {
     pub wave: JointVector<N>,
     /// `∫½u_m² dt` (J) under `wave-integral`, zero otherwise.
     pub wave_energy: JointVector<N>,
-    /// Energy the leader's device has put into the channel (J), for the
-    /// follower's passivity observer.
+    /// Energy the leader has put into the channel (J), for the follower's
+    /// passivity observer: on a wave channel the energy `∫½u_mᵀu_m dt` of
+    /// the waves sent, otherwise what its device put in through its port.
     pub energy_in: f64,
 }
 
@@ -47,7 +48,7 @@ pub struct Uplink<const N: usize> {
     pub wave_energy: JointVector<N>,
     /// The fitted contact model (model-mediated), inactive otherwise.
     pub contact: [JointContact; N],
-    /// As [`Downlink::energy_in`], for the follower's port.
+    /// As [`Downlink::energy_in`], for the leader's observer.
     pub energy_in: f64,
 }
 

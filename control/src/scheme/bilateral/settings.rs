@@ -123,8 +123,9 @@ pub struct SchemeSettings<const N: usize> {
     pub master_cutoff: JointVector<N>,
     /// Cut-off of the follower's outgoing-wave filter (rad/s; `∞` for none).
     pub slave_cutoff: JointVector<N>,
-    /// Convergence horizon of the energy-conserving filter (s).
-    pub convergence: f64,
+    /// Playout delay of the wave integral's energy-conserving filter (s):
+    /// it plays the received integral this long behind the newest sample.
+    pub playout: f64,
     /// Model-mediated contact estimator.
     pub estimator: EstimatorSettings,
     /// Passivity observer limits (streak fault).
@@ -170,7 +171,7 @@ impl<const N: usize> SchemeSettings<N> {
         }
         check_range(usize::MAX, "remote_force", self.remote_force, 0.0, 10.0)?;
         check_range(usize::MAX, "local_force", self.local_force, 0.0, 10.0)?;
-        check_range(usize::MAX, "convergence", self.convergence, 0.0, 10.0)?;
+        check_range(usize::MAX, "playout", self.playout, 0.0, 0.1)?;
         let e = &self.estimator;
         check_range(usize::MAX, "estimator.threshold", e.threshold, 0.0, 1e6)?;
         check_range(usize::MAX, "estimator.forgetting", e.forgetting, 0.5, 1.0)?;

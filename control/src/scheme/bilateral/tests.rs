@@ -21,7 +21,7 @@ fn settings(scheme: Scheme) -> SchemeSettings<1> {
         wave_impedance: V::new(5.0),
         master_cutoff: V::new(f64::INFINITY),
         slave_cutoff: V::new(f64::INFINITY),
-        convergence: 0.005,
+        playout: 0.005,
         estimator: EstimatorSettings {
             threshold: 1.0,
             forgetting: 0.999,
@@ -149,7 +149,7 @@ fn wave_laws_keep_the_channel_passive_under_delay() {
                 f.command(&input(qs, 0.0));
                 down.push(l.packet(&V::new(qm), None, &V::zeros(), DT));
                 up.push(f.packet(&V::new(qs), None, None, DT));
-                let net = l.observer().local().net_input() + f.observer().local().net_input();
+                let net = l.port_energy().net_input() + f.port_energy().net_input();
                 lowest = lowest.min(net);
             }
             assert!(
