@@ -35,8 +35,10 @@ struct Seen {
 }
 
 fn run(scheme: Scheme, scenario: &str, seed: u64, link: Link, seconds: f64) -> Seen {
-    let mut cfg = SimConfig::default();
-    cfg.scheme = scheme;
+    let mut cfg = SimConfig {
+        scheme,
+        ..SimConfig::default()
+    };
     cfg.run.seed = seed;
     let l = &mut cfg.sim_link;
     l.leader_to_follower_ms = link.delay_ms;
@@ -97,7 +99,12 @@ fn the_wave_observers_read_the_channel_not_the_reflections() {
     };
     let s = run(Scheme::WaveIntegral, "compare-stiff", 2, exact, 28.0);
     assert_eq!(s.fault, None);
-    assert!(s.leader >= -1e-9 && s.follower >= -1e-9, "{} {}", s.leader, s.follower);
+    assert!(
+        s.leader >= -1e-9 && s.follower >= -1e-9,
+        "{} {}",
+        s.leader,
+        s.follower
+    );
     assert!(s.ports >= -1e-9, "{}", s.ports);
 }
 
@@ -112,7 +119,12 @@ fn sweep() {
         (0.1, 10.0, false),
     ];
     for scheme in [Scheme::WaveIntegral, Scheme::Csm, Scheme::Wave] {
-        for name in ["base-free", "compare-free", "compare-compliant", "compare-stiff"] {
+        for name in [
+            "base-free",
+            "compare-free",
+            "compare-compliant",
+            "compare-stiff",
+        ] {
             for delay_ms in [1.0, 50.0] {
                 for &(loss, burst, reorder) in &links {
                     let link = Link {

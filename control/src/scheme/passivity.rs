@@ -242,7 +242,7 @@ impl PassivityController {
     ) -> JointVector<N> {
         let want = 0.5 * v.norm_squared() * dt;
         let available = observer.available().max(0.0);
-        if want <= available || !(want > 0.0) {
+        if want <= available || want.is_nan() {
             return *v;
         }
         v * (available / want).sqrt()

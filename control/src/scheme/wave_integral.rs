@@ -130,7 +130,9 @@ impl<const N: usize> EnergyConservingFilter<N> {
     /// energy is below the newest one's on any joint while its index is
     /// above it (energies only grow), is ignored.
     pub fn receive(&mut self, packet: &WaveIntegral<N>, index: u64) {
-        let played = self.cursor.is_some_and(|c| i64::try_from(index).map_or(false, |i| i <= c));
+        let played = self
+            .cursor
+            .is_some_and(|c| i64::try_from(index).is_ok_and(|i| i <= c));
         if index == 0 || played || !packet.is_finite() {
             return;
         }
@@ -166,7 +168,10 @@ impl<const N: usize> EnergyConservingFilter<N> {
         let floor = p
             .saturating_sub(PLAYOUT_CAPACITY as u64 - 1)
             .max(self.base.0 + 1);
-        if let Some((i, u)) = (floor..p).rev().find_map(|i| self.sample(i).map(|u| (i, u))) {
+        if let Some((i, u)) = (floor..p)
+            .rev()
+            .find_map(|i| self.sample(i).map(|u| (i, u)))
+        {
             self.base = (i, u);
         }
         let (i0, u0) = self.base;
@@ -181,7 +186,7 @@ impl<const N: usize> EnergyConservingFilter<N> {
 
     /// This tick's output wave `u_out` (held for `dt` s).
     pub fn step(&mut self, dt: f64) -> JointVector<N> {
-        if self.newest.0 == 0 || !(dt > 0.0) {
+        if self.newest.0 == 0 || dt.is_nan() || dt <= 0.0 {
             return JointVector::zeros();
         }
         let delay = ((self.playout / dt).round().max(0.0) as i64).min(PLAYOUT_CAPACITY as i64 - 1);
