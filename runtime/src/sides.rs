@@ -187,7 +187,8 @@ impl Side for LeaderSim {
             Ok(())
         };
         self.joints.positions = state.positions;
-        self.joints.passivity = passivity(self.station.law().map(|l| (l.observer(), l.port_energy())));
+        self.joints.passivity =
+            passivity(self.station.law().map(|l| (l.observer(), l.port_energy())));
         self.joints.following_error = match remote {
             Some(r) => [0, 1, 2].map(|j| state.positions[j] - r.positions[j]),
             None => [0.0; 3],
@@ -434,7 +435,8 @@ impl Side for FollowerSim {
                 Ok(())
             }
         };
-        self.joints.passivity = passivity(self.station.law().map(|l| (l.observer(), l.port_energy())));
+        self.joints.passivity =
+            passivity(self.station.law().map(|l| (l.observer(), l.port_energy())));
         self.joints.positions = state.positions;
         self.joints.following_error = match remote {
             Some(r) => [0, 1, 2].map(|j| state.positions[j] - r.positions[j]),
