@@ -144,15 +144,18 @@ pub fn run(opts: &MockOptions) -> Result<()> {
             .driver_socket
             .clone()
     });
+    // The real-time set-up before the socket exists: locking the memory of
+    // this executable takes a second or more, and whoever waits for the
+    // socket file (`Drivers::start`) takes it as "answering".
+    match teleop_runtime::realtime::apply(&cfg.realtime, "mock-driver") {
+        Ok(a) => eprintln!("mock-driver: real-time set-up: {}", a.describe()),
+        Err(e) => eprintln!("mock-driver: real-time set-up refused: {e}"),
+    }
     let _ = std::fs::remove_file(&path);
     let socket =
         UnixDatagram::bind(&path).with_context(|| format!("binding {}", path.display()))?;
     let watchdog = Duration::from_secs_f64(opts.watchdog_ms.clamp(0.1, 60_000.0) * 1e-3);
     socket.set_read_timeout(Some(watchdog))?;
-    match teleop_runtime::realtime::apply(&cfg.realtime, "mock-driver") {
-        Ok(a) => eprintln!("mock-driver: real-time set-up: {}", a.describe()),
-        Err(e) => eprintln!("mock-driver: real-time set-up refused: {e}"),
-    }
     let sign = |j: usize| if opts.mirror.contains(&j) { -1.0 } else { 1.0 };
     let cpr = opts.counts_per_rev;
     let wrap = |j: usize| {

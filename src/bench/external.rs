@@ -103,8 +103,13 @@ fn side(cfg: &SimConfig, leader: bool, seconds: f64, dir: &std::path::Path) -> R
         ext.write_si([0.0; 3]);
         let _ = ext.poll();
         exchange.record(us(t));
+        // Wait for the answer without holding the core: this thread runs at
+        // the driver's SCHED_FIFO priority, and a driver woken on this core
+        // (the kernel wakes it beside its waker) would wait behind a spin
+        // until the period ends; `sched_yield` lets it run at once.
         let until = t + period;
         while ext.latest().driver_seq == seq && Instant::now() < until {
+            std::thread::yield_now();
             let _ = ext.poll();
         }
         if ext.latest().driver_seq == seq {
