@@ -54,7 +54,11 @@ pub struct DemoReport {
     pub recording: Option<String>,
 }
 
-async fn wait_for(what: &str, secs: f64, mut cond: impl FnMut() -> bool) -> Result<()> {
+/// Wait up to `secs` for `cond`, polling every 5 ms.
+///
+/// # Errors
+/// "timed out waiting for `what`".
+pub(crate) async fn wait_for(what: &str, secs: f64, mut cond: impl FnMut() -> bool) -> Result<()> {
     let until = Instant::now() + Duration::from_secs_f64(secs);
     while !cond() {
         if Instant::now() > until {
@@ -65,7 +69,11 @@ async fn wait_for(what: &str, secs: f64, mut cond: impl FnMut() -> bool) -> Resu
     Ok(())
 }
 
-async fn command(d: &Running, side: &str, c: OperatorCommand) -> Result<()> {
+/// Give `side`'s daemon the operator command `c` and print its answer.
+///
+/// # Errors
+/// If it is refused, with the reason.
+pub(crate) async fn command(d: &Running, side: &str, c: OperatorCommand) -> Result<()> {
     let r = d.operator.command(c).await;
     eprintln!(
         "  {side:<8} {:<10} -> {}",
@@ -77,6 +85,50 @@ async fn command(d: &Running, side: &str, c: OperatorCommand) -> Result<()> {
     } else {
         bail!("{side}: {c:?} refused: {}", r.error.unwrap_or_default())
     }
+}
+
+/// The operator procedure of 000 §4.1 on both daemons once the link is up:
+/// switch on both, Read on the leader, then on the follower (retried while
+/// the follower has not yet seen the leader's Read), and wait for
+/// teleoperation (after the ramped alignment, which takes as long as its
+/// path needs: up to 20 s).
+///
+/// # Errors
+/// A refused command, or a link or teleoperation that does not come.
+pub(crate) async fn start_teleoperation(leader: &Running, follower: &Running) -> Result<()> {
+    wait_for("the link", 10.0, || {
+        leader.status().link && follower.status().link
+    })
+    .await?;
+    eprintln!("link green; operator procedure (000 §4.1):");
+    command(leader, "leader", OperatorCommand::SwitchOn).await?;
+    command(follower, "follower", OperatorCommand::SwitchOn).await?;
+    command(leader, "leader", OperatorCommand::Read).await?;
+    // The follower learns of the leader's Read from the leader's next state
+    // frame; on a loaded host that can take a while, so retry as an operator would.
+    let until = Instant::now() + Duration::from_secs(5);
+    loop {
+        let r = follower.operator.command(OperatorCommand::Read).await;
+        let waiting = r.error.as_deref() == Some(&Refused::LeaderNotReading.to_string());
+        if r.ok || !waiting || Instant::now() > until {
+            eprintln!(
+                "  {:<8} {:<10} -> {}",
+                "follower",
+                "Read",
+                r.error.as_deref().unwrap_or("ok")
+            );
+            if !r.ok {
+                bail!("follower: Read refused: {}", r.error.unwrap_or_default());
+            }
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    wait_for("teleoperation", 20.0, || {
+        leader.status().teleoperating && follower.status().teleoperating
+    })
+    .await?;
+    Ok(())
 }
 
 /// The scenario called `name`, or an error that lists them.
@@ -196,38 +248,7 @@ async fn run_in(
         follower.operator_addr
     );
     eprintln!("  recording both to {}", path.display());
-    wait_for("the link", 10.0, || {
-        leader.status().link && follower.status().link
-    })
-    .await?;
-    eprintln!("link green; operator procedure (000 §4.1):");
-    command(&leader, "leader", OperatorCommand::SwitchOn).await?;
-    command(&follower, "follower", OperatorCommand::SwitchOn).await?;
-    command(&leader, "leader", OperatorCommand::Read).await?;
-    // The follower learns of the leader's Read from the leader's next state
-    // frame; on a loaded host that can take a while, so retry as an operator would.
-    let until = Instant::now() + Duration::from_secs(5);
-    loop {
-        let r = follower.operator.command(OperatorCommand::Read).await;
-        let waiting = r.error.as_deref() == Some(&Refused::LeaderNotReading.to_string());
-        if r.ok || !waiting || Instant::now() > until {
-            eprintln!(
-                "  {:<8} {:<10} -> {}",
-                "follower",
-                "Read",
-                r.error.as_deref().unwrap_or("ok")
-            );
-            if !r.ok {
-                bail!("follower: Read refused: {}", r.error.unwrap_or_default());
-            }
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-    wait_for("teleoperation", 5.0, || {
-        leader.status().teleoperating && follower.status().teleoperating
-    })
-    .await?;
+    start_teleoperation(&leader, &follower).await?;
 
     let real = (sc.duration - opts.script_start) / opts.script_rate;
     eprintln!(

@@ -13,13 +13,13 @@
 //! crs-writing` compares estimate and truth.
 
 use crate::config::{SimConfig, System};
+use crate::demo::{start_teleoperation, wait_for};
 use anyhow::{bail, Context, Result};
 use serde::Serialize;
 use std::time::{Duration, Instant};
-use teleop_protocol::safety::Refused;
-use teleop_runtime::bridge::{OperatorCommand, Status};
+use teleop_runtime::bridge::Status;
 use teleop_runtime::cartesian::scenario;
-use teleop_runtime::daemon::{self, Hooks, Running};
+use teleop_runtime::daemon::{self, Hooks};
 
 /// What the 6-DOF demo prints.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -67,31 +67,6 @@ impl SixDemoReport {
                 self.faults.join("; ")
             }
         )
-    }
-}
-
-async fn wait_for(what: &str, secs: f64, mut cond: impl FnMut() -> bool) -> Result<()> {
-    let until = Instant::now() + Duration::from_secs_f64(secs);
-    while !cond() {
-        if Instant::now() > until {
-            bail!("timed out waiting for {what}");
-        }
-        tokio::time::sleep(Duration::from_millis(5)).await;
-    }
-    Ok(())
-}
-
-async fn command(d: &Running, side: &str, c: OperatorCommand) -> Result<()> {
-    let r = d.operator.command(c).await;
-    eprintln!(
-        "  {side:<8} {:<10} -> {}",
-        format!("{c:?}"),
-        r.error.as_deref().unwrap_or("ok")
-    );
-    if r.ok {
-        Ok(())
-    } else {
-        bail!("{side}: {c:?} refused: {}", r.error.unwrap_or_default())
     }
 }
 
@@ -147,36 +122,7 @@ async fn run_in(
     let leader = daemon::start_leader_with(&cfg, "<demo>", Hooks::default()).await?;
     cfg.follower_daemon.connect = leader.link_addr.context("leader address")?.to_string();
     let follower = daemon::start_follower_with(&cfg, "<demo>", Hooks::default()).await?;
-    wait_for("the link", 10.0, || {
-        leader.status().link && follower.status().link
-    })
-    .await?;
-    eprintln!("link green; operator procedure (000 §4.1):");
-    command(&leader, "leader", OperatorCommand::SwitchOn).await?;
-    command(&follower, "follower", OperatorCommand::SwitchOn).await?;
-    command(&leader, "leader", OperatorCommand::Read).await?;
-    let until = Instant::now() + Duration::from_secs(5);
-    loop {
-        let r = follower.operator.command(OperatorCommand::Read).await;
-        let waiting = r.error.as_deref() == Some(&Refused::LeaderNotReading.to_string());
-        if r.ok || !waiting || Instant::now() > until {
-            eprintln!(
-                "  {:<8} {:<10} -> {}",
-                "follower",
-                "Read",
-                r.error.as_deref().unwrap_or("ok")
-            );
-            if !r.ok {
-                bail!("follower: Read refused: {}", r.error.unwrap_or_default());
-            }
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-    wait_for("teleoperation", 5.0, || {
-        leader.status().teleoperating && follower.status().teleoperating
-    })
-    .await?;
+    start_teleoperation(&leader, &follower).await?;
     eprintln!(
         "teleoperating: {} for {:.1} s (the operator presses and releases the clutch button at 0.1-0.2 s)",
         sc.name, sc.duration

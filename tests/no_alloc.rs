@@ -21,6 +21,15 @@ thread_local! {
     static COUNTING: Cell<bool> = const { Cell::new(false) };
 }
 
+/// The allocations this thread makes while `f` runs.
+fn allocations_during(f: impl FnOnce()) -> usize {
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    COUNTING.with(|c| c.set(true));
+    f();
+    COUNTING.with(|c| c.set(false));
+    ALLOCATIONS.load(Ordering::SeqCst) - before
+}
+
 fn count() {
     if COUNTING.with(Cell::get) {
         ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
@@ -63,22 +72,15 @@ fn lockstep_ticks_do_not_allocate() {
     for k in 0..10 {
         setup.step(k as f64 * dt).unwrap();
     }
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
-    COUNTING.with(|c| c.set(true));
     let mut contact = false;
-    for k in 10..120_000 {
-        let s = setup.step(k as f64 * dt).unwrap();
-        contact |= s.tau_e[2] > 0.0;
-    }
-    COUNTING.with(|c| c.set(false));
-    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    let n = allocations_during(|| {
+        for k in 10..120_000 {
+            let s = setup.step(k as f64 * dt).unwrap();
+            contact |= s.tau_e[2] > 0.0;
+        }
+    });
     assert!(contact, "the run must reach the wall");
-    assert_eq!(
-        after - before,
-        0,
-        "the tick allocated {} times",
-        after - before
-    );
+    assert_eq!(n, 0, "the tick allocated {n} times");
 }
 
 /// A side that delegates to the real one and counts the control thread's
@@ -159,22 +161,15 @@ fn six_dof_lockstep_ticks_do_not_allocate() {
     for k in 0..10 {
         setup.step(k as f64 * dt).unwrap();
     }
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
-    COUNTING.with(|c| c.set(true));
     let mut contact = false;
-    for k in 10..2500 {
-        let s = setup.step(k as f64 * dt).unwrap();
-        contact |= s.wrench[2] > 0.0;
-    }
-    COUNTING.with(|c| c.set(false));
-    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    let n = allocations_during(|| {
+        for k in 10..2500 {
+            let s = setup.step(k as f64 * dt).unwrap();
+            contact |= s.wrench[2] > 0.0;
+        }
+    });
     assert!(contact, "the run must reach the surface");
-    assert_eq!(
-        after - before,
-        0,
-        "the 6-DOF tick allocated {} times",
-        after - before
-    );
+    assert_eq!(n, 0, "the 6-DOF tick allocated {n} times");
 }
 
 #[test]

@@ -300,13 +300,8 @@ pub async fn start_leader_with(
 ) -> Result<Running, DaemonError> {
     match System::of_device(cfg.device) {
         System::Hydraulic3dof => {
-            let sc = scenario::find(&cfg.leader_daemon.scenario).ok_or_else(|| {
-                ConfigError::Invalid {
-                    file: file.into(),
-                    key: "leader_daemon.scenario".into(),
-                    message: "unknown".into(),
-                }
-            })?;
+            let sc =
+                hydraulic_scenario(&cfg.leader_daemon.scenario, "leader_daemon.scenario", file)?;
             let side = LeaderSim::new(cfg, &sc, file)?;
             leader_side(cfg, file, hooks, side).await
         }
@@ -315,6 +310,28 @@ pub async fn start_leader_with(
             leader_side(cfg, file, hooks, side).await
         }
     }
+}
+
+/// The 3-DOF scenario `name` (config key `key` of `file`).
+///
+/// # Errors
+/// [`ConfigError::Invalid`] naming the key and the scenarios there are.
+fn hydraulic_scenario(
+    name: &str,
+    key: &str,
+    file: &str,
+) -> Result<scenario::Scenario, ConfigError> {
+    scenario::find(name).ok_or_else(|| {
+        let names: Vec<_> = scenario::all().iter().map(|s| s.name).collect();
+        ConfigError::Invalid {
+            file: file.into(),
+            key: key.into(),
+            message: format!(
+                "unknown scenario {name:?}; choose one of {}",
+                names.join(", ")
+            ),
+        }
+    })
 }
 
 /// The leader daemon around `side` (its system's stations and state frames).
@@ -418,13 +435,11 @@ pub async fn start_follower_with(
 ) -> Result<Running, DaemonError> {
     match System::of_robot(cfg.robot) {
         System::Hydraulic3dof => {
-            let sc = scenario::find(&cfg.follower_daemon.scenario).ok_or_else(|| {
-                ConfigError::Invalid {
-                    file: file.into(),
-                    key: "follower_daemon.scenario".into(),
-                    message: "unknown".into(),
-                }
-            })?;
+            let sc = hydraulic_scenario(
+                &cfg.follower_daemon.scenario,
+                "follower_daemon.scenario",
+                file,
+            )?;
             let side = FollowerSim::new(cfg, &sc, file)?;
             follower_side(cfg, file, hooks, side).await
         }
