@@ -23,6 +23,7 @@ use crate::config::{ConfigError, SimConfig};
 use crate::sim::link::SimLink;
 use std::time::Instant;
 use teleop_control::cartesian::packet::{DownPacket, UpPacket};
+use teleop_control::cartesian::slave::CrsNominal;
 use teleop_control::cartesian::Twist;
 use teleop_control::clutch::Phase;
 use teleop_control::station::Fault;
@@ -53,7 +54,12 @@ pub struct TickSample {
     pub orientation_error: f64,
     /// The true wrench of the environment on the tool.
     pub wrench: Twist,
-    /// The slave's estimate `Ŵ = −J^{−T} τ̂_e` (no force sensor).
+    /// The wrench the slave sent up: the SPO's estimate `Ŵ = −J^{−T} τ̂_e`
+    /// under the TSMCSPO, the wrist sensor's reading under KFB, `−F_s`
+    /// under PEB and wave variables.
+    pub sent: Twist,
+    /// The SPO's sensorless estimate `−J^{−T} τ̂_e`, which observes under
+    /// every scheme.
     pub estimate: Twist,
     /// The Cartesian force reflected on the handle (before the motor limits).
     pub reflected: Twist,
@@ -108,6 +114,29 @@ impl Setup {
         scenario: &CartesianScenario,
         file: &str,
     ) -> Result<Self, ConfigError> {
+        // A scheme the 6-DOF system lacks is refused before the identification.
+        cfg.cartesian_scheme(file)?;
+        let q0 = setup::slave_start(cfg, scenario, file)?;
+        let nominal =
+            setup::nominal(cfg, &setup::truth(), &q0).map_err(|m| ConfigError::Invalid {
+                file: file.into(),
+                key: "cartesian.identification".into(),
+                message: m,
+            })?;
+        Self::on(cfg, scenario, nominal, file)
+    }
+
+    /// [`Setup::new`] on a nominal model already identified at the
+    /// scenario's start joints ([`setup::nominal`]).
+    ///
+    /// # Errors
+    /// [`ConfigError`] for a bad value.
+    pub fn on(
+        cfg: &SimConfig,
+        scenario: &CartesianScenario,
+        nominal: CrsNominal,
+        file: &str,
+    ) -> Result<Self, ConfigError> {
         let q0 = setup::slave_start(cfg, scenario, file)?;
         let l = &cfg.sim_link;
         let (down_ms, up_ms) = scenario
@@ -116,20 +145,20 @@ impl Setup {
                 (d, d)
             });
         let mut device = setup::master_plant(scenario, file)?;
-        let mut arm = setup::slave_plant(cfg, scenario, &q0);
+        let mut arm = setup::slave_plant(cfg, scenario, &q0, file)?;
         // As `teleop sim` for the 3-DOF system: the operator procedure done,
         // amplifiers on; the clutch's start-up is the script's.
         device.set_amplifiers(true);
         arm.set_amplifiers(true);
         Ok(Self {
             master: setup::master_station(cfg, file)?,
-            slave: setup::slave_station(cfg, &q0, file)?,
+            slave: setup::slave_station_on(cfg, &q0, nominal, file)?,
             device,
             arm,
             dt: cfg.period(),
             downlink: link(cfg, down_ms, "leader_to_follower_ms", file, 2)?,
             uplink: link(cfg, up_ms, "follower_to_leader_ms", file, 3)?,
-            metrics: Metrics::new(scenario),
+            metrics: Metrics::new(scenario, cfg.cartesian_scheme(file)?.name()),
         })
     }
 
@@ -157,9 +186,10 @@ impl Setup {
         self.downlink.send(t, m.output.packet);
         let slave = &mut self.slave;
         self.downlink.deliver(t, |p| slave.receive(p));
+        let sensed = self.arm.sensor();
         let s = self
             .slave
-            .step(&mut self.arm, None, self.dt)
+            .step(&mut self.arm, sensed.as_ref(), self.dt)
             .map_err(|f| fault("slave", f))?;
         self.uplink.send(t, s.output.packet);
         let tool = self.arm.tool();
@@ -168,6 +198,7 @@ impl Setup {
             position_error: tool.translation.vector - reference.translation.vector,
             orientation_error: tool.rotation.angle_to(&reference.rotation),
             wrench: self.arm.contact_wrench(),
+            sent: s.output.packet.wrench,
             estimate: s.output.law.wrench,
             reflected: m.output.reflected,
             phase: s.output.phase,

@@ -95,3 +95,43 @@ fn the_command_line_runs_it_and_refuses_a_mismatched_pair() {
         "{err}"
     );
 }
+
+#[test]
+fn the_compare_table_has_every_scheme_in_every_environment_and_delay() {
+    use teleop::scheme_compare::six;
+    use teleop_control::cartesian::scheme::CartesianScheme;
+    let rows = six::rows(&SimConfig::default(), &CartesianScheme::ALL, 2).unwrap();
+    let table = six::table(&rows);
+    println!("{table}");
+    assert_eq!(
+        rows.len(),
+        CartesianScheme::ALL.len() * scenario::all().len()
+    );
+    for s in CartesianScheme::ALL {
+        for sc in scenario::all() {
+            let r = rows
+                .iter()
+                .find(|r| r.scheme == s.name() && r.report.scenario == sc.name)
+                .unwrap_or_else(|| panic!("no row {} {}", s.name(), sc.name));
+            assert_eq!(r.report.scheme, s.name());
+            assert_eq!(r.delay_ms, sc.delay_ms);
+            assert_eq!(r.report.force.is_some(), sc.contact_window.is_some());
+            assert_eq!(r.report.fault, None, "{} {}", s.name(), sc.name);
+        }
+    }
+    assert!(!table.contains("not in the table yet"), "{table}");
+    // KFB reflects its wrist sensor: the force sent is the sensor's
+    // reading (bias, noise, 100 Hz), within a few % of the true force.
+    for r in rows
+        .iter()
+        .filter(|r| r.scheme == CartesianScheme::Kfb.name())
+    {
+        if let Some(f) = r.report.force {
+            assert!(
+                f.rmse_percent_of_peak < 10.0,
+                "{}: {f:?}",
+                r.report.scenario
+            );
+        }
+    }
+}

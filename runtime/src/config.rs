@@ -47,7 +47,10 @@ pub use scheme::{
     SensorConfig, WaveConfig, WaveIntegralConfig,
 };
 pub use sim_link::SimLinkConfig;
-pub use system::{device_name, robot_name, CartesianConfig, Device, Identification, Robot, System};
+pub use system::{
+    device_name, robot_name, CartesianConfig, ContactEstimate, Device, Identification, Robot,
+    System, WristSensorConfig, CARTESIAN_SCHEMES,
+};
 
 /// A configuration error, naming the file and the key.
 #[derive(Debug, thiserror::Error)]
@@ -280,6 +283,9 @@ impl SimConfig {
         self.validate_plant(&c)?;
         self.sim_link.validate(&c)?;
         self.schemes.validate(&c)?;
+        if self.robot == Robot::CrsA465 || self.device == Device::TwinPantograph {
+            self.cartesian_scheme(file)?;
+        }
         self.passivity.validate(&c)?;
         let scheme = teleop_control::scheme::bilateral::Scheme::TsmcspoImpedance;
         if self.scheme != scheme && self.leader.force_gain.iter().any(|&k| k <= 0.0) {
@@ -476,6 +482,19 @@ impl SimConfig {
                 device_name(d)
             ),
         ))
+    }
+
+    /// The scheme of the 6-DOF system (`robot = "crs-a465"`) from `scheme`
+    /// and `[schemes.peb] form` ([`system::cartesian_scheme`]).
+    ///
+    /// # Errors
+    /// [`ConfigError::Invalid`] naming the key of a value the 6-DOF system
+    /// does not support.
+    pub fn cartesian_scheme(
+        &self,
+        file: &str,
+    ) -> Result<teleop_control::cartesian::scheme::CartesianScheme, ConfigError> {
+        system::cartesian_scheme(self.scheme, &self.schemes, &Checker { file })
     }
 
     /// Control period (s).

@@ -8,6 +8,7 @@
 pub mod arm_params;
 pub mod cartesian_env;
 pub mod crs_a465;
+pub mod crs_identify;
 pub mod dynamics;
 pub mod encoder;
 pub mod environment;

@@ -16,6 +16,7 @@ use teleop_control::kinematics::dls::Damping;
 use teleop_control::kinematics::multirate::{CrsJacobian, Rates, SlowHold};
 use teleop_sim::cartesian_env::StiffSurface;
 use teleop_sim::crs_a465::{CrsA465, CrsA465Params};
+use teleop_sim::crs_identify;
 use teleop_sim::pantograph_device::CartesianScript;
 
 /// What one run measured.
@@ -116,11 +117,11 @@ fn tsmcspo_tracks_the_path_and_estimates_the_contact_force() {
     // the sweep's local gravity correction as well; and, as a reference,
     // the identified model with the true friction.
     let truth = CrsA465Params::default();
-    let r = run(0.0005, nominal(&truth));
+    let r = run(0.0005, crs_identify::datasheet(&truth));
     let swept_model = swept(&truth, false);
     let swept_friction = run(0.0005, swept_model);
     let both = run(0.0005, swept(&truth, true));
-    let mut exact = nominal(&truth);
+    let mut exact = crs_identify::datasheet(&truth);
     exact.viscous = truth.viscous;
     exact.coulomb = truth.coulomb;
     let known = run(0.0005, exact);

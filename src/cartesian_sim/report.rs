@@ -2,8 +2,10 @@
 //! degrees), the sensorless Cartesian force estimate against the
 //! simulator's true contact force, and what went wrong.
 //!
-//! What is measured and what is not: the slave has no force sensor at the
-//! tool. The estimate is the SPO's `τ̂_e` through the damped `J^{−T}`; the
+//! What is measured and what is not: the force sent up is the scheme's (the
+//! SPO's `τ̂_e` through the damped `J^{−T}` under the sensorless TSMCSPO, the
+//! simulated wrist sensor under KFB, `−F_s` under PEB and wave variables),
+//! and the SPO's estimate is measured beside it under every scheme. The
 //! "true" force is the simulated environment's, which only the simulator
 //! knows; a real arm offers no such comparison. Tracking is the true tool
 //! pose (forward kinematics of the true joint angles) against the clutch's
@@ -19,6 +21,7 @@ use teleop_runtime::cartesian::scenario::CartesianScenario;
 #[derive(Debug, Clone)]
 pub struct Metrics {
     name: &'static str,
+    scheme: &'static str,
     window: Option<(f64, f64)>,
     last_t: f64,
     engaged_at: Option<f64>,
@@ -31,6 +34,7 @@ pub struct Metrics {
     free_estimate_sq: f64,
     contact_ticks: u64,
     contact_err_sq: f64,
+    contact_spo_sq: f64,
     peak_true: f64,
     peak_estimate: f64,
     sum_reflected_z: f64,
@@ -62,8 +66,14 @@ pub struct Tracking {
 pub struct ForceEstimate {
     /// The window (s).
     pub window_s: (f64, f64),
-    /// RMSE of ‖F̂ − F‖ (N), force part of the wrench.
+    /// RMSE of ‖F̂ − F‖ (N), force part of the wrench, `F̂` the force sent
+    /// up (the scheme's: SPO estimate, wrist sensor, or `−F_s`).
     pub rmse_n: f64,
+    /// RMSE of the SPO's sensorless estimate against `F` (N), whichever
+    /// scheme ran.
+    pub spo_rmse_n: f64,
+    /// That as % of the peak true force.
+    pub spo_rmse_percent_of_peak: f64,
     /// Peak true ‖F‖ (N).
     pub peak_true_n: f64,
     /// Peak ‖F̂‖ (N).
@@ -79,6 +89,8 @@ pub struct ForceEstimate {
 pub struct CartesianReport {
     /// Scenario.
     pub scenario: &'static str,
+    /// The scheme both stations ran.
+    pub scheme: &'static str,
     /// Simulated time covered (s).
     pub sim_seconds: f64,
     /// Wall time (s).
@@ -98,10 +110,11 @@ pub struct CartesianReport {
 }
 
 impl Metrics {
-    /// Empty sums for `scenario`.
-    pub fn new(scenario: &CartesianScenario) -> Self {
+    /// Empty sums for `scenario` under the scheme called `scheme`.
+    pub fn new(scenario: &CartesianScenario, scheme: &'static str) -> Self {
         Self {
             name: scenario.name,
+            scheme,
             window: scenario.contact_window,
             last_t: 0.0,
             engaged_at: None,
@@ -114,6 +127,7 @@ impl Metrics {
             free_estimate_sq: 0.0,
             contact_ticks: 0,
             contact_err_sq: 0.0,
+            contact_spo_sq: 0.0,
             peak_true: 0.0,
             peak_estimate: 0.0,
             sum_reflected_z: 0.0,
@@ -130,7 +144,7 @@ impl Metrics {
         }
         self.limit_guard_ticks += u64::from(s.limit_guard);
         let force = |w: &teleop_control::cartesian::Twist| w.fixed_rows::<3>(0).norm();
-        let (f, f_hat) = (force(&s.wrench), force(&s.estimate));
+        let (f, f_hat) = (force(&s.wrench), force(&s.sent));
         if engaged && !s.button && f == 0.0 {
             self.free_ticks += 1;
             let e = s.position_error.norm();
@@ -146,8 +160,10 @@ impl Metrics {
         if let Some((a, b)) = self.window {
             if t >= a && t <= b {
                 self.contact_ticks += 1;
-                let e = (s.estimate - s.wrench).fixed_rows::<3>(0).norm();
+                let e = (s.sent - s.wrench).fixed_rows::<3>(0).norm();
                 self.contact_err_sq += e * e;
+                let e = (s.estimate - s.wrench).fixed_rows::<3>(0).norm();
+                self.contact_spo_sq += e * e;
                 self.peak_true = self.peak_true.max(f);
                 self.peak_estimate = self.peak_estimate.max(f_hat);
                 self.sum_reflected_z += s.reflected[2];
@@ -165,8 +181,10 @@ impl Metrics {
         let n = self.free_ticks.max(1) as f64;
         let c = self.contact_ticks.max(1) as f64;
         let rmse = (self.contact_err_sq / c).sqrt();
+        let spo = (self.contact_spo_sq / c).sqrt();
         CartesianReport {
             scenario: self.name,
+            scheme: self.scheme,
             sim_seconds: self.last_t,
             wall_seconds,
             engaged_at_s: self.engaged_at,
@@ -185,6 +203,8 @@ impl Metrics {
                 peak_true_n: self.peak_true,
                 peak_estimate_n: self.peak_estimate,
                 rmse_percent_of_peak: 100.0 * rmse / self.peak_true.max(1e-9),
+                spo_rmse_n: spo,
+                spo_rmse_percent_of_peak: 100.0 * spo / self.peak_true.max(1e-9),
                 mean_reflected_z_n: self.sum_reflected_z / c,
             }),
             no_solution_ticks,
@@ -201,8 +221,9 @@ impl CartesianReport {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "scenario {} (CRS A465 + twin pantograph): {:.1} s simulated in {:.3} s wall ({:.0}x real time)",
+            "scenario {} (CRS A465 + twin pantograph), scheme {}: {:.1} s simulated in {:.3} s wall ({:.0}x real time)",
             self.scenario,
+            self.scheme,
             self.sim_seconds,
             self.wall_seconds,
             self.sim_seconds / self.wall_seconds.max(1e-9)
@@ -227,19 +248,21 @@ impl CartesianReport {
         );
         let _ = writeln!(
             s,
-            "force estimate in free motion (true force 0): RMS {:.2} N",
+            "force sent up in free motion (true force 0): RMS {:.2} N",
             t.free_estimate_rms_n
         );
         if let Some(f) = &self.force {
             let _ = writeln!(
                 s,
-                "contact {:.2} .. {:.2} s: sensorless estimate vs true force RMSE {:.2} N, peak true {:.1} N, peak estimate {:.1} N, RMSE/peak {:.1}%; mean force reflected up on the handle {:.3} N",
+                "contact {:.2} .. {:.2} s: force sent up vs true force RMSE {:.2} N, peak true {:.1} N, peak sent {:.1} N, RMSE/peak {:.1}%; the SPO's sensorless estimate RMSE {:.2} N ({:.1}%); mean force reflected up on the handle {:.3} N",
                 f.window_s.0,
                 f.window_s.1,
                 f.rmse_n,
                 f.peak_true_n,
                 f.peak_estimate_n,
                 f.rmse_percent_of_peak,
+                f.spo_rmse_n,
+                f.spo_rmse_percent_of_peak,
                 f.mean_reflected_z_n
             );
         }
@@ -251,7 +274,7 @@ impl CartesianReport {
         let _ = writeln!(s, "fault: {}", self.fault.as_deref().unwrap_or("none"));
         let _ = writeln!(
             s,
-            "(measured in simulation: no force sensor at the tool; the estimate is the SPO's τ̂_e through the damped J^-T, the true force is the simulated environment's; tracking is the true tool pose against the master's pose as the slave received it)"
+            "(measured in simulation: the force sent up is the SPO's τ̂_e through the damped J^-T under tsmcspo (no sensor at the tool), the simulated wrist sensor's reading under kfb, -F_s under peb and wave; the true force is the simulated environment's; tracking is the true tool pose against the master's pose as the slave received it)"
         );
         s
     }

@@ -69,6 +69,8 @@ pub struct FollowerParams {
     pub safety: LimitSafety<6>,
     /// What is sent back.
     pub source: WrenchSource,
+    /// How the SPO's `τ̂_e` becomes the estimate sent back.
+    pub contact: ContactModel,
 }
 
 impl Default for FollowerParams {
@@ -82,6 +84,7 @@ impl Default for FollowerParams {
             },
             safety: crate::kinematics::limit_safety::crs_a465(),
             source: WrenchSource::Estimate,
+            contact: ContactModel::Wrench,
         }
     }
 }
@@ -124,7 +127,6 @@ pub struct CartesianFollower {
     reference_tau: f64,
     /// The low-passed joint reference (rad).
     filtered: Option<Joints>,
-    contact: ContactModel,
     tick: u64,
 }
 
@@ -155,7 +157,6 @@ impl CartesianFollower {
             scheme: None,
             reference_tau: REFERENCE_TIME_CONSTANT,
             filtered: None,
-            contact: ContactModel::Wrench,
             params,
             tick: 0,
         })
@@ -190,9 +191,9 @@ impl CartesianFollower {
     }
 
     /// The same law reflecting the SPO's estimate under another contact
-    /// model (default [`ContactModel::Wrench`]).
+    /// model (default [`FollowerParams::contact`]).
     pub fn with_contact_model(mut self, contact: ContactModel) -> Self {
-        self.contact = contact;
+        self.params.contact = contact;
         self
     }
 
@@ -305,7 +306,7 @@ impl CartesianFollower {
         let measured = match (scheme, sensor) {
             (Some(s), _) if !kfb => -s.force,
             (_, Some(w)) if kfb || self.params.source == WrenchSource::Sensor => *w,
-            _ => match self.contact {
+            _ => match self.params.contact {
                 ContactModel::Wrench => law.wrench,
                 ContactModel::PointForce => {
                     let f = jac.point_force(&(-law.reaction_torque), &damping);

@@ -56,6 +56,28 @@ pub enum CartesianScheme {
     Wave,
 }
 
+impl CartesianScheme {
+    /// Every scheme, the default first.
+    pub const ALL: [CartesianScheme; 5] = [
+        CartesianScheme::TsmcspoImpedance,
+        CartesianScheme::Kfb,
+        CartesianScheme::Peb(PebForm::VelocityPi),
+        CartesianScheme::Peb(PebForm::PositionCorrected),
+        CartesianScheme::Wave,
+    ];
+
+    /// A short name for tables and reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            CartesianScheme::TsmcspoImpedance => "tsmcspo (sensorless)",
+            CartesianScheme::Kfb => "kfb (F/T sensor)",
+            CartesianScheme::Peb(PebForm::VelocityPi) => "peb (velocity PI)",
+            CartesianScheme::Peb(PebForm::PositionCorrected) => "peb (pos-corrected)",
+            CartesianScheme::Wave => "wave",
+        }
+    }
+}
+
 /// The scheme and its gains (both sides take the same value).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SchemeParams {

@@ -9,6 +9,7 @@ use teleop_control::cartesian::Twist;
 use teleop_control::kinematics::crs_a465;
 use teleop_sim::cartesian_env::{BoxLid, StiffSurface};
 use teleop_sim::crs_a465::CrsA465;
+use teleop_sim::ft_sensor::ForceSensor;
 use teleop_sim::pantograph_device::PantographDevice;
 
 /// What the tool meets.
@@ -36,13 +37,16 @@ impl Environment {
 /// RK4 substeps of the arm per control period.
 const SUBSTEPS: usize = 2;
 
-/// The simulated CRS A465 and what its tool meets.
+/// The simulated CRS A465 and what its tool meets, with a wrist
+/// force/torque sensor if the scheme needs one (KFB).
 #[derive(Debug, Clone)]
 pub struct SlavePlant {
     arm: CrsA465,
     environment: Environment,
     command: SlaveJoints,
     wrench: Twist,
+    /// The sensor and its reading after the last step.
+    sensor: Option<(ForceSensor<6>, Twist)>,
 }
 
 impl SlavePlant {
@@ -53,7 +57,21 @@ impl SlavePlant {
             environment,
             command: SlaveJoints::zeros(),
             wrench: Twist::zeros(),
+            sensor: None,
         }
+    }
+
+    /// The same plant with a wrist force/torque sensor on the tool: it
+    /// samples the true contact wrench after every step.
+    pub fn with_sensor(mut self, sensor: ForceSensor<6>) -> Self {
+        self.sensor = Some((sensor, Twist::zeros()));
+        self
+    }
+
+    /// The wrist sensor's reading after the last step (N, N·m, base frame),
+    /// `None` without a sensor.
+    pub fn sensor(&self) -> Option<Twist> {
+        self.sensor.as_ref().map(|(_, r)| *r)
     }
 
     /// Power the drives; off, they give no torque.
@@ -76,6 +94,9 @@ impl SlavePlant {
             *last = w;
             w
         });
+        if let Some((sensor, reading)) = &mut self.sensor {
+            *reading = sensor.read(&self.wrench, dt);
+        }
     }
 
     /// True joint angles (rad).

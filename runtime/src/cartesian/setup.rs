@@ -9,18 +9,19 @@ use super::scenario::{CartesianScenario, Surface};
 use super::station::{
     MasterLimits, MasterStation, SlaveJoints, SlaveLimits, SlaveRecipe, SlaveStation,
 };
-use crate::config::{ConfigError, Identification, SimConfig};
+use crate::config::{ConfigError, ContactEstimate, Identification, SimConfig};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use teleop_control::cartesian::follower::{FollowerParams, WrenchSource};
-use teleop_control::cartesian::identify::fit_friction;
+use teleop_control::cartesian::follower::{ContactModel, FollowerParams, WrenchSource};
 use teleop_control::cartesian::leader::{CartesianLeader, LeaderParams};
-use teleop_control::cartesian::slave::{CrsGains, CrsNominal, CrsTsmcspo, JointReference};
+use teleop_control::cartesian::scheme::{CartesianScheme, SchemeParams};
+use teleop_control::cartesian::slave::{CrsGains, CrsNominal};
 use teleop_control::cartesian::Twist;
 use teleop_control::clutch::ClutchParams;
 use teleop_control::kinematics::crs_a465;
-use teleop_control::kinematics::multirate::CrsJacobian;
 use teleop_sim::cartesian_env::{BoxLid, StiffSurface};
 use teleop_sim::crs_a465::{CrsA465, CrsA465Params};
+use teleop_sim::crs_identify;
+use teleop_sim::ft_sensor::{ForceSensor, ForceSensorParams};
 use teleop_sim::pantograph_device::{CartesianHand, PantographDevice, PantographDeviceParams};
 
 /// Distance of the tool's start in front of the base (m).
@@ -72,33 +73,11 @@ pub fn truth() -> CrsA465Params {
     CrsA465Params::default()
 }
 
-/// The nominal model from the identified parameters (masses ±10-12 %,
-/// centres of mass 8 %, friction 30 % low: not the simulator's truth).
-fn datasheet(truth: &CrsA465Params) -> CrsNominal {
-    let id = truth.identified();
-    CrsNominal {
-        rigid: id.rigid(),
-        reflected_rotor: id.rotor_inertia * id.gear_ratio * id.gear_ratio,
-        viscous: id.viscous,
-        coulomb: id.coulomb,
-        torque_limit: id.torque_limit,
-        gravity_correction: [SlaveJoints::zeros(); 3],
-    }
-}
-
-/// The TSMCSPO law on `nominal` at period `dt` (s) from `q0` (rad).
-fn law(nominal: CrsNominal, q0: &SlaveJoints, dt: f64) -> Result<CrsTsmcspo, String> {
-    CrsGains::standard(dt)
-        .and_then(|g| CrsTsmcspo::new(nominal, g, q0, dt))
-        .map_err(|e| e.to_string())
-}
-
-/// The nominal model the slave's law inverts (`[cartesian] identification`).
-/// Under `"sweep"`: each joint in turn swept ±0.1 rad at up to 0.3 rad/s
-/// around `q0` for 5 s (simulated) on the true arm, the rest held by the
-/// law, and its Coulomb and viscous friction and a local gravity correction
-/// fitted from the encoders, the observer's velocity and the drives'
-/// applied torque only ([`fit_friction`]), as `sim-plant/tests/common` does.
+/// The nominal model the slave's law inverts (`[cartesian] identification`):
+/// under `"sweep"` the identified masses with each joint's friction and a
+/// local gravity correction fitted from a sweep of that joint around `q0`
+/// on the true arm ([`crs_identify::swept`], as `sim-plant/tests` do);
+/// under `"datasheet"` the identified masses and datasheet friction only.
 ///
 /// # Errors
 /// A message if the gains are refused or a sweep did not move both ways.
@@ -107,48 +86,26 @@ pub fn nominal(
     truth: &CrsA465Params,
     q0: &SlaveJoints,
 ) -> Result<CrsNominal, String> {
-    let dt = cfg.period();
-    let mut n = datasheet(truth);
     if cfg.cartesian.identification == Identification::Datasheet {
-        return Ok(n);
+        return Ok(crs_identify::datasheet(truth));
     }
-    let damping = FollowerParams::default().damping;
-    let (amplitude, w) = (0.1, 3.0);
-    let ticks = (5.0 / dt).round() as usize;
-    for j in 0..6 {
-        let mut arm = CrsA465::new(*truth, *q0);
-        arm.set_amplifiers(true);
-        let mut law = law(datasheet(truth), q0, dt)?;
-        let mut samples = Vec::with_capacity(ticks);
-        for k in 0..ticks {
-            let t = k as f64 * dt;
-            let theta = arm.encoders();
-            let jac = CrsJacobian::at(&theta, &damping);
-            let (mut qd, mut vd, mut qdd) = (*q0, SlaveJoints::zeros(), SlaveJoints::zeros());
-            qd[j] += amplitude * (w * t).sin();
-            vd[j] = amplitude * w * (w * t).cos();
-            qdd[j] = -amplitude * w * w * (w * t).sin();
-            let reference = JointReference {
-                position: qd,
-                velocity: vd,
-            };
-            let out = law.step(&theta, &reference, &arm.applied_torque(), &jac, dt);
-            arm.step(&out.torque, dt, 2, |_, _| Twist::zeros());
-            if t > 0.8 {
-                let model = n.rigid.inverse_dynamics(&theta, &out.velocity, &qdd, 1.0)[j]
-                    + n.reflected_rotor * qdd[j];
-                samples.push((theta[j], out.velocity[j], arm.applied_torque()[j] - model));
-            }
-        }
-        let fit = fit_friction(samples.iter().copied(), 0.05)
-            .map_err(|e| format!("the identification sweep of joint {j}: {e}"))?;
-        n.coulomb[j] = fit.coulomb;
-        n.viscous[j] = fit.viscous;
-        n.gravity_correction[0][j] = fit.offset;
-        n.gravity_correction[1][j] = fit.slope;
-        n.gravity_correction[2][j] = fit.mean;
-    }
-    Ok(n)
+    let sweep = crs_identify::Sweep {
+        q0: *q0,
+        dt: cfg.period(),
+        damping: FollowerParams::default().damping,
+        gravity: true,
+    };
+    crs_identify::swept(truth, &sweep)
+}
+
+/// The scheme both stations run and its gains (001's Tables 4.1, 4.2 and
+/// 4.4 in SI, [`SchemeParams::default`]).
+///
+/// # Errors
+/// [`ConfigError::Invalid`] naming the key of a scheme the 6-DOF system
+/// does not have.
+pub fn scheme(cfg: &SimConfig, file: &str) -> Result<SchemeParams, ConfigError> {
+    Ok(SchemeParams::with(cfg.cartesian_scheme(file)?))
 }
 
 /// The slave station, its law starting at `q0` (rad).
@@ -162,21 +119,42 @@ pub fn slave_station(
 ) -> Result<SlaveStation, ConfigError> {
     let nominal =
         nominal(cfg, &truth(), q0).map_err(|m| invalid(file, "cartesian.identification", m))?;
+    slave_station_on(cfg, q0, nominal, file)
+}
+
+/// [`slave_station`] on a nominal model already identified (by
+/// [`nominal`] at the same `q0`): a comparison runs several schemes from
+/// one start pose and identifies once.
+///
+/// # Errors
+/// [`ConfigError::Invalid`] naming the key at fault.
+pub fn slave_station_on(
+    cfg: &SimConfig,
+    q0: &SlaveJoints,
+    nominal: CrsNominal,
+    file: &str,
+) -> Result<SlaveStation, ConfigError> {
     let dt = cfg.period();
-    let gains =
+    let mut gains =
         CrsGains::standard(dt).map_err(|e| invalid(file, "run.period_ms", e.to_string()))?;
+    gains.tsmc.boundary_layer = SlaveJoints::repeat(cfg.cartesian.boundary_layer_rad_s);
     let params = FollowerParams {
         clutch: ClutchParams {
             scale: cfg.cartesian.motion_scale,
             ..ClutchParams::default()
         },
         source: WrenchSource::Estimate,
+        contact: match cfg.cartesian.estimate {
+            ContactEstimate::Wrench => ContactModel::Wrench,
+            ContactEstimate::PointForce => ContactModel::PointForce,
+        },
         ..FollowerParams::default()
     };
     let recipe = SlaveRecipe {
         params,
         nominal,
         gains,
+        scheme: scheme(cfg, file)?,
         dt,
     };
     SlaveStation::new(
@@ -205,7 +183,9 @@ pub fn master_station(cfg: &SimConfig, file: &str) -> Result<MasterStation, Conf
         ..defaults
     };
     let law = CartesianLeader::new(params)
-        .map_err(|e| invalid(file, "cartesian.force_gain", e.to_string()))?;
+        .map_err(|e| invalid(file, "cartesian.force_gain", e.to_string()))?
+        .with_scheme(&scheme(cfg, file)?)
+        .map_err(|e| invalid(file, "scheme", e.to_string()))?;
     Ok(MasterStation::new(
         law,
         MasterLimits {
@@ -214,16 +194,43 @@ pub fn master_station(cfg: &SimConfig, file: &str) -> Result<MasterStation, Conf
     ))
 }
 
+/// Seed offset of the wrist sensor's noise from `run.seed` (the links take
+/// 2 and 3).
+const SENSOR_SEED: u64 = 4;
+
 /// The simulated arm at rest at `q0` (rad) in the scenario's environment,
-/// amplifiers off.
-pub fn slave_plant(cfg: &SimConfig, scenario: &CartesianScenario, q0: &SlaveJoints) -> SlavePlant {
+/// amplifiers off; under KFB with the wrist force/torque sensor of
+/// `[cartesian.sensor]`.
+///
+/// # Errors
+/// [`ConfigError::Invalid`] naming `scheme` for a scheme the 6-DOF system
+/// does not have.
+pub fn slave_plant(
+    cfg: &SimConfig,
+    scenario: &CartesianScenario,
+    q0: &SlaveJoints,
+    file: &str,
+) -> Result<SlavePlant, ConfigError> {
     let h = cfg.cartesian.surface_height_m;
     let environment = match scenario.surface {
         Surface::Free => Environment::Free,
         Surface::BoxLid => Environment::BoxLid(BoxLid::new(h)),
         Surface::Table => Environment::Stiff(StiffSurface::table(h)),
     };
-    SlavePlant::new(CrsA465::new(truth(), *q0), environment)
+    let plant = SlavePlant::new(CrsA465::new(truth(), *q0), environment);
+    Ok(if scheme(cfg, file)?.scheme == CartesianScheme::Kfb {
+        let s = &cfg.cartesian.sensor;
+        plant.with_sensor(ForceSensor::new(
+            ForceSensorParams {
+                bias: Twist::from(s.bias),
+                noise_std: Twist::from(s.noise_std),
+                bandwidth_hz: s.bandwidth_hz,
+            },
+            cfg.run.seed.wrapping_add(SENSOR_SEED),
+        ))
+    } else {
+        plant
+    })
 }
 
 /// The simulated twin pantograph at its home with the relaxed hand playing

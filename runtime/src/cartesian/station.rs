@@ -23,6 +23,7 @@ use nalgebra::{Isometry3, SVector};
 use teleop_control::cartesian::follower::{CartesianFollower, FollowerOutput, FollowerParams};
 use teleop_control::cartesian::leader::{CartesianLeader, LeaderOutput};
 use teleop_control::cartesian::packet::{DownPacket, UpPacket};
+use teleop_control::cartesian::scheme::SchemeParams;
 use teleop_control::cartesian::slave::{CrsGains, CrsNominal, CrsTsmcspo};
 use teleop_control::cartesian::Twist;
 use teleop_control::clutch::Phase;
@@ -208,6 +209,8 @@ pub struct SlaveRecipe {
     pub nominal: CrsNominal,
     /// TSMCSPO's gains.
     pub gains: CrsGains,
+    /// The scheme and its gains (the TSMCSPO's SPO observes under every one).
+    pub scheme: SchemeParams,
     /// Control period (s).
     pub dt: f64,
 }
@@ -220,7 +223,7 @@ impl SlaveRecipe {
     /// [`ControlError`] for a refused gain or parameter.
     pub fn build(&self, q: &SlaveJoints) -> Result<CartesianFollower, ControlError> {
         let law = CrsTsmcspo::new(self.nominal, self.gains, q, self.dt)?;
-        CartesianFollower::new(self.params, law, q)
+        CartesianFollower::new(self.params, law, q)?.with_scheme(&self.scheme)
     }
 }
 

@@ -8,8 +8,12 @@
 //! system each side derived from it (`PROTOCOL.md` §3.5); `teleop sim`, which
 //! runs both sides, needs the two keys to name the same system.
 
+use super::scheme::{PebConfig, SchemesConfig};
 use super::{Checker, ConfigError};
 use serde::{Deserialize, Serialize};
+use teleop_control::cartesian::scheme::CartesianScheme;
+use teleop_control::scheme::bilateral::{PebVariant, Scheme};
+use teleop_control::scheme::peb::PebForm;
 
 /// The follower's manipulator (`robot`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -164,6 +168,58 @@ pub struct CartesianConfig {
     /// Follower station: largest distance of the tool from the clutch's
     /// reference before the station faults (m), 0.01 ..= 1.
     pub max_following_error_m: f64,
+    /// `[cartesian.sensor]`: the simulated six-axis wrist force/torque
+    /// sensor the KFB scheme reflects (the plant carries it only then).
+    pub sensor: WristSensorConfig,
+    /// How the SPO's joint torques `τ̂_e` become the reflected wrench of the
+    /// sensorless scheme: `"wrench"` (`−J^{−T} τ̂_e`, six components) or
+    /// `"point-force"` (a force at the tool point, no moment, least squares
+    /// on the six torques).
+    pub estimate: ContactEstimate,
+    /// Boundary layer of the slave's TSMC on its sliding variable `ŝ`
+    /// (rad/s, every joint), 0 ..= 100.
+    pub boundary_layer_rad_s: f64,
+}
+
+/// `[cartesian] estimate`: the contact model of the sensorless wrench
+/// (`teleop_control::cartesian::follower::ContactModel`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ContactEstimate {
+    /// The full wrench `−J^{−T} τ̂_e`.
+    #[default]
+    Wrench,
+    /// A force at the tool point with no moment there.
+    PointForce,
+}
+
+/// `[cartesian.sensor]`: the wrist force/torque sensor of 001's KFB on the
+/// CRS A465 (simulated: a first-order low-pass of the true contact wrench,
+/// plus a constant bias and white noise per channel), channels
+/// `[f_x, f_y, f_z, m_x, m_y, m_z]` (N, N·m) in the base frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WristSensorConfig {
+    /// Constant offset per channel (N, N·m), −100 ..= 100.
+    pub bias: [f64; 6],
+    /// White noise standard deviation per channel (N, N·m), 0 ..= 100.
+    pub noise_std: [f64; 6],
+    /// First-order bandwidth (Hz), 0.1 ..= 1e4.
+    pub bandwidth_hz: f64,
+}
+
+impl Default for WristSensorConfig {
+    /// A small strain-gauge wrist sensor (of the class of an ATI Mini40 as
+    /// used on arms of the A465's size): 0.05 N / 0.002 N·m of residual
+    /// offset after taring, 0.1 N / 0.005 N·m of noise, 100 Hz of output
+    /// filter; the values of `sim-plant/tests/cartesian_schemes.rs`.
+    fn default() -> Self {
+        Self {
+            bias: [0.05, -0.05, 0.05, 0.002, -0.002, 0.002],
+            noise_std: [0.1, 0.1, 0.1, 0.005, 0.005, 0.005],
+            bandwidth_hz: 100.0,
+        }
+    }
 }
 
 impl Default for CartesianConfig {
@@ -175,6 +231,9 @@ impl Default for CartesianConfig {
             identification: Identification::Sweep,
             surface_height_m: 0.15,
             max_following_error_m: 0.1,
+            sensor: WristSensorConfig::default(),
+            estimate: ContactEstimate::default(),
+            boundary_layer_rad_s: 0.2,
         }
     }
 }
@@ -199,9 +258,86 @@ impl CartesianConfig {
             self.max_following_error_m,
             0.01,
             1.0,
-        )
+        )?;
+        c.range(
+            "cartesian.boundary_layer_rad_s",
+            self.boundary_layer_rad_s,
+            0.0,
+            100.0,
+        )?;
+        let s = &self.sensor;
+        c.all("cartesian.sensor.bias", &s.bias, -100.0, 100.0)?;
+        c.all("cartesian.sensor.noise_std", &s.noise_std, 0.0, 100.0)?;
+        c.range("cartesian.sensor.bandwidth_hz", s.bandwidth_hz, 0.1, 1e4)
     }
 }
+
+/// The scheme of the 6-DOF system from `scheme` and `[schemes.peb] form`:
+/// `"tsmcspo-impedance"` (the sensorless TSMCSPO), `"kfb"` (with the wrist
+/// sensor of `[cartesian.sensor]`), `"peb"` with `form = "velocity-pi"` or
+/// `"position-corrected"` (eq 4.3 of 001), `"wave"` (eqs 4.4-4.5). The
+/// gains are 001's Tables 4.1, 4.2 and 4.4 in SI
+/// (`teleop_control::cartesian::scheme::SchemeParams::default`); the
+/// joint-space `[schemes]` keys are the 3-DOF system's.
+///
+/// # Errors
+/// [`ConfigError::Invalid`] naming `scheme` for a scheme the 6-DOF system
+/// does not have, `schemes.peb.form` for PEB's joint PD form, and
+/// `schemes` for a 3-DOF gain set on the 6-DOF system.
+pub fn cartesian_scheme(
+    scheme: Scheme,
+    schemes: &SchemesConfig,
+    c: &Checker<'_>,
+) -> Result<CartesianScheme, ConfigError> {
+    let chosen = match scheme {
+        Scheme::TsmcspoImpedance => CartesianScheme::TsmcspoImpedance,
+        Scheme::Kfb => CartesianScheme::Kfb,
+        Scheme::Wave => CartesianScheme::Wave,
+        Scheme::Peb => match schemes.peb.form {
+            PebVariant::VelocityPi => CartesianScheme::Peb(PebForm::VelocityPi),
+            PebVariant::PositionCorrected => CartesianScheme::Peb(PebForm::PositionCorrected),
+            PebVariant::Pd => {
+                return Err(c.invalid(
+                    "schemes.peb.form",
+                    "the 6-DOF system (robot = \"crs-a465\") has PEB in 001's Cartesian form \
+                     only: set form = \"velocity-pi\" or \"position-corrected\" (the joint PD \
+                     \"pd\", the default, is the 3-DOF system's)",
+                ))
+            }
+        },
+        other => {
+            return Err(c.invalid(
+                "scheme",
+                format!(
+                    "scheme {:?} is not built for the 6-DOF system (robot = \"crs-a465\"); it has \
+                     {}",
+                    other.name(),
+                    CARTESIAN_SCHEMES
+                ),
+            ))
+        }
+    };
+    let defaults = SchemesConfig {
+        peb: PebConfig {
+            form: schemes.peb.form,
+            ..PebConfig::default()
+        },
+        ..SchemesConfig::default()
+    };
+    if *schemes != defaults {
+        return Err(c.invalid(
+            "schemes",
+            "the [schemes] gains are the 3-DOF system's joint-space ones; the 6-DOF system \
+             (robot = \"crs-a465\") runs 001's Tables 4.1, 4.2 and 4.4 in Cartesian form and \
+             reads only schemes.peb.form: remove the other [schemes] keys",
+        ));
+    }
+    Ok(chosen)
+}
+
+/// The `scheme` values of the 6-DOF system, for messages.
+pub const CARTESIAN_SCHEMES: &str = "\"tsmcspo-impedance\", \"kfb\", \"peb\" (with \
+    [schemes.peb] form = \"velocity-pi\" or \"position-corrected\") and \"wave\"";
 
 #[cfg(test)]
 mod tests {
@@ -232,5 +368,79 @@ mod tests {
         );
         assert_eq!("crs-a465".parse::<System>(), Ok(System::CrsA465));
         assert!("6dof".parse::<System>().is_err());
+    }
+
+    /// A 6-DOF configuration with `top` among its top-level keys and
+    /// `tables` after them.
+    fn crs(top: &str, tables: &str) -> String {
+        format!(
+            "robot = \"crs-a465\"\ndevice = \"twin-pantograph\"\n{top}[follower_daemon]\nscenario = \"crs-lid\"\n[leader_daemon]\nscenario = \"crs-lid\"\n{tables}"
+        )
+    }
+
+    #[test]
+    fn the_six_dof_schemes_load_and_the_others_are_refused_naming_their_key() {
+        use teleop_control::cartesian::scheme::CartesianScheme;
+        use teleop_control::scheme::peb::PebForm;
+        let peb = "scheme = \"peb\"\n";
+        for (top, tables, want) in [
+            ("", "", CartesianScheme::TsmcspoImpedance),
+            ("scheme = \"kfb\"\n", "", CartesianScheme::Kfb),
+            ("scheme = \"wave\"\n", "", CartesianScheme::Wave),
+            (
+                peb,
+                "[schemes.peb]\nform = \"velocity-pi\"\n",
+                CartesianScheme::Peb(PebForm::VelocityPi),
+            ),
+            (
+                peb,
+                "[schemes.peb]\nform = \"position-corrected\"\n",
+                CartesianScheme::Peb(PebForm::PositionCorrected),
+            ),
+        ] {
+            let cfg = SimConfig::parse(&crs(top, tables), "t.toml").unwrap();
+            assert_eq!(
+                cfg.cartesian_scheme("t.toml").unwrap(),
+                want,
+                "{top}{tables}"
+            );
+        }
+        for (top, tables, key, names) in [
+            ("scheme = \"four-channel\"\n", "", "scheme", "four-channel"),
+            (
+                "scheme = \"wave-integral\"\n",
+                "",
+                "scheme",
+                "wave-integral",
+            ),
+            ("scheme = \"csm\"\n", "", "scheme", "csm"),
+            (
+                "scheme = \"model-mediated\"\n",
+                "",
+                "scheme",
+                "model-mediated",
+            ),
+            (peb, "", "schemes.peb.form", "velocity-pi"),
+            (
+                "scheme = \"kfb\"\n",
+                "[schemes]\nbandwidth = [10.0, 10.0, 10.0]\n",
+                "schemes",
+                "schemes.peb.form",
+            ),
+            (
+                "",
+                "[cartesian.sensor]\nbandwidth_hz = 0.0\n",
+                "cartesian.sensor.bandwidth_hz",
+                "",
+            ),
+        ] {
+            let e = SimConfig::parse(&crs(top, tables), "t.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(key) && e.contains(names), "{top}{tables}: {e}");
+        }
+        // The 3-DOF system keeps every scheme.
+        let cfg = SimConfig::parse("scheme = \"four-channel\"\n", "t.toml").unwrap();
+        assert!(cfg.cartesian_scheme("t.toml").is_err());
     }
 }

@@ -13,7 +13,10 @@
 //! law at the arm's pose and holds it there. Every start of control (the
 //! amplifiers coming on, teleoperation starting, a hold) rebuilds the law at
 //! the encoders, so an arm that moved while unpowered never jumps back.
-//! Only `backend = "sim"`: the external driver frame is the 3-DOF one.
+//! Only `backend = "sim"`: the external driver frame is the 3-DOF one. The
+//! scheme is the configuration's (`scheme`, [`SimConfig::cartesian_scheme`])
+//! except wave variables, which the state frames cannot carry: refused at
+//! start.
 
 use crate::bridge::{CartesianJoints, Joints, Partner, Truth};
 use crate::cartesian::plant::{MasterPlant, SlavePlant};
@@ -26,6 +29,7 @@ use crate::config::{ConfigError, SimConfig};
 use crate::node::{Mode, Side, TickInput};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use teleop_control::cartesian::packet::{DownPacket, UpPacket};
+use teleop_control::cartesian::scheme::CartesianScheme;
 use teleop_control::cartesian::Twist;
 use teleop_control::clutch::Phase;
 use teleop_control::station::Fault;
@@ -49,6 +53,13 @@ fn find(
             message: "the 6-DOF system runs with backend = \"sim\" only (the driver frame of HARDWARE.md is the 3-DOF arm's)".into(),
         });
     }
+    if cfg.cartesian_scheme(file)? == CartesianScheme::Wave {
+        return Err(ConfigError::Invalid {
+            file: file.into(),
+            key: "scheme".into(),
+            message: "scheme \"wave\" is not for the 6-DOF daemons: their state frames (messages 16 and 17, PROTOCOL.md §2.2) carry no wave variables; they run \"tsmcspo-impedance\", \"kfb\" and \"peb\", and `teleop sim --scenario crs-…` runs wave".into(),
+        });
+    }
     scenario::find(name).ok_or_else(|| {
         let names: Vec<_> = scenario::all().iter().map(|s| s.name).collect();
         ConfigError::Invalid {
@@ -63,8 +74,9 @@ fn find(
 }
 
 /// The packet a leader state carries. The wire carries no wave variable
-/// (`PROTOCOL.md` §2.2): the daemons run the sensorless TSMCSPO-impedance
-/// scheme of the 6-DOF system, which does not use it.
+/// (`PROTOCOL.md` §2.2): the 6-DOF daemons refuse the wave scheme at start
+/// ([`find`]) and run the TSMCSPO, KFB (the plant's wrist sensor) or PEB,
+/// none of which uses it.
 pub fn downlink(s: &CartesianLeaderState) -> DownPacket {
     let [w, x, y, z] = s.orientation;
     DownPacket {
@@ -271,7 +283,7 @@ impl CartesianFollowerSim {
         let q0 = setup::slave_start(cfg, &sc, file)?;
         Ok(Self {
             station: setup::slave_station(cfg, &q0, file)?,
-            arm: setup::slave_plant(cfg, &sc, &q0),
+            arm: setup::slave_plant(cfg, &sc, &q0, file)?,
             period: cfg.period(),
             controlled_stop: std::time::Duration::from_secs_f64(
                 cfg.follower_daemon.controlled_stop_ms * 1e-3,
@@ -354,23 +366,26 @@ impl Side for CartesianFollowerSim {
             if let (Mode::Teleoperate, Some(r)) = (t.mode, remote) {
                 self.station.receive(&downlink(r));
             }
-            self.station.step(&mut self.arm, None, t.dt).map(|s| {
-                let o = &s.output;
-                state.index = o.packet.tick;
-                state.wrench = o.packet.wrench.into();
-                state.engaged = o.packet.engaged;
-                state.joints = s.encoders.into();
-                state.reaction_torque = o.law.reaction_torque.into();
-                self.joints.cartesian = Some(CartesianJoints {
-                    joints: joints7(&s.encoders),
-                    position: s.tool.translation.vector.into(),
-                    orientation: quaternion(&s.tool),
-                    wrench: state.wrench,
-                    engaged: o.phase == Phase::Engaged,
-                    button: remote.is_some_and(|r| r.button),
-                    no_solution_ticks: self.station.no_solution_ticks(),
-                });
-            })
+            let sensed = self.arm.sensor();
+            self.station
+                .step(&mut self.arm, sensed.as_ref(), t.dt)
+                .map(|s| {
+                    let o = &s.output;
+                    state.index = o.packet.tick;
+                    state.wrench = o.packet.wrench.into();
+                    state.engaged = o.packet.engaged;
+                    state.joints = s.encoders.into();
+                    state.reaction_torque = o.law.reaction_torque.into();
+                    self.joints.cartesian = Some(CartesianJoints {
+                        joints: joints7(&s.encoders),
+                        position: s.tool.translation.vector.into(),
+                        orientation: quaternion(&s.tool),
+                        wrench: state.wrench,
+                        engaged: o.phase == Phase::Engaged,
+                        button: remote.is_some_and(|r| r.button),
+                        no_solution_ticks: self.station.no_solution_ticks(),
+                    });
+                })
         } else {
             self.arm.write(&SlaveJoints::zeros());
             Ok(())
@@ -412,4 +427,43 @@ impl Side for CartesianFollowerSim {
 
 fn joints7(q: &SlaveJoints) -> [f64; 7] {
     [q[0], q[1], q[2], q[3], q[4], q[5], 0.0]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg(scheme: &str) -> SimConfig {
+        SimConfig::parse(
+            &format!(
+                "robot = \"crs-a465\"\ndevice = \"twin-pantograph\"\nscheme = \"{scheme}\"\n[follower_daemon]\nscenario = \"crs-lid\"\n[leader_daemon]\nscenario = \"crs-lid\"\n[cartesian]\nidentification = \"datasheet\"\n"
+            ),
+            "d.toml",
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn the_daemons_refuse_the_wave_scheme_the_wire_cannot_carry_and_build_kfb_with_a_sensor() {
+        let wave = cfg("wave");
+        for e in [
+            CartesianLeaderSim::new(&wave, "d.toml").err(),
+            CartesianFollowerSim::new(&wave, "d.toml").err(),
+        ] {
+            let e = e.expect("wave is refused").to_string();
+            assert!(
+                e.contains("scheme") && e.contains("wave") && e.contains("16 and 17"),
+                "{e}"
+            );
+        }
+        let kfb = cfg("kfb");
+        assert!(CartesianLeaderSim::new(&kfb, "d.toml").is_ok());
+        let f = CartesianFollowerSim::new(&kfb, "d.toml").unwrap();
+        assert!(
+            f.arm.sensor().is_some(),
+            "KFB's plant carries the wrist sensor"
+        );
+        let t = CartesianFollowerSim::new(&cfg("tsmcspo-impedance"), "d.toml").unwrap();
+        assert!(t.arm.sensor().is_none());
+    }
 }
