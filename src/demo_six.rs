@@ -26,6 +26,8 @@ use teleop_runtime::daemon::{self, Hooks, Running};
 pub struct SixDemoReport {
     /// Scenario played.
     pub scenario: String,
+    /// The scheme both daemons ran (`scheme`).
+    pub scheme: String,
     /// Wall time teleoperating (s).
     pub teleoperated_s: f64,
     /// When the follower first reported the clutch engaged, after teleoperation started (s).
@@ -46,13 +48,14 @@ impl SixDemoReport {
     /// As text.
     pub fn table(&self) -> String {
         format!(
-            "6-DOF demo ({}, CRS A465 + twin pantograph over loopback): teleoperated {:.1} s\n\
+            "6-DOF demo ({}, scheme {}, CRS A465 + twin pantograph over loopback): teleoperated {:.1} s\n\
              clutch engaged {} after teleoperation started\n\
-             peak force the leader received (sensorless estimate) {:.1} N\n\
+             peak force the leader received (the scheme's: estimate, sensor or -F_s) {:.1} N\n\
              IK without a feasible solution: {} ticks\n\
              link round trip p50 {:.0} µs; deadline misses leader {}, follower {}\n\
              faults: {}\n",
             self.scenario,
+            self.scheme,
             self.teleoperated_s,
             self.engaged_after_s
                 .map_or("never".to_string(), |t| format!("{t:.2} s")),
@@ -204,6 +207,7 @@ async fn run_in(
     let (l, f) = (leader.status(), follower.status());
     let report = SixDemoReport {
         scenario: sc.name.into(),
+        scheme: cfg.cartesian_scheme("<demo>")?.name().into(),
         teleoperated_s: teleoperated,
         engaged_after_s: engaged_after,
         peak_force_n: peak,

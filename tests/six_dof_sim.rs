@@ -40,8 +40,9 @@ fn the_estimate_follows_the_contact_force_on_the_stiff_surface() {
         assert!(f.peak_true_n > 10.0, "{name}: {f:?}");
         // The reflected force pushes the handle up.
         assert!(f.mean_reflected_z_n > 0.1, "{name}: {f:?}");
-        // Measured 15-16 % with the default model (issue 10 asks 10 %, not
-        // met in the bilateral loop yet): this bound catches a regression.
+        // Measured 18.9 % / 16.3 % with the defaults (issue 10 asks 10 %,
+        // not met: README "6-DOF system (001)" says why): this bound
+        // catches a regression.
         assert!(f.rmse_percent_of_peak < 25.0, "{name}: {f:?}");
     }
 }

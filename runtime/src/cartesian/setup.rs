@@ -18,6 +18,7 @@ use teleop_control::cartesian::slave::{CrsGains, CrsNominal};
 use teleop_control::cartesian::Twist;
 use teleop_control::clutch::ClutchParams;
 use teleop_control::kinematics::crs_a465;
+use teleop_control::spo::SpoGains;
 use teleop_sim::cartesian_env::{BoxLid, StiffSurface};
 use teleop_sim::crs_a465::{CrsA465, CrsA465Params};
 use teleop_sim::crs_identify;
@@ -153,6 +154,13 @@ pub fn slave_station_on(
     let recipe = SlaveRecipe {
         params,
         nominal,
+        estimation: match cfg.cartesian.estimation_pole_rad_s {
+            Some(l) => Some(
+                SpoGains::from_pole(SlaveJoints::repeat(l), gains.spo.eps0, dt)
+                    .map_err(|e| invalid(file, "cartesian.estimation_pole_rad_s", e.to_string()))?,
+            ),
+            None => None,
+        },
         gains,
         scheme: scheme(cfg, file)?,
         dt,

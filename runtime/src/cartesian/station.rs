@@ -29,6 +29,7 @@ use teleop_control::cartesian::Twist;
 use teleop_control::clutch::Phase;
 use teleop_control::error::ControlError;
 use teleop_control::kinematics::crs_a465;
+use teleop_control::spo::SpoGains;
 use teleop_control::station::{Fault, RemoteVariable};
 
 /// The slave's joint vector (rad, rad/s, N·m).
@@ -209,6 +210,8 @@ pub struct SlaveRecipe {
     pub nominal: CrsNominal,
     /// TSMCSPO's gains.
     pub gains: CrsGains,
+    /// Gains of the estimation observer (`τ̂_e`), `None`: `gains.spo`.
+    pub estimation: Option<SpoGains<6>>,
     /// The scheme and its gains (the TSMCSPO's SPO observes under every one).
     pub scheme: SchemeParams,
     /// Control period (s).
@@ -222,7 +225,10 @@ impl SlaveRecipe {
     /// # Errors
     /// [`ControlError`] for a refused gain or parameter.
     pub fn build(&self, q: &SlaveJoints) -> Result<CartesianFollower, ControlError> {
-        let law = CrsTsmcspo::new(self.nominal, self.gains, q, self.dt)?;
+        let mut law = CrsTsmcspo::new(self.nominal, self.gains, q, self.dt)?;
+        if let Some(g) = self.estimation {
+            law = law.with_estimation_gains(g);
+        }
         CartesianFollower::new(self.params, law, q)?.with_scheme(&self.scheme)
     }
 }

@@ -177,8 +177,18 @@ pub struct CartesianConfig {
     /// on the six torques).
     pub estimate: ContactEstimate,
     /// Boundary layer of the slave's TSMC on its sliding variable `ŝ`
-    /// (rad/s, every joint), 0 ..= 100.
+    /// (rad/s, every joint), 0 ..= 100. Wider, the TSMC chatters less and
+    /// the stiff contact's force is smoother, which the estimate follows
+    /// better (crs-writing 18.9 % → 11.2 % of the peak at 2 rad/s), but the
+    /// tool tracks worse (1.2 → 3.7 mm out of contact): 0.2 stays the
+    /// default (README "6-DOF system (001)").
     pub boundary_layer_rad_s: f64,
+    /// Triple pole `λd` of the SPO that estimates `τ̂_e` (rad/s, every
+    /// joint), 1 ..= 1000; `None`: the tracking observer's (60 rad/s).
+    /// Faster is worse here: at 120 rad/s crs-writing's estimate error went
+    /// from 18.9 % to 26.5 % of the peak and its free-motion false force
+    /// from 3.2 to 6.6 N (the observer passes the TSMC's torque chatter).
+    pub estimation_pole_rad_s: Option<f64>,
 }
 
 /// `[cartesian] estimate`: the contact model of the sensorless wrench
@@ -234,6 +244,7 @@ impl Default for CartesianConfig {
             sensor: WristSensorConfig::default(),
             estimate: ContactEstimate::default(),
             boundary_layer_rad_s: 0.2,
+            estimation_pole_rad_s: None,
         }
     }
 }
@@ -265,6 +276,9 @@ impl CartesianConfig {
             0.0,
             100.0,
         )?;
+        if let Some(l) = self.estimation_pole_rad_s {
+            c.range("cartesian.estimation_pole_rad_s", l, 1.0, 1000.0)?;
+        }
         let s = &self.sensor;
         c.all("cartesian.sensor.bias", &s.bias, -100.0, 100.0)?;
         c.all("cartesian.sensor.noise_std", &s.noise_std, 0.0, 100.0)?;
@@ -431,6 +445,12 @@ mod tests {
                 "",
                 "[cartesian.sensor]\nbandwidth_hz = 0.0\n",
                 "cartesian.sensor.bandwidth_hz",
+                "",
+            ),
+            (
+                "",
+                "[cartesian]\nestimation_pole_rad_s = 0.0\n",
+                "cartesian.estimation_pole_rad_s",
                 "",
             ),
         ] {
