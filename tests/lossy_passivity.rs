@@ -143,7 +143,7 @@ fn sweep() {
                         }
                     }
                     println!(
-                        "{scheme:?} {name} {delay_ms} ms, loss {loss} burst {burst} reorder {reorder}: lowest observed {lowest:.3} J, ports {ports:.3} J, {} of 4 faulted {faults:?}",
+                        "{scheme:?} {name} {delay_ms} ms, loss {loss} burst {burst} reorder {reorder}: lowest observed {lowest:.3e} J, ports {ports:.3} J, {} of 4 faulted {faults:?}",
                         faults.len()
                     );
                 }

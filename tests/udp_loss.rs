@@ -1,9 +1,9 @@
 //! The loss experiment of issue 9 through the real daemons on loopback:
 //! CSM and wave-integral with `link.transport = "udp"` through `teleop
 //! netem` with 10 % random loss each way, on one session, while energy
-//! flows; the wave integral's channel stays passive (its passivity
-//! observers' lowest energy is never below its start), CSM's is measured
-//! (see the test); the same loss over TCP is printed as the baseline.
+//! flows; both channels stay passive (their passivity observers' lowest
+//! energy is never below its start); the same loss over TCP is printed as
+//! the baseline.
 
 mod support;
 
@@ -72,22 +72,27 @@ fn lossy_run(scheme: &str, secs: f64) -> Lossy {
     }
 }
 
-/// The wave integral keeps the channel passive with 10 % loss: asserted.
-/// In a fresh-clone CI run on 2026-12-20 its observed energy had reached
-/// −8.18 J: its observer split the port power by sign and read reflections
-/// of its own waves as the partner's, and its filter chased integral gaps it
-/// could not pay for (`tests/lossy_passivity.rs` reproduces both in
-/// simulated time). The wave schemes now observe the waves themselves and
-/// the filter plays out 20 ms behind the newest sample
+/// CSM and the wave integral keep the channel passive with 10 % loss:
+/// asserted for both.
+///
+/// In a fresh-clone CI run on 2026-12-20 the wave integral's observed energy
+/// had reached −8.18 J: its observer split the port power by sign and read
+/// reflections of its own waves as the partner's, and its filter chased
+/// integral gaps it could not pay for (`tests/lossy_passivity.rs` reproduces
+/// both in simulated time). The wave schemes now observe the waves
+/// themselves and the filter plays out 20 ms behind the newest sample
 /// (`teleop_control::scheme::wave_integral`).
 ///
-/// CSM is measured and printed, not asserted: observed on its waves, it read
-/// −2.3 mJ in the first run. Its wave samples are held for each daemon's own
-/// measured tick (0.25-2 periods, `controller_step`), so a sample sent over
-/// a short tick and used over a long one delivers more energy than it
-/// carried; the wave integral sends its energy and is immune.
+/// CSM read −2.3 mJ here once: its samples counted energy as `Σu²`, true
+/// only if every sample lasts one period on both sides, and each daemon
+/// steps by its own measured tick (0.25-2 periods, `controller_step`), so a
+/// sample sent over a short tick and played over a long one delivered more
+/// than it carried (reproduced on two seeded pacers in simulated time by
+/// `teleop_control`'s `lossy_wave_channels_stay_passive_on_two_jittering_clocks`).
+/// Each CSM sample now stands for one period whatever the ticks
+/// (`teleop_control::scheme::csm`).
 #[test]
-fn wave_integral_stays_passive_over_udp_with_10_percent_loss_and_csm_is_measured() {
+fn csm_and_wave_integral_stay_passive_over_udp_with_10_percent_loss() {
     let _g = serial();
     for scheme in ["csm", "wave-integral"] {
         let r = lossy_run(scheme, 8.0);
@@ -104,13 +109,11 @@ fn wave_integral_stays_passive_over_udp_with_10_percent_loss_and_csm_is_measured
             r.input > 0.0,
             "{scheme}: no energy flowed: nothing was tested"
         );
-        if scheme == "wave-integral" {
-            assert!(
-                r.lowest >= -1e-9,
-                "{scheme}: channel energy {} J < 0",
-                r.lowest
-            );
-        }
+        assert!(
+            r.lowest >= -1e-9,
+            "{scheme}: channel energy {} J < 0",
+            r.lowest
+        );
     }
     tcp_baseline("csm", 8.0);
 }

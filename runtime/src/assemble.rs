@@ -319,6 +319,7 @@ pub fn scheme_settings(cfg: &SimConfig, file: &str) -> Result<SchemeSettings<3>,
         wave_impedance: k.wave_impedance,
         master_cutoff: k.master_cutoff,
         slave_cutoff: k.slave_cutoff,
+        period: cfg.period(),
         playout: sc.wave_integral.playout_ms * 1e-3,
         estimator: EstimatorSettings {
             threshold: mm.threshold,

@@ -17,6 +17,31 @@
 //!   (`sgn(u) √(u²/2)`, eq 1.16). An empty FIFO outputs zero (no energy).
 //!   001 leaves the switching rule open ("discrete ON/OFF or a membership
 //!   function"); this is the discrete one, with marks at ¾ and ¼ of `CAP`.
+//!
+//! ## Samples of one period, ticks of any length (a departure from 001)
+//! 001's CSM counts energy in samples: `Σu²` in, `Σu²` out, which is the
+//! energy `∫½u² dt` only if every sample lasts the same period on both
+//! sides. The daemons step by their own measured tick (0.25-2 periods after
+//! a late one, `controller_step` of the runtime), and a sample that took
+//! 0.5 ms to send and 2 ms to play delivers four times the energy it
+//! carried: through the daemons over UDP CSM's observers read −2.3 mJ, and
+//! `bilateral`'s test `lossy_wave_channels_stay_passive_on_two_jittering_clocks`
+//! (two seeded pacers, simulated time) drove them to −0.19 to −0.43 J in
+//! 20 s (of 155-179 J sent), with or without 10 % loss, while with the same
+//! pacers on time they never went below zero. The scheme was wrong, not the
+//! observer, which integrates the waves over the steps the laws actually
+//! took.
+//!
+//! So each sample here stands for one nominal period `T` (the session's
+//! control period): the sender puts the wave `u` it held for `dt` in as
+//! `u √(dt/T)` (the same energy `½u² dt` over `T`), and the receiver plays
+//! its FIFO out by time, `dt/T` samples per tick, a fraction of the head
+//! sample where the tick ends inside it, its output wave carrying the
+//! energy of what it consumed (`v = sgn(Σ fᵢ ûᵢ) √(Σ fᵢ ûᵢ² · T/dt)`,
+//! eq 1.15 over fractions `fᵢ` of samples). With every tick one period this
+//! is 001's CSM exactly; otherwise the energy out never exceeds the energy
+//! in, and the cost is amplitude: a sample sent over a short tick is
+//! smaller, one over a long tick larger, for one period.
 
 use crate::JointVector;
 
@@ -33,23 +58,30 @@ pub struct CsmPacket<const N: usize> {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CsmSender<const N: usize> {
     packet: CsmPacket<N>,
+    /// The period one sample stands for (s).
+    period: f64,
 }
 
-impl<const N: usize> Default for CsmSender<N> {
-    fn default() -> Self {
+impl<const N: usize> CsmSender<N> {
+    /// Nothing sent yet; each sample stands for `period` (s, > 0).
+    pub fn new(period: f64) -> Self {
         Self {
             packet: CsmPacket {
                 sum: JointVector::zeros(),
                 index: 0,
             },
+            period,
         }
     }
-}
 
-impl<const N: usize> CsmSender<N> {
-    /// Add this tick's wave; returns the packet to send.
-    pub fn step(&mut self, u: &JointVector<N>) -> CsmPacket<N> {
-        self.packet.sum += u;
+    /// Add this tick's wave `u` (√W), held for `dt` (s), as the sample
+    /// `u √(dt/T)` of one period `T` (the module documentation); returns the
+    /// packet to send. A step that is not finite and positive adds nothing.
+    pub fn step(&mut self, u: &JointVector<N>, dt: f64) -> CsmPacket<N> {
+        let ticks = dt / self.period;
+        if ticks.is_finite() && ticks > 0.0 {
+            self.packet.sum += u * ticks.sqrt();
+        }
         self.packet.index += 1;
         self.packet
     }
@@ -63,10 +95,15 @@ pub struct CsmReceiver<const N: usize, const CAP: usize> {
     head: usize,
     len: usize,
     dropped_packets: u64,
+    /// The period one sample stands for (s).
+    period: f64,
+    /// The sample being played and the fraction of it not yet played.
+    playing: (JointVector<N>, f64),
 }
 
-impl<const N: usize, const CAP: usize> Default for CsmReceiver<N, CAP> {
-    fn default() -> Self {
+impl<const N: usize, const CAP: usize> CsmReceiver<N, CAP> {
+    /// An empty receiver whose samples each stand for `period` (s, > 0).
+    pub fn new(period: f64) -> Self {
         Self {
             last: CsmPacket {
                 sum: JointVector::zeros(),
@@ -76,6 +113,8 @@ impl<const N: usize, const CAP: usize> Default for CsmReceiver<N, CAP> {
             head: 0,
             len: 0,
             dropped_packets: 0,
+            period,
+            playing: (JointVector::zeros(), 0.0),
         }
     }
 }
@@ -108,18 +147,46 @@ impl<const N: usize, const CAP: usize> CsmReceiver<N, CAP> {
         }
     }
 
-    /// This tick's output wave (the expander acts when the FIFO runs low).
-    pub fn step(&mut self) -> JointVector<N> {
-        let Some(u) = self.pop() else {
+    /// This tick's output wave (√W) for a tick of `dt` (s): `dt/T` samples
+    /// played out, eq 1.15 over the fractions consumed (the module
+    /// documentation). The expander acts on each sample taken from the FIFO
+    /// while it runs low; an empty FIFO plays zero for the rest of the tick.
+    pub fn step(&mut self, dt: f64) -> JointVector<N> {
+        let ticks = dt / self.period;
+        if !(ticks.is_finite() && ticks > 0.0) {
             return JointVector::zeros();
-        };
+        }
+        // A tick longer than the FIFO plays at most what it holds; bounding
+        // `need` bounds the loop whatever `dt` says.
+        let mut need = ticks.min(2.0 * CAP as f64);
+        let (mut sum, mut energy) = (JointVector::<N>::zeros(), JointVector::<N>::zeros());
+        while need > 0.0 {
+            if self.playing.1 <= 0.0 {
+                let Some(u) = self.take() else {
+                    break;
+                };
+                self.playing = (u, 1.0);
+            }
+            let (u, left) = self.playing;
+            let f = need.min(left);
+            sum += u * f;
+            energy += u.component_mul(&u) * f;
+            self.playing.1 = left - f;
+            need -= f;
+        }
+        JointVector::from_fn(|j, _| sum[j].signum() * (energy[j] / ticks).sqrt())
+    }
+
+    /// The next sample from the FIFO, through the expander.
+    fn take(&mut self) -> Option<JointVector<N>> {
+        let u = self.pop()?;
         if self.len < Self::LOW {
             // Eq 1.16 with n = 2: output one half-energy sample now, keep the other.
             let half = u.map(|x| x.signum() * (x * x / 2.0).sqrt());
             self.push_front(half);
-            half
+            Some(half)
         } else {
-            u
+            Some(u)
         }
     }
 
@@ -176,18 +243,20 @@ mod tests {
     use nalgebra::Vector1;
     use proptest::prelude::*;
 
+    const T: f64 = 1e-3;
+
     #[test]
     fn in_order_packets_pass_through() {
-        let mut tx = CsmSender::<1>::default();
-        let mut rx = CsmReceiver::<1, 16>::default();
+        let mut tx = CsmSender::<1>::new(T);
+        let mut rx = CsmReceiver::<1, 16>::new(T);
         // Keep the FIFO above its low mark so that the expander stays off.
         for u in [1.0, 1.0, 1.0, 1.0, 1.0] {
-            rx.receive(&tx.step(&Vector1::new(u)));
+            rx.receive(&tx.step(&Vector1::new(u), T));
         }
         for u in [2.0, -3.0, 0.5] {
-            rx.receive(&tx.step(&Vector1::new(u)));
+            rx.receive(&tx.step(&Vector1::new(u), T));
         }
-        let out: Vec<f64> = (0..5).map(|_| rx.step()[0]).collect();
+        let out: Vec<f64> = (0..5).map(|_| rx.step(T)[0]).collect();
         assert_eq!(&out[..4], &[1.0; 4]);
         // Below the low-water mark (¼ of 16) the expander halves the energy
         // of each sample it outputs and keeps the other half (eq 1.16).
@@ -198,35 +267,70 @@ mod tests {
     fn a_lost_packet_is_interpolated_from_the_next() {
         // Eq 1.14: waves 2 and 4 sent, packet of wave 2 lost: the next packet
         // spreads 6 over two ticks.
-        let mut tx = CsmSender::<1>::default();
-        let mut rx = CsmReceiver::<1, 64>::default();
-        let _lost = tx.step(&Vector1::new(2.0));
-        rx.receive(&tx.step(&Vector1::new(4.0)));
+        let mut tx = CsmSender::<1>::new(T);
+        let mut rx = CsmReceiver::<1, 64>::new(T);
+        let _lost = tx.step(&Vector1::new(2.0), T);
+        rx.receive(&tx.step(&Vector1::new(4.0), T));
         assert_eq!(rx.len(), 2);
-        let p = tx.step(&Vector1::new(1.0));
+        let p = tx.step(&Vector1::new(1.0), T);
         rx.receive(&p);
         rx.receive(&p); // a repeat is dropped
         assert_eq!(rx.dropped_packets(), 1);
         assert_eq!(rx.len(), 3);
     }
 
+    /// Hand-derived: a wave of 2 √W held for half a period is the sample
+    /// `2 √½` (`û² = 2`); a tick of 1.5 periods then plays it and half of
+    /// the next sample (1): `v = √((2 + ½·1)/1.5)`, the energy
+    /// `½(2 + ½)T` of what it consumed.
+    #[test]
+    fn samples_stand_for_one_period_whatever_the_ticks() {
+        let mut tx = CsmSender::<1>::new(T);
+        let mut rx = CsmReceiver::<1, 16>::new(T);
+        let mut sent = 0.0;
+        for (u, dt) in [
+            (2.0, 0.5 * T),
+            (1.0, T),
+            (1.0, T),
+            (1.0, T),
+            (1.0, T),
+            (1.0, T),
+        ] {
+            rx.receive(&tx.step(&Vector1::new(u), dt));
+            sent += 0.5 * u * u * dt;
+        }
+        let v = rx.step(1.5 * T)[0];
+        assert!((v - (2.5f64 / 1.5).sqrt()).abs() < 1e-12, "{v}");
+        // The rest: 4.5 samples of 1, played over ticks of 0.5 and 2 periods.
+        let mut out = 0.5 * v * v * 1.5 * T;
+        for dt in [0.5 * T, 2.0 * T, 2.0 * T, 2.0 * T] {
+            let v = rx.step(dt)[0];
+            out += 0.5 * v * v * dt;
+        }
+        assert!(out <= sent * (1.0 + 1e-12), "{out} J out of {sent} J");
+    }
+
     proptest! {
-        /// Whatever the link does (loss, repeats, reordering, bursts), the
-        /// output never carries more energy than the waves sent, over every
-        /// prefix, and the FIFO never overflows.
+        /// Whatever the link does (loss, repeats, reordering, bursts) and
+        /// however long each side's ticks are (0.25-2 periods, as the
+        /// daemons step), the output never carries more energy than the
+        /// waves sent, over every prefix, and the FIFO never overflows.
         #[test]
         fn never_outputs_more_energy_than_was_sent(
             waves in proptest::collection::vec(-5.0f64..5.0, 1..400),
             fate in proptest::collection::vec(0u8..6, 1..400),
+            send_ticks in proptest::collection::vec(0.25f64..2.0, 1..50),
+            play_ticks in proptest::collection::vec(0.25f64..2.0, 1..50),
         ) {
-            let mut tx = CsmSender::<1>::default();
-            let mut rx = CsmReceiver::<1, 32>::default();
+            let mut tx = CsmSender::<1>::new(T);
+            let mut rx = CsmReceiver::<1, 32>::new(T);
             let (mut sent_energy, mut out_energy) = (0.0, 0.0);
             let mut held: Option<CsmPacket<1>> = None;
             let mut previous: Option<CsmPacket<1>> = None;
             for (k, u) in waves.iter().enumerate() {
-                sent_energy += u * u;
-                let p = tx.step(&Vector1::new(*u));
+                let dt = send_ticks[k % send_ticks.len()] * T;
+                sent_energy += 0.5 * u * u * dt;
+                let p = tx.step(&Vector1::new(*u), dt);
                 match fate[k % fate.len()] {
                     0 => {}                                  // lost
                     1 => { held = Some(p); }                 // late: arrives later
@@ -241,11 +345,12 @@ mod tests {
                     }
                 }
                 previous = Some(p);
-                for _ in 0..(k % 3) {
-                    let y = rx.step()[0];
-                    out_energy += y * y;
+                for i in 0..(k % 3) {
+                    let dt = play_ticks[(k + i) % play_ticks.len()] * T;
+                    let y = rx.step(dt)[0];
+                    out_energy += 0.5 * y * y * dt;
                 }
-                prop_assert!(out_energy <= sent_energy * (1.0 + 1e-12) + 1e-12);
+                prop_assert!(out_energy <= sent_energy * (1.0 + 1e-12) + 1e-15);
                 prop_assert!(rx.len() <= 32);
             }
         }

@@ -159,7 +159,7 @@ pub fn run_lossy(scheme: Scheme, wall: f64, delay_ms: usize, loss: f64) -> Outco
         EnergyConservingFilter::<1>::new(0.005),
         EnergyConservingFilter::<1>::new(0.005),
     );
-    let (mut csm_tx_m, mut csm_tx_s) = (CsmSender::<1>::default(), CsmSender::<1>::default());
+    let (mut csm_tx_m, mut csm_tx_s) = (CsmSender::<1>::new(DT), CsmSender::<1>::new(DT));
     let mut estimator = ContactEstimator::<1>::new(EstimatorSettings {
         threshold: 0.5,
         forgetting: 0.995,
@@ -168,10 +168,8 @@ pub fn run_lossy(scheme: Scheme, wall: f64, delay_ms: usize, loss: f64) -> Outco
         min_samples: 20,
     });
     let (mut err2, mut err_n) = (0.0f64, 0u32);
-    let (mut csm_rx_m, mut csm_rx_s) = (
-        CsmReceiver::<1, 64>::default(),
-        CsmReceiver::<1, 64>::default(),
-    );
+    let (mut csm_rx_m, mut csm_rx_s) =
+        (CsmReceiver::<1, 64>::new(DT), CsmReceiver::<1, 64>::new(DT));
     let (mut max_slave, mut fmin, mut fmax) = (0.0f64, f64::INFINITY, f64::NEG_INFINITY);
     let (mut energy, mut energy_min) = (0.0f64, 0.0f64);
     let ticks = 6000;
@@ -277,7 +275,7 @@ pub fn run_lossy(scheme: Scheme, wall: f64, delay_ms: usize, loss: f64) -> Outco
             }
             Scheme::WaveIntegral | Scheme::Csm => {
                 let (v_m, v_s) = if scheme == Scheme::Csm {
-                    (csm_rx_m.step(), csm_rx_s.step())
+                    (csm_rx_m.step(DT), csm_rx_s.step(DT))
                 } else {
                     (ecf_m.step(DT), ecf_s.step(DT))
                 };
@@ -287,12 +285,12 @@ pub fn run_lossy(scheme: Scheme, wall: f64, delay_ms: usize, loss: f64) -> Outco
                 pi.commit(&so.velocity, &V::new(vs_f), DT);
                 let to_slave = Msg {
                     integral: int_m.step(&mo.wave, DT),
-                    csm: csm_tx_m.step(&mo.wave),
+                    csm: csm_tx_m.step(&mo.wave, DT),
                     ..Msg::default()
                 };
                 let to_master = Msg {
                     integral: int_s.step(&so.wave, DT),
-                    csm: csm_tx_s.step(&so.wave),
+                    csm: csm_tx_s.step(&so.wave, DT),
                     ..Msg::default()
                 };
                 (-mo.force[0], so.force[0], to_slave, to_master)

@@ -22,13 +22,14 @@ pub(super) struct WaveLink<const N: usize> {
 }
 
 impl<const N: usize> WaveLink<N> {
-    /// `playout`: the energy-conserving filter's playout delay (s).
-    pub(super) fn new(playout: f64) -> Self {
+    /// `playout`: the energy-conserving filter's playout delay (s);
+    /// `period`: the nominal control period one CSM sample stands for (s).
+    pub(super) fn new(playout: f64, period: f64) -> Self {
         Self {
             integral_tx: WaveIntegrator::default(),
             integral_rx: EnergyConservingFilter::new(playout),
-            csm_tx: CsmSender::default(),
-            csm_rx: CsmReceiver::default(),
+            csm_tx: CsmSender::new(period),
+            csm_rx: CsmReceiver::new(period),
         }
     }
 
@@ -64,7 +65,7 @@ impl<const N: usize> WaveLink<N> {
     ) -> JointVector<N> {
         match scheme {
             Scheme::WaveIntegral => self.integral_rx.step(dt),
-            Scheme::Csm => self.csm_rx.step(),
+            Scheme::Csm => self.csm_rx.step(dt),
             _ => *held,
         }
     }
@@ -81,7 +82,7 @@ impl<const N: usize> WaveLink<N> {
                 let s = self.integral_tx.step(u, dt);
                 (s.integral, s.energy)
             }
-            Scheme::Csm => (self.csm_tx.step(u).sum, JointVector::zeros()),
+            Scheme::Csm => (self.csm_tx.step(u, dt).sum, JointVector::zeros()),
             Scheme::Wave => (*u, JointVector::zeros()),
             _ => (JointVector::zeros(), JointVector::zeros()),
         }

@@ -73,7 +73,7 @@ impl<const N: usize> FollowerLaw<N> {
             settings,
             held: Downlink::at_rest(start),
             port: Port::new(&settings),
-            waves: WaveLink::new(settings.playout),
+            waves: WaveLink::new(settings.playout, settings.period),
             slave: WaveSlave::new(transform, settings.slave_cutoff),
             pi: VelocityPi::new(settings.kp, settings.kd, form),
             kfb: KfbSlave::new(settings.kp, settings.kd, tau_c),

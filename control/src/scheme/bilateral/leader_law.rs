@@ -55,7 +55,7 @@ impl<const N: usize> LeaderLaw<N> {
             settings,
             held: Uplink::at_rest(start),
             port: Port::new(&settings),
-            waves: WaveLink::new(settings.playout),
+            waves: WaveLink::new(settings.playout, settings.period),
             master: WaveMaster::new(transform, settings.master_cutoff),
             channel: JointVector::zeros(),
             wave: JointVector::zeros(),

@@ -123,6 +123,10 @@ pub struct SchemeSettings<const N: usize> {
     pub master_cutoff: JointVector<N>,
     /// Cut-off of the follower's outgoing-wave filter (rad/s; `∞` for none).
     pub slave_cutoff: JointVector<N>,
+    /// The nominal control period both sides tick at (s): the duration one
+    /// CSM sample stands for ([`crate::scheme::csm`]), whatever the length
+    /// of the tick that sent or plays it.
+    pub period: f64,
     /// Playout delay of the wave integral's energy-conserving filter (s):
     /// it plays the received integral this long behind the newest sample.
     pub playout: f64,
@@ -172,6 +176,7 @@ impl<const N: usize> SchemeSettings<N> {
         check_range(usize::MAX, "remote_force", self.remote_force, 0.0, 10.0)?;
         check_range(usize::MAX, "local_force", self.local_force, 0.0, 10.0)?;
         check_range(usize::MAX, "playout", self.playout, 0.0, 0.1)?;
+        check_range(usize::MAX, "period", self.period, 1e-5, 1.0)?;
         let e = &self.estimator;
         check_range(usize::MAX, "estimator.threshold", e.threshold, 0.0, 1e6)?;
         check_range(usize::MAX, "estimator.forgetting", e.forgetting, 0.5, 1.0)?;

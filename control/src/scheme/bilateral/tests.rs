@@ -21,6 +21,7 @@ fn settings(scheme: Scheme) -> SchemeSettings<1> {
         wave_impedance: V::new(5.0),
         master_cutoff: V::new(f64::INFINITY),
         slave_cutoff: V::new(f64::INFINITY),
+        period: DT,
         playout: 0.005,
         estimator: EstimatorSettings {
             threshold: 1.0,
@@ -156,6 +157,144 @@ fn wave_laws_keep_the_channel_passive_under_delay() {
                 lowest >= -1e-3,
                 "{scheme:?} {delay} ticks: channel energy down to {lowest} J"
             );
+        }
+    }
+}
+
+/// A deterministic generator for the tests' tick lateness and loss.
+struct Lcg(u64);
+
+impl Lcg {
+    /// Uniform in [0, 1).
+    fn next(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// One side's tick clock as the daemons' pacer runs it (absolute deadlines,
+/// resynchronised after a tick later than a period) with a seeded lateness,
+/// and the step the controllers integrate, `controller_step` of the runtime
+/// (the measured step clamped to 0.25-2 periods).
+struct Clock {
+    deadline: f64,
+    last: Option<f64>,
+}
+
+impl Clock {
+    /// The next tick's start (s) and the law's `dt` (s).
+    fn tick(&mut self, rng: &mut Lcg) -> (f64, f64) {
+        // Mostly tens of µs late; one tick in 50 a preemption of up to 2.5 ms.
+        let mut late = 50e-6 * rng.next();
+        if rng.next() < 0.02 {
+            late += 2.5e-3 * rng.next();
+        }
+        let start = self.deadline + late;
+        let elapsed = self.last.map_or(DT, |p| start - p);
+        self.last = Some(start);
+        if late > DT {
+            self.deadline = start;
+        }
+        self.deadline += DT;
+        (start, elapsed.clamp(0.25 * DT, 2.0 * DT))
+    }
+}
+
+/// What the two wave laws' observers saw on their own clocks.
+struct Timed {
+    /// The lowest observed energy of either side (J).
+    lowest: f64,
+    /// The energy each side sent in its waves, the smaller (J).
+    sent: f64,
+}
+
+/// The two wave laws on two independent clocks ([`Clock`]), `seconds` of
+/// simulated time, a 2 ms link losing `loss` of the packets each way, the
+/// leader moving and the follower held off its reference so that its PI
+/// pushes a steady torque (large standing waves both ways).
+fn timed_run(scheme: Scheme, seed: u64, loss: f64, seconds: f64) -> Timed {
+    let mut l = LeaderLaw::new(settings(scheme), V::zeros()).unwrap();
+    let mut f = FollowerLaw::new(settings(scheme), V::zeros()).unwrap();
+    let mut rng = Lcg(seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1);
+    let (mut lc, mut fc) = (
+        Clock {
+            deadline: DT,
+            last: None,
+        },
+        Clock {
+            deadline: DT + 0.3e-3,
+            last: None,
+        },
+    );
+    let (mut lt, mut ft) = (lc.tick(&mut rng), fc.tick(&mut rng));
+    // Packets in flight: (arrival time, packet), in send order.
+    let (mut down, mut up) = (
+        std::collections::VecDeque::<(f64, Downlink<1>)>::new(),
+        std::collections::VecDeque::<(f64, Uplink<1>)>::new(),
+    );
+    let delay = 2e-3;
+    let mut lowest = 0.0f64;
+    while lt.0.min(ft.0) < seconds {
+        if lt.0 <= ft.0 {
+            let (t, dt) = lt;
+            while up.front().is_some_and(|(a, _)| *a <= t) {
+                if let Some((_, p)) = up.pop_front() {
+                    l.receive(&p);
+                }
+            }
+            let qm = 0.3 * (2.0 * t).sin() + 0.05 * (13.0 * t).sin();
+            l.command(&V::new(qm), &V::zeros(), dt);
+            let p = l.packet(&V::new(qm), None, &V::zeros(), dt);
+            if rng.next() >= loss {
+                down.push_back((t + delay, p));
+            }
+            lowest = lowest.min(l.observer().lowest());
+            lt = lc.tick(&mut rng);
+        } else {
+            let (t, dt) = ft;
+            while down.front().is_some_and(|(a, _)| *a <= t) {
+                if let Some((_, p)) = down.pop_front() {
+                    f.receive(&p);
+                }
+            }
+            let qs = 0.1 * (2.0 * t).sin();
+            let mut i = input(qs, 0.0);
+            i.dt = dt;
+            f.command(&i);
+            let p = f.packet(&V::new(qs), None, None, dt);
+            if rng.next() >= loss {
+                up.push_back((t + delay, p));
+            }
+            lowest = lowest.min(f.observer().lowest());
+            ft = fc.tick(&mut rng);
+        }
+    }
+    Timed {
+        lowest,
+        sent: l.observer().local().input.min(f.observer().local().input),
+    }
+}
+
+/// CSM and the wave integral stay passive, as their observers see them,
+/// when each side steps by its own measured tick (as the daemons do) rather
+/// than in lockstep, with and without 10 % loss.
+#[test]
+fn lossy_wave_channels_stay_passive_on_two_jittering_clocks() {
+    for scheme in [Scheme::Csm, Scheme::WaveIntegral] {
+        for loss in [0.0, 0.1] {
+            for seed in 0..3 {
+                let r = timed_run(scheme, seed, loss, 20.0);
+                assert!(r.sent > 1.0, "{scheme:?}: only {} J sent", r.sent);
+                assert!(
+                    r.lowest >= -1e-9,
+                    "{scheme:?} loss {loss} seed {seed}: observed {} J of {} J sent",
+                    r.lowest,
+                    r.sent
+                );
+            }
         }
     }
 }
