@@ -44,6 +44,10 @@ pub struct MockDriverArgs {
     /// The hardware e-stop input reads pressed while this file exists.
     #[arg(long, value_name = "FILE")]
     estop_file: Option<PathBuf>,
+    /// Run on the driver's own clock at the control period (take the newest command frame,
+    /// step, answer, sleep) instead of answering each command frame as it comes (HARDWARE.md §1).
+    #[arg(long)]
+    paced: bool,
 }
 
 pub fn run_mock_driver(args: MockDriverArgs) -> Result<()> {
@@ -64,6 +68,7 @@ pub fn run_mock_driver(args: MockDriverArgs) -> Result<()> {
     opts.mirror = args.mirror;
     opts.wrap = args.wrap;
     opts.estop_file = args.estop_file;
+    opts.paced = args.paced;
     teleop::mock_driver::run(&opts)
 }
 

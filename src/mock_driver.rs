@@ -26,6 +26,7 @@ use teleop_runtime::hardware::frame::{
     SENSOR_TRUTH_BYTES,
 };
 use teleop_runtime::hardware::{self, advance, sim_follower};
+use teleop_runtime::node::Pacer;
 use teleop_sim::{HydraulicArm, LeaderDevice};
 
 /// Mock driver settings.
@@ -48,6 +49,11 @@ pub struct MockOptions {
     pub estop_file: Option<PathBuf>,
     /// Encoder counts per revolution of the simulated hardware.
     pub counts_per_rev: f64,
+    /// Run on its own clock at the control period (HARDWARE.md §1): take
+    /// the newest command frame waiting, step, answer, sleep; the daemon's
+    /// frame then wakes nobody. Default: answer each command frame as it
+    /// comes (the lowest latency, one wake-up per tick).
+    pub paced: bool,
 }
 
 impl MockOptions {
@@ -62,6 +68,7 @@ impl MockOptions {
             wrap: Vec::new(),
             estop_file: None,
             counts_per_rev: DEFAULT_COUNTS_PER_REV,
+            paced: false,
         }
     }
 }
@@ -171,49 +178,59 @@ pub fn run(opts: &MockOptions) -> Result<()> {
         watchdog.as_secs_f64() * 1e3
     );
     let period = cfg.period();
+    if opts.paced {
+        // On its own clock it never waits in `recv`.
+        socket.set_nonblocking(true)?;
+        eprintln!(
+            "mock-driver: paced by its own {:.1} ms clock (not by the daemon's frames)",
+            period * 1e3
+        );
+    }
     let mut buf = [0u8; COMMAND_BYTES + 1];
     let mut out = [0u8; SENSOR_TRUTH_BYTES];
-    let mut peer: Option<SocketAddr> = None;
-    let (mut enabled, mut tripped, mut seq, mut echo) = (false, false, 0u64, 0u64);
-    let mut last_command = Instant::now();
+    let mut line = Line::default();
+    let mut seq = 0u64;
     let mut last_step = Instant::now();
+    let mut pacer = Pacer::new(Duration::from_secs_f64(period));
+    let period_ns = (period * 1e9).round() as i64;
     loop {
         let estop = opts.estop_file.as_ref().is_some_and(|p| p.exists());
-        match socket.recv_from(&mut buf) {
-            Ok((n, from)) => match CommandFrame::decode(&buf[..n]) {
+        // The daemon's send time of a frame applied (its `daemon_time_ns`).
+        let mut command =
+            |line: &mut Line, frame: &[u8], from: SocketAddr| match CommandFrame::decode(frame) {
                 Ok(c) => {
-                    peer = Some(from);
-                    last_command = Instant::now();
-                    echo = c.daemon_seq;
-                    if tripped && !c.enable() {
-                        tripped = false;
-                        eprintln!("mock-driver: re-armed by a command with enable off");
-                    }
-                    enabled = c.enable() && !tripped && !estop;
-                    let si = [0, 1, 2].map(|j| sign(j) * c.command[j]);
-                    let teleop = c.flags & command_flags::TELEOPERATING != 0;
-                    plant.apply(enabled, if enabled { si } else { [0.0; 3] }, teleop);
+                    line.command(&c, from, estop, &sign, &mut plant);
+                    Some(c.daemon_time_ns)
                 }
                 Err(e) => {
                     eprintln!("mock-driver: command frame refused: {e}");
-                    continue;
+                    None
                 }
-            },
-            Err(_) => {
-                if enabled {
-                    let silent = last_command.elapsed().as_secs_f64() * 1e3;
-                    eprintln!(
-                        "mock-driver: no command frame for {silent:.1} ms (watchdog {:.1} ms): amplifier-enable dropped",
-                        watchdog.as_secs_f64() * 1e3
-                    );
-                    tripped = true;
-                }
-                enabled = false;
-                plant.apply(false, [0.0; 3], false);
+            };
+        let silent = if opts.paced {
+            pacer.wait();
+            let mut sent = None;
+            while let Ok((n, from)) = socket.recv_from(&mut buf) {
+                sent = command(&mut line, &buf[..n], from).or(sent);
             }
+            if let Some(sent) = sent {
+                lock_to(&mut pacer, period_ns, sent);
+            }
+            sent.is_none() && line.last_command.elapsed() > watchdog
+        } else {
+            match socket.recv_from(&mut buf) {
+                Ok((n, from)) => {
+                    command(&mut line, &buf[..n], from);
+                    false
+                }
+                Err(_) => true,
+            }
+        };
+        if silent {
+            line.silent(watchdog, &mut plant);
         }
-        if estop && enabled {
-            enabled = false;
+        if estop && line.enabled {
+            line.enabled = false;
             plant.apply(false, [0.0; 3], false);
         }
         let now = Instant::now();
@@ -227,10 +244,10 @@ pub fn run(opts: &MockOptions) -> Result<()> {
         if estop {
             flags |= sensor_flags::ESTOP;
         }
-        if enabled {
+        if line.enabled {
             flags |= sensor_flags::AMP_ENABLED;
         }
-        if tripped {
+        if line.tripped {
             flags |= sensor_flags::WATCHDOG;
         }
         seq += 1;
@@ -238,16 +255,108 @@ pub fn run(opts: &MockOptions) -> Result<()> {
             flags,
             driver_seq: seq,
             driver_time_ns: teleop_runtime::clock::monotonic_ns().unwrap_or(0) as u64,
-            echo_seq: echo,
+            echo_seq: line.echo,
             counts: [0, 1, 2].map(|j| (sign(j) * q[j] * cpr / TAU).round() as i64 + wrap(j)),
             pressures,
             truth: Some(truth),
         };
         let n = frame.encode(&mut out);
-        if let Some(p) = &peer {
+        if let Some(p) = &line.peer {
             // A daemon that is gone is the watchdog's business.
             let _gone = socket.send_to_addr(&out[..n], p);
         }
+    }
+}
+
+/// Half a period after the daemon's sends: the shift of a paced driver's
+/// clock (HARDWARE.md §3, "A driver on its own clock"), as a fieldbus
+/// master's sync shift is; the daemon's tick then finds an answer half a
+/// period old. At a phase of its own the two clocks can sit within their
+/// jitter of each other, and the daemon's ticks alternate between answers
+/// of one and of two periods before (11.7 % of the ticks found nothing new
+/// in one run of `teleop bench --backend external` before the lock). Each
+/// frame moves the clock an eighth of the way; a send time more than a
+/// second off is not this host's `CLOCK_MONOTONIC` and is ignored.
+fn lock_to(pacer: &mut Pacer, period_ns: i64, sent_ns: u64) {
+    let Ok(sent) = i64::try_from(sent_ns) else {
+        return;
+    };
+    let next = pacer.deadline_ns();
+    if (next - sent).abs() > 1_000_000_000 {
+        return;
+    }
+    let mut e = (next - sent - period_ns / 2).rem_euclid(period_ns);
+    if e > period_ns / 2 {
+        e -= period_ns;
+    }
+    pacer.shift(-e / 8);
+}
+
+/// The driver's side of the amplifier-enable line and who commands it.
+struct Line {
+    /// Where the daemon's frames come from (answers go there).
+    peer: Option<SocketAddr>,
+    /// The enable line.
+    enabled: bool,
+    /// The watchdog dropped the line; a frame with enable off re-arms it.
+    tripped: bool,
+    /// The daemon's sequence number of the newest command frame.
+    echo: u64,
+    /// When that frame came.
+    last_command: Instant,
+}
+
+impl Default for Line {
+    fn default() -> Self {
+        Self {
+            peer: None,
+            enabled: false,
+            tripped: false,
+            echo: 0,
+            last_command: Instant::now(),
+        }
+    }
+}
+
+impl Line {
+    /// A command frame from `from`: apply it (HARDWARE.md §3).
+    fn command(
+        &mut self,
+        c: &CommandFrame,
+        from: SocketAddr,
+        estop: bool,
+        sign: &impl Fn(usize) -> f64,
+        plant: &mut Plant,
+    ) {
+        self.peer = Some(from);
+        self.last_command = Instant::now();
+        self.echo = c.daemon_seq;
+        if self.tripped && !c.enable() {
+            self.tripped = false;
+            eprintln!("mock-driver: re-armed by a command with enable off");
+        }
+        self.enabled = c.enable() && !self.tripped && !estop;
+        let si = [0, 1, 2].map(|j| sign(j) * c.command[j]);
+        let teleop = c.flags & command_flags::TELEOPERATING != 0;
+        plant.apply(
+            self.enabled,
+            if self.enabled { si } else { [0.0; 3] },
+            teleop,
+        );
+    }
+
+    /// No command frame within the watchdog: the line drops, and stays down.
+    fn silent(&mut self, watchdog: Duration, plant: &mut Plant) {
+        if self.enabled {
+            let silent = self.last_command.elapsed().as_secs_f64() * 1e3;
+            eprintln!(
+                "mock-driver: no command frame for {silent:.1} ms (watchdog {:.1} ms): amplifier-enable dropped",
+                watchdog.as_secs_f64() * 1e3
+            );
+            self.tripped = true;
+        }
+        self.enabled = false;
+        plant.apply(false, [0.0; 3], false);
     }
 }
 
@@ -265,6 +374,15 @@ impl Drivers {
     /// If the configuration cannot be written, a driver cannot be started,
     /// or its socket does not appear within 10 s.
     pub fn start(cfg: &mut SimConfig, dir: &std::path::Path) -> Result<Self> {
+        Self::start_paced(cfg, dir, false)
+    }
+
+    /// [`Drivers::start`], with `paced` drivers on their own clock
+    /// ([`MockOptions::paced`]).
+    ///
+    /// # Errors
+    /// As [`Drivers::start`].
+    pub fn start_paced(cfg: &mut SimConfig, dir: &std::path::Path, paced: bool) -> Result<Self> {
         cfg.leader_daemon.backend = "external".into();
         cfg.follower_daemon.backend = "external".into();
         cfg.leader_daemon.hardware.driver_socket = dir.join("leader-driver.sock");
@@ -294,6 +412,7 @@ impl Drivers {
             let child = std::process::Command::new(&exe)
                 .args(["mock-driver", "--side", side, "--config"])
                 .arg(&file)
+                .args(paced.then_some("--paced"))
                 .stdin(std::process::Stdio::null())
                 .spawn()
                 .with_context(|| format!("starting {} mock-driver", exe.display()))?;

@@ -105,11 +105,27 @@ fn a_killed_driver_puts_the_daemon_in_its_safe_state() {
 
 #[test]
 fn a_killed_daemon_makes_the_driver_drop_amplifier_enable() {
+    killed_daemon(false);
+}
+
+/// The same through a driver on its own clock (`--paced`): teleoperation
+/// runs through it, and its watchdog is its own code path.
+#[test]
+fn a_killed_daemon_makes_a_paced_driver_drop_amplifier_enable() {
+    killed_daemon(true);
+}
+
+fn killed_daemon(paced: bool) {
     let _g = serial();
-    let (dir, net) = (Dir::new("hw-kill-daemon"), Net::new());
+    let (dir, net) = (Dir::new(&format!("hw-kill-daemon-{paced}")), Net::new());
     let k = dir.keys();
     let cfg = hw_config(&dir, &net, &k, None);
-    let drv = driver(&dir, &cfg, &["--watchdog-ms", "100"]);
+    let args: &[&str] = if paced {
+        &["--watchdog-ms", "100", "--paced"]
+    } else {
+        &["--watchdog-ms", "100"]
+    };
+    let drv = driver(&dir, &cfg, args);
     let _leader = Proc::spawn(LEADER, &dir, "leader", &cfg);
     let mut follower = Proc::spawn(FOLLOWER, &dir, "follower", &cfg);
     start_teleoperation(&net);

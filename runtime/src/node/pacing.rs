@@ -84,6 +84,18 @@ impl Pacer {
             skipped,
         }
     }
+
+    /// The next deadline (`CLOCK_MONOTONIC`, ns).
+    pub fn deadline_ns(&self) -> i64 {
+        self.deadline_ns
+    }
+
+    /// Move the next deadline, and every one after it, by `ns` (either
+    /// sign): how a clock is phase-locked to another (a paced hardware
+    /// driver to the daemon's sends, HARDWARE.md §3).
+    pub fn shift(&mut self, ns: i64) {
+        self.deadline_ns = self.deadline_ns.saturating_add(ns);
+    }
 }
 
 /// Wakes the network task when a state is ready: one datagram on a Unix
