@@ -44,8 +44,9 @@ pub struct MockDriverArgs {
     /// The hardware e-stop input reads pressed while this file exists.
     #[arg(long, value_name = "FILE")]
     estop_file: Option<PathBuf>,
-    /// Run on the driver's own clock at the control period (take the newest command frame,
-    /// step, answer, sleep) instead of answering each command frame as it comes (HARDWARE.md §1).
+    /// Run on the driver's own clock at the control period, half a period after the daemon's
+    /// sends (take the newest command frame, step, answer, sleep) instead of answering each
+    /// command frame as it comes (HARDWARE.md §3, "A driver on its own clock").
     #[arg(long)]
     paced: bool,
 }

@@ -49,7 +49,8 @@ pub struct MockOptions {
     pub estop_file: Option<PathBuf>,
     /// Encoder counts per revolution of the simulated hardware.
     pub counts_per_rev: f64,
-    /// Run on its own clock at the control period (HARDWARE.md §1): take
+    /// Run on its own clock at the control period (HARDWARE.md §3, "A
+    /// driver on its own clock"; `lock_to`): take
     /// the newest command frame waiting, step, answer, sleep; the daemon's
     /// frame then wakes nobody. Default: answer each command frame as it
     /// comes (the lowest latency, one wake-up per tick).
