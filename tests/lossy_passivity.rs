@@ -1,7 +1,7 @@
 //! Issue 9's lossy-network variants in `teleop sim` (simulated time, the
 //! link's seeded impairment model): the wave integral over 10 % loss with
-//! reordering stays bounded and passive, as its passivity observers see it
-//! and as the two ports' true energies say.
+//! reordering, and in bursts, stays bounded and passive, as its passivity
+//! observers see it and as the two ports' true energies say.
 //!
 //! Before the energy-conserving filter got its playout buffer (see
 //! `teleop_control::scheme::wave_integral`), the follower drifted into its
@@ -76,6 +76,37 @@ const REORDERING: Link = Link {
 fn wave_integral_stays_bounded_and_passive_with_loss_and_reordering() {
     for seed in [0, 1] {
         let s = run(Scheme::WaveIntegral, "base-free", seed, REORDERING, 20.0);
+        assert_eq!(s.fault, None, "seed {seed}");
+        for (what, e) in [
+            ("leader observer", s.leader),
+            ("follower observer", s.follower),
+            ("ports", s.ports),
+        ] {
+            assert!(e >= -1e-9, "seed {seed}: {what} {e} J");
+        }
+    }
+}
+
+/// Gilbert-Elliott loss, 10 % in bursts of 10 on average: one burst in
+/// eight outlasts the 20 ms playout. Before the playout grew over such a
+/// burst (`teleop_control::scheme::wave_integral`) the end effector drifted
+/// past its −12° stop at 12.6-16.6 s on all four seeds.
+#[test]
+fn wave_integral_stays_bounded_and_passive_through_loss_bursts() {
+    let bursts = Link {
+        delay_ms: 1.0,
+        loss: 0.1,
+        burst: 10.0,
+        reorder: false,
+    };
+    for seed in 0..4 {
+        let s = run(
+            Scheme::WaveIntegral,
+            "base-free",
+            seed,
+            bursts,
+            f64::INFINITY,
+        );
         assert_eq!(s.fault, None, "seed {seed}");
         for (what, e) in [
             ("leader observer", s.leader),

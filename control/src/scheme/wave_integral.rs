@@ -25,24 +25,48 @@
 //! in 8-16 s, where plain waves and CSM (whose FIFO is a playout buffer)
 //! stayed bounded (`tests/lossy_passivity.rs`).
 //!
-//! So the receiver plays the integral a fixed `playout` behind the newest
-//! index it has received (the sender's tick, [`super::bilateral`]'s packet
-//! index), as a jitter buffer does: every sample that has arrived by then is
-//! used, and a run of lost samples between two that arrived is bridged by
-//! linear interpolation of the integral, a constant wave over the gap, which
+//! So the receiver plays the integral `playout` behind the newest index it
+//! has received (the sender's tick, [`super::bilateral`]'s packet index), as
+//! a jitter buffer does: every sample that has arrived by then is used, and
+//! a run of lost samples between two that arrived is bridged by linear
+//! interpolation of the integral, a constant wave over the gap, which
 //! carries the exact integral with no more energy than the lost waves had
-//! (Cauchy-Schwarz again). A burst shorter than the playout costs nothing but
-//! that constant stretch; after a longer one the playout jumps ahead to
-//! `playout` behind the newest sample, and what the energy then cannot pay
-//! for is closed later, as before. The price is the playout delay itself,
-//! added to the link's in each direction; the energy limit is kept whatever
-//! the packets say, so a malformed or hostile sequence cannot make the
-//! channel active.
+//! (Cauchy-Schwarz again). A burst shorter than the playout costs nothing
+//! but that constant stretch.
+//!
+//! ## A burst longer than the playout: the playout grows
+//! Such a burst stalls the output at the newest sample. Skipping ahead to
+//! `playout` behind the next one, as this filter did next, plays a steady
+//! wave faster than real time, which costs more energy than it carried
+//! (Jensen: no catch-up after a stall is paid for), and half of each
+//! overrun stayed as drift (`teleop sim`, `base-free`, 10 % loss in bursts
+//! of 10: past the −12° stop at 12.6-16.6 s on 4 of 4 seeds). Instead the
+//! cursor goes on from where it stalled, one sender tick per tick, bridging
+//! the outage by interpolation: the playout has grown by the burst, up to
+//! the `PLAYOUT_CAPACITY − 1` ticks the ring holds (beyond that it skips,
+//! as before). It shrinks back one tick at a time, by playing two sender
+//! ticks in one, only when that costs no more than the sender had spent up
+//! to the tick reached: while the wave changes sign or rests, or from what
+//! bridging saved. The filter's energy limit is the sender's energy up to
+//! the tick it plays (001's `E_out ≤ E_delay`, interpolated like the
+//! integral over a gap), not the newest sample's, so the playout's reserve
+//! is not spent on a gap and stays for the next outage.
+//!
+//! The price is the playout delay itself, added to the link's in each
+//! direction, and after long bursts the grown playout with it. The limit is
+//! never above the newest sample's energy, whatever the packets say, so a
+//! malformed or hostile sequence cannot make the channel active.
 
 use crate::JointVector;
 
 /// Samples the receiver keeps (sender ticks): the longest playout is one less.
 pub const PLAYOUT_CAPACITY: usize = 128;
+
+/// Relative round-off allowed between the sender's energy sum and the
+/// filter's when deciding whether the playout may shrink: the two sums of the
+/// same waves differ in their last digits, which at rest would otherwise
+/// keep a grown playout forever.
+const ROUND_OFF: f64 = 1e-12;
 
 /// One packet of wave integral transmission, per joint.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -97,29 +121,31 @@ impl<const N: usize> WaveIntegrator<N> {
 /// (see the module documentation).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EnergyConservingFilter<const N: usize> {
-    /// Playout delay behind the newest sample received (s).
+    /// Playout delay the filter returns to, behind the newest sample (s).
     playout: f64,
     /// Received samples by sender tick (`index % PLAYOUT_CAPACITY`; index 0: empty).
     ring: [(u64, WaveIntegral<N>); PLAYOUT_CAPACITY],
     /// The newest sample received and its index (0: none yet).
     newest: (u64, WaveIntegral<N>),
-    /// The latest sample at or before the playout position (index, integral).
-    base: (u64, JointVector<N>),
+    /// The latest sample at or before the cursor and its index (0: the
+    /// sender's start, nothing sent).
+    base: (u64, WaveIntegral<N>),
     /// The sender tick being played (≤ 0: before the first; `None`: not started).
     cursor: Option<i64>,
     output: WaveIntegral<N>,
 }
 
 impl<const N: usize> EnergyConservingFilter<N> {
-    /// A filter at rest playing `playout` (s) behind the newest sample; the
-    /// playout is rounded to ticks at each step and capped at
-    /// `PLAYOUT_CAPACITY − 1` ticks.
+    /// A filter at rest that plays `playout` (s) behind the newest sample;
+    /// the playout is rounded to ticks at each step and capped at
+    /// `PLAYOUT_CAPACITY − 1` ticks. Over a longer outage it grows, up to
+    /// that cap, and comes back to `playout` as the energy allows.
     pub fn new(playout: f64) -> Self {
         Self {
             playout,
             ring: [(0, WaveIntegral::zero()); PLAYOUT_CAPACITY],
             newest: (0, WaveIntegral::zero()),
-            base: (0, JointVector::zeros()),
+            base: (0, WaveIntegral::zero()),
             cursor: None,
             output: WaveIntegral::zero(),
         }
@@ -146,42 +172,59 @@ impl<const N: usize> EnergyConservingFilter<N> {
         self.ring[(index % PLAYOUT_CAPACITY as u64) as usize] = (index, *packet);
     }
 
-    /// The stored integral of tick `index`, if it is still in the ring.
-    fn sample(&self, index: u64) -> Option<JointVector<N>> {
+    /// The stored sample of tick `index`, if it is still in the ring.
+    fn sample(&self, index: u64) -> Option<WaveIntegral<N>> {
         let (i, p) = &self.ring[(index % PLAYOUT_CAPACITY as u64) as usize];
-        (*i == index && index != 0).then_some(p.integral)
+        (*i == index && index != 0).then_some(*p)
     }
 
-    /// The integral to play at the cursor: the sample there, or the line
-    /// between the nearest samples around it.
-    fn target(&mut self, cursor: i64) -> JointVector<N> {
+    /// What to play at `cursor`: the sample there, or the line between the
+    /// nearest samples around it, integral and energy alike (a constant
+    /// wave over a gap, which by Cauchy-Schwarz costs no more than the
+    /// energy the line gives it). The energy, the filter's limit
+    /// (`E_delay`), is never above the newest sample's. Also returns the
+    /// latest sample at or before `cursor`, the next call's `base`.
+    fn point(&self, cursor: i64) -> (WaveIntegral<N>, (u64, WaveIntegral<N>)) {
         let Ok(p) = u64::try_from(cursor) else {
-            return JointVector::zeros();
+            return (WaveIntegral::zero(), self.base);
         };
         if p >= self.newest.0 {
-            return self.newest.1.integral;
+            return (self.newest.1, self.newest);
         }
-        if let Some(u) = self.sample(p) {
-            self.base = (p, u);
-            return u;
+        if let Some(s) = self.sample(p) {
+            return (s, (p, s));
         }
-        let floor = p
-            .saturating_sub(PLAYOUT_CAPACITY as u64 - 1)
-            .max(self.base.0 + 1);
-        if let Some((i, u)) = (floor..p)
+        let window = PLAYOUT_CAPACITY as u64 - 1;
+        let floor = p.saturating_sub(window).max(self.base.0 + 1);
+        let base = (floor..p)
             .rev()
-            .find_map(|i| self.sample(i).map(|u| (i, u)))
-        {
-            self.base = (i, u);
+            .find_map(|i| self.sample(i).map(|s| (i, s)))
+            .unwrap_or(self.base);
+        let (i0, s0) = base;
+        let (i1, s1) = (p + 1..self.newest.0.min(p.saturating_add(window)))
+            .find_map(|i| self.sample(i).map(|s| (i, s)))
+            .unwrap_or(self.newest);
+        if i1 <= i0 || i0 > p {
+            return (s1, base);
         }
-        let (i0, u0) = self.base;
-        let (i1, u1) = (p + 1..self.newest.0)
-            .find_map(|i| self.sample(i).map(|u| (i, u)))
-            .unwrap_or((self.newest.0, self.newest.1.integral));
-        if i1 <= i0 {
-            return u1;
-        }
-        u0 + (u1 - u0) * ((p - i0) as f64 / (i1 - i0) as f64)
+        let w = (p - i0) as f64 / (i1 - i0) as f64;
+        let at = WaveIntegral {
+            integral: s0.integral + (s1.integral - s0.integral) * w,
+            energy: (s0.energy + (s1.energy - s0.energy) * w).inf(&self.newest.1.energy),
+        };
+        (at, base)
+    }
+
+    /// Whether reaching `at` within one tick of `dt` s costs no more, on
+    /// every joint, than the energy `at` allows: `½(Û − Û_out)²/dt ≤ E − E_out`
+    /// up to the round-off of the two sides' sums ([`ROUND_OFF`]; the step's
+    /// limit itself has no such slack).
+    fn affordable(&self, at: &WaveIntegral<N>, dt: f64) -> bool {
+        (0..N).all(|j| {
+            let d = at.integral[j] - self.output.integral[j];
+            0.5 * d * d / dt
+                <= at.energy[j] - self.output.energy[j] + ROUND_OFF * at.energy[j].abs()
+        })
     }
 
     /// This tick's output wave `u_out` (held for `dt` s).
@@ -189,24 +232,36 @@ impl<const N: usize> EnergyConservingFilter<N> {
         if self.newest.0 == 0 || dt.is_nan() || dt <= 0.0 {
             return JointVector::zeros();
         }
-        let delay = ((self.playout / dt).round().max(0.0) as i64).min(PLAYOUT_CAPACITY as i64 - 1);
+        let longest = PLAYOUT_CAPACITY as i64 - 1;
+        let delay = ((self.playout / dt).round().max(0.0) as i64).min(longest);
         // One sender tick per tick from `delay` behind the first sample,
-        // never more than that behind the newest (after an outage: skip
-        // ahead), never past it (stall).
+        // never past the newest (stall: the playout grows by the outage),
+        // never more than the ring behind it (skip).
         let newest = i64::try_from(self.newest.0).unwrap_or(i64::MAX);
-        let cursor = self
+        let next = self
             .cursor
-            .map_or(newest - delay, |c| c + 1)
-            .max(newest - delay)
+            .map_or(newest - delay, |c| c.saturating_add(1))
+            .max(newest - longest)
             .min(newest);
+        let (mut cursor, mut point) = (next, self.point(next));
+        // A playout grown past `delay` shrinks by one tick when playing two
+        // ticks in one costs no more than the sender had spent by then.
+        if newest - next > delay {
+            let skip = self.point(next + 1);
+            if self.affordable(&skip.0, dt) {
+                (cursor, point) = (next + 1, skip);
+            }
+        }
         self.cursor = Some(cursor);
-        let target = self.target(cursor);
+        let (target, base) = point;
+        self.base = base;
         let mut u = JointVector::zeros();
         for j in 0..N {
-            let want = (target[j] - self.output.integral[j]) / dt;
-            let available = (self.newest.1.energy[j] - self.output.energy[j]).max(0.0);
+            let want = (target.integral[j] - self.output.integral[j]) / dt;
+            let available = (target.energy[j] - self.output.energy[j]).max(0.0);
             let most = (2.0 * available / dt).sqrt();
-            u[j] = want.clamp(-most, most);
+            let limited = want.clamp(-most, most);
+            u[j] = if limited.is_finite() { limited } else { 0.0 };
         }
         self.output.integral += u * dt;
         self.output.energy += u.component_mul(&u) * (0.5 * dt);
@@ -268,10 +323,56 @@ mod tests {
         }
     }
 
+    /// The hostile side: packets of any index, integral and energy,
+    /// including non-finite ones, never make the filter output more energy
+    /// than the most any packet it took claimed, nor a non-finite wave.
+    fn arbitrary_packet() -> impl Strategy<Value = (u64, f64, f64)> {
+        let value = prop_oneof![
+            8 => -1e3f64..1e3,
+            1 => Just(f64::NAN),
+            1 => Just(f64::INFINITY),
+            1 => Just(-1e300),
+            1 => Just(1e300),
+        ];
+        let index = prop_oneof![
+            8 => 0u64..400,
+            1 => Just(u64::MAX),
+            1 => Just(i64::MAX as u64),
+            1 => (i64::MAX as u64 - 300)..=(i64::MAX as u64),
+        ];
+        (index, value.clone(), value)
+    }
+
+    proptest! {
+        #[test]
+        fn hostile_packets_cannot_make_the_channel_active(
+            packets in proptest::collection::vec(proptest::option::of(arbitrary_packet()), 1..400),
+            playout in 0usize..200,
+        ) {
+            let dt = 1e-3;
+            let mut rx = EnergyConservingFilter::<1>::new(playout as f64 * dt);
+            let mut claimed = 0.0f64;
+            for p in &packets {
+                if let Some((index, integral, energy)) = *p {
+                    rx.receive(
+                        &WaveIntegral { integral: Vector1::new(integral), energy: Vector1::new(energy) },
+                        index,
+                    );
+                    if energy.is_finite() && integral.is_finite() {
+                        claimed = claimed.max(energy);
+                    }
+                }
+                let u = rx.step(dt)[0];
+                prop_assert!(u.is_finite());
+                prop_assert!(rx.output().energy[0] <= claimed * (1.0 + 1e-12) + 1e-12);
+            }
+        }
+    }
+
     /// The sender's waves of ticks `1..=ticks`, `c` held, through bursts of
-    /// `burst` lost packets every 50; returns the receiver's largest gap to
-    /// the sender's integral `playout` ticks earlier, over the last 500 ticks.
-    fn steady_wave_through_bursts(playout: usize, burst: usize) -> f64 {
+    /// `burst` lost packets every 100; returns the receiver's largest gap to
+    /// the sender's integral `lag` ticks earlier, over the last 500 ticks.
+    fn steady_wave_through_bursts(playout: usize, burst: usize, lag: usize) -> f64 {
         let (dt, c, ticks) = (1e-3, 2.0, 3000usize);
         let mut tx = WaveIntegrator::<1>::default();
         let mut rx = EnergyConservingFilter::<1>::new(playout as f64 * dt);
@@ -279,29 +380,56 @@ mod tests {
         let mut worst = 0.0f64;
         for k in 1..=ticks {
             sent.push(tx.step(&Vector1::new(c), dt));
-            if k % 50 >= burst {
+            if k % 100 < 100 - burst {
                 rx.receive(&sent[k - 1], k as u64);
             }
             rx.step(dt);
             if k > ticks - 500 {
-                let gap = sent[k - 1 - playout].integral[0] - rx.output().integral[0];
+                let gap = sent[k - 1 - lag].integral[0] - rx.output().integral[0];
                 worst = worst.max(gap.abs());
             }
         }
         worst
     }
 
-    /// A static force on a wave port is a steady wave. Closing the gap of a
-    /// burst at the newest sample costs twice the energy the lost waves
-    /// carried, so without a playout the gap stays and grows burst by burst
-    /// (the follower's drift); with a playout longer than the bursts the
-    /// lost stretch is bridged by interpolation and nothing is lost.
+    /// A static force on a wave port is a steady wave. A burst shorter than
+    /// the playout is bridged by interpolation; a longer one stalls the
+    /// output and the playout grows to the burst, so the integral stays
+    /// exact, only later. (Skipping ahead to the playout instead, as the
+    /// filter once did, costs more than the lost waves carried, and the gap
+    /// grew burst by burst: the follower's drift.)
     #[test]
-    fn a_playout_longer_than_the_bursts_keeps_a_steady_wave_exact() {
-        let without = steady_wave_through_bursts(0, 10);
-        let with = steady_wave_through_bursts(20, 10);
-        assert!(without > 0.05, "no drift without a playout: {without}");
-        assert!(with < 1e-9, "gap {with} with a 20-tick playout");
+    fn a_steady_wave_stays_exact_through_bursts_the_playout_grows_to() {
+        assert!(steady_wave_through_bursts(20, 10, 20) < 1e-9);
+        assert!(steady_wave_through_bursts(20, 40, 40) < 1e-9);
+        assert!(steady_wave_through_bursts(0, 10, 10) < 1e-9);
+    }
+
+    /// Once the wave stops the grown playout costs nothing to shrink: it
+    /// comes back to its setting, one tick per tick, and the integral is
+    /// still exact.
+    #[test]
+    fn a_grown_playout_shrinks_back_when_the_energy_allows() {
+        let dt = 1e-3;
+        let mut tx = WaveIntegrator::<1>::default();
+        let mut rx = EnergyConservingFilter::<1>::new(5.0 * dt);
+        let playout = |rx: &EnergyConservingFilter<1>| rx.newest.0 as i64 - rx.cursor.unwrap();
+        let mut last = WaveIntegral::zero();
+        for k in 1..=400u64 {
+            let u = if k < 200 { 2.0 } else { 0.0 };
+            last = tx.step(&Vector1::new(u), dt);
+            // One 50-tick burst while the wave is held.
+            if !(100..150).contains(&k) {
+                rx.receive(&last, k);
+            }
+            rx.step(dt);
+            if k == 199 {
+                assert_eq!(playout(&rx), 50);
+            }
+        }
+        assert_eq!(playout(&rx), 5);
+        assert!((rx.output().integral[0] - last.integral[0]).abs() < 1e-9);
+        assert!(rx.output().energy[0] <= last.energy[0]);
     }
 
     #[test]

@@ -136,7 +136,9 @@ pub struct WaveIntegralConfig {
     /// plays the received integral this long behind the newest sample, so a
     /// loss burst shorter than it is bridged exactly
     /// (`teleop_control::scheme::wave_integral`). 20 ms: at 10 % loss in
-    /// bursts of 10 on average, 12 % of the bursts are longer.
+    /// bursts of 10 on average, 12 % of the bursts are longer; after one the
+    /// playout has grown to it (up to 127 ticks) and shrinks back only where
+    /// the energy allows.
     pub playout_ms: f64,
 }
 
