@@ -185,6 +185,13 @@ impl<const N: usize> EnergyConservingFilter<N> {
     /// (`E_delay`), is never above the newest sample's. Also returns the
     /// latest sample at or before `cursor`, the next call's `base`.
     fn point(&self, cursor: i64) -> (WaveIntegral<N>, (u64, WaveIntegral<N>)) {
+        let (mut at, base) = self.interpolate(cursor);
+        at.energy = at.energy.inf(&self.newest.1.energy);
+        (at, base)
+    }
+
+    /// [`Self::point`] before its energy is capped at the newest sample's.
+    fn interpolate(&self, cursor: i64) -> (WaveIntegral<N>, (u64, WaveIntegral<N>)) {
         let Ok(p) = u64::try_from(cursor) else {
             return (WaveIntegral::zero(), self.base);
         };
@@ -210,7 +217,7 @@ impl<const N: usize> EnergyConservingFilter<N> {
         let w = (p - i0) as f64 / (i1 - i0) as f64;
         let at = WaveIntegral {
             integral: s0.integral + (s1.integral - s0.integral) * w,
-            energy: (s0.energy + (s1.energy - s0.energy) * w).inf(&self.newest.1.energy),
+            energy: s0.energy + (s1.energy - s0.energy) * w,
         };
         (at, base)
     }
@@ -325,7 +332,8 @@ mod tests {
 
     /// The hostile side: packets of any index, integral and energy,
     /// including non-finite ones, never make the filter output more energy
-    /// than the most any packet it took claimed, nor a non-finite wave.
+    /// than the newest packet it took claims (not even a lower-index one
+    /// claiming more), nor a non-finite wave.
     fn arbitrary_packet() -> impl Strategy<Value = (u64, f64, f64)> {
         let value = prop_oneof![
             8 => -1e3f64..1e3,
@@ -351,20 +359,17 @@ mod tests {
         ) {
             let dt = 1e-3;
             let mut rx = EnergyConservingFilter::<1>::new(playout as f64 * dt);
-            let mut claimed = 0.0f64;
             for p in &packets {
                 if let Some((index, integral, energy)) = *p {
                     rx.receive(
                         &WaveIntegral { integral: Vector1::new(integral), energy: Vector1::new(energy) },
                         index,
                     );
-                    if energy.is_finite() && integral.is_finite() {
-                        claimed = claimed.max(energy);
-                    }
                 }
                 let u = rx.step(dt)[0];
                 prop_assert!(u.is_finite());
-                prop_assert!(rx.output().energy[0] <= claimed * (1.0 + 1e-12) + 1e-12);
+                let newest = rx.newest.1.energy[0];
+                prop_assert!(rx.output().energy[0] <= newest * (1.0 + 1e-12) + 1e-12);
             }
         }
     }
