@@ -41,7 +41,9 @@
 //! (Jensen: no catch-up after a stall is paid for), and half of each
 //! overrun stayed as drift (`teleop sim`, `base-free`, 10 % loss in bursts
 //! of 10: past the −12° stop at 12.6-16.6 s on 4 of 4 seeds). Instead the
-//! cursor goes on from where it stalled, one sender tick per tick, bridging
+//! cursor goes on from where it stalled, in real time (as many sender ticks
+//! as each of its own ticks spans, so a receiver whose ticks are late or
+//! resynchronised does not fall behind), bridging
 //! the outage by interpolation: the playout has grown by the burst, up to
 //! the `PLAYOUT_CAPACITY − 1` ticks the ring holds (beyond that it skips,
 //! as before). It shrinks back one tick at a time, by playing two sender
@@ -123,6 +125,11 @@ impl<const N: usize> WaveIntegrator<N> {
 pub struct EnergyConservingFilter<const N: usize> {
     /// Playout delay the filter returns to, behind the newest sample (s).
     playout: f64,
+    /// The sender's tick, the time one sample index stands for (s).
+    period: f64,
+    /// The part of a sender tick this side's ticks have spanned and the
+    /// cursor has not yet advanced by (0..1).
+    owed: f64,
     /// Received samples by sender tick (`index % PLAYOUT_CAPACITY`; index 0: empty).
     ring: [(u64, WaveIntegral<N>); PLAYOUT_CAPACITY],
     /// The newest sample received and its index (0: none yet).
@@ -136,13 +143,21 @@ pub struct EnergyConservingFilter<const N: usize> {
 }
 
 impl<const N: usize> EnergyConservingFilter<N> {
-    /// A filter at rest that plays `playout` (s) behind the newest sample;
-    /// the playout is rounded to ticks at each step and capped at
+    /// A filter at rest that plays `playout` (s) behind the newest sample of
+    /// a sender ticking every `period` (s, > 0; the session's control
+    /// period); the playout is rounded to ticks and capped at
     /// `PLAYOUT_CAPACITY − 1` ticks. Over a longer outage it grows, up to
     /// that cap, and comes back to `playout` as the energy allows.
-    pub fn new(playout: f64) -> Self {
+    pub fn new(playout: f64, period: f64) -> Self {
         Self {
             playout,
+            // A period that is not a positive time would stop the cursor.
+            period: if period > 0.0 && period.is_finite() {
+                period
+            } else {
+                1e-3
+            },
+            owed: 0.0,
             ring: [(0, WaveIntegral::zero()); PLAYOUT_CAPACITY],
             newest: (0, WaveIntegral::zero()),
             base: (0, WaveIntegral::zero()),
@@ -240,14 +255,24 @@ impl<const N: usize> EnergyConservingFilter<N> {
             return JointVector::zeros();
         }
         let longest = PLAYOUT_CAPACITY as i64 - 1;
-        let delay = ((self.playout / dt).round().max(0.0) as i64).min(longest);
-        // One sender tick per tick from `delay` behind the first sample,
-        // never past the newest (stall: the playout grows by the outage),
-        // never more than the ring behind it (skip).
+        let delay = ((self.playout / self.period).round().max(0.0) as i64).min(longest);
+        // As many sender ticks as this tick's `dt` spans (a late tick plays
+        // the ticks it missed, a short one may play none, so the playout is
+        // kept in time, not in ticks, whatever each side's clock does), from
+        // `delay` behind the first sample, never past the newest (stall: the
+        // playout grows by the outage), never more than the ring behind it
+        // (skip).
+        let span = self.owed + dt / self.period;
+        let whole = if span.is_finite() {
+            span.floor().clamp(0.0, longest as f64)
+        } else {
+            1.0
+        };
+        self.owed = (span - whole).clamp(0.0, 1.0);
         let newest = i64::try_from(self.newest.0).unwrap_or(i64::MAX);
         let next = self
             .cursor
-            .map_or(newest - delay, |c| c.saturating_add(1))
+            .map_or(newest - delay, |c| c.saturating_add(whole as i64))
             .max(newest - longest)
             .min(newest);
         let (mut cursor, mut point) = (next, self.point(next));
@@ -300,7 +325,7 @@ mod tests {
         ) {
             let dt = 1e-3;
             let mut tx = WaveIntegrator::<1>::default();
-            let mut rx = EnergyConservingFilter::<1>::new(playout as f64 * dt);
+            let mut rx = EnergyConservingFilter::<1>::new(playout as f64 * dt, dt);
             let mut sent = Vec::new();
             let mut energy_out = 0.0;
             let total = waves.len() + delay + 400;
@@ -358,7 +383,7 @@ mod tests {
             playout in 0usize..200,
         ) {
             let dt = 1e-3;
-            let mut rx = EnergyConservingFilter::<1>::new(playout as f64 * dt);
+            let mut rx = EnergyConservingFilter::<1>::new(playout as f64 * dt, dt);
             for p in &packets {
                 if let Some((index, integral, energy)) = *p {
                     rx.receive(
@@ -380,7 +405,7 @@ mod tests {
     fn steady_wave_through_bursts(playout: usize, burst: usize, lag: usize) -> f64 {
         let (dt, c, ticks) = (1e-3, 2.0, 3000usize);
         let mut tx = WaveIntegrator::<1>::default();
-        let mut rx = EnergyConservingFilter::<1>::new(playout as f64 * dt);
+        let mut rx = EnergyConservingFilter::<1>::new(playout as f64 * dt, dt);
         let mut sent = Vec::new();
         let mut worst = 0.0f64;
         for k in 1..=ticks {
@@ -410,6 +435,34 @@ mod tests {
         assert!(steady_wave_through_bursts(0, 10, 10) < 1e-9);
     }
 
+    /// A receiver whose ticks each last one and a half sender periods (as a
+    /// daemon's measured steps can, `controller_step` of the runtime)
+    /// plays in real time: its playout stays at its setting. Advancing one
+    /// sender tick per tick (and a second only where the energy allows,
+    /// which on a steady wave over 1.5 periods it does not), it grew by one
+    /// tick every three, to the ring's 127 ticks of added delay.
+    #[test]
+    fn a_slower_receiver_keeps_its_playout_in_time() {
+        let dt = 1e-3;
+        let mut tx = WaveIntegrator::<1>::default();
+        let mut rx = EnergyConservingFilter::<1>::new(20.0 * dt, dt);
+        let mut sent = WaveIntegral::zero();
+        // The receiver's next tick, in sender periods.
+        let mut tick = 1.5;
+        for k in 1..=1500u64 {
+            // A steady wave: a playout it grows it never shrinks.
+            sent = tx.step(&Vector1::new(1.0), dt);
+            rx.receive(&sent, k);
+            while tick <= k as f64 {
+                rx.step(1.5 * dt);
+                tick += 1.5;
+            }
+        }
+        let playout = rx.newest.0 as i64 - rx.cursor.unwrap();
+        assert!((19..=22).contains(&playout), "playout {playout} ticks");
+        assert!(rx.output().energy[0] <= sent.energy[0] * (1.0 + 1e-12));
+    }
+
     /// Once the wave stops the grown playout costs nothing to shrink: it
     /// comes back to its setting, one tick per tick, and the integral is
     /// still exact.
@@ -417,7 +470,7 @@ mod tests {
     fn a_grown_playout_shrinks_back_when_the_energy_allows() {
         let dt = 1e-3;
         let mut tx = WaveIntegrator::<1>::default();
-        let mut rx = EnergyConservingFilter::<1>::new(5.0 * dt);
+        let mut rx = EnergyConservingFilter::<1>::new(5.0 * dt, dt);
         let playout = |rx: &EnergyConservingFilter<1>| rx.newest.0 as i64 - rx.cursor.unwrap();
         let mut last = WaveIntegral::zero();
         for k in 1..=400u64 {
@@ -439,7 +492,7 @@ mod tests {
 
     #[test]
     fn an_older_packet_does_not_replace_the_newest() {
-        let mut rx = EnergyConservingFilter::<1>::new(0.0);
+        let mut rx = EnergyConservingFilter::<1>::new(0.0, 1e-3);
         let newer = WaveIntegral {
             integral: Vector1::new(2.0),
             energy: Vector1::new(1e4),

@@ -156,8 +156,8 @@ pub fn run_lossy(scheme: Scheme, wall: f64, delay_ms: usize, loss: f64) -> Outco
         WaveIntegrator::<1>::default(),
     );
     let (mut ecf_m, mut ecf_s) = (
-        EnergyConservingFilter::<1>::new(0.005),
-        EnergyConservingFilter::<1>::new(0.005),
+        EnergyConservingFilter::<1>::new(0.005, DT),
+        EnergyConservingFilter::<1>::new(0.005, DT),
     );
     let (mut csm_tx_m, mut csm_tx_s) = (CsmSender::<1>::new(DT), CsmSender::<1>::new(DT));
     let mut estimator = ContactEstimator::<1>::new(EstimatorSettings {

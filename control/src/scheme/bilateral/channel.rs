@@ -23,11 +23,12 @@ pub(super) struct WaveLink<const N: usize> {
 
 impl<const N: usize> WaveLink<N> {
     /// `playout`: the energy-conserving filter's playout delay (s);
-    /// `period`: the nominal control period one CSM sample stands for (s).
+    /// `period`: the nominal control period (s), the time one CSM sample
+    /// and one wave-integral sample index stand for.
     pub(super) fn new(playout: f64, period: f64) -> Self {
         Self {
             integral_tx: WaveIntegrator::default(),
-            integral_rx: EnergyConservingFilter::new(playout),
+            integral_rx: EnergyConservingFilter::new(playout, period),
             csm_tx: CsmSender::new(period),
             csm_rx: CsmReceiver::new(period),
         }
