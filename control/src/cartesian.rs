@@ -17,6 +17,7 @@
 //!   inverse kinematics with least-motion selection, TSMCSPO, the joint-limit
 //!   torque safety of Table 4.3, the wrench estimate sent back).
 
+pub mod contact;
 pub mod follower;
 pub mod identify;
 pub mod leader;

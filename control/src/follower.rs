@@ -232,6 +232,12 @@ impl<const N: usize> FollowerController<N> {
         self.tsmc.switching_gain()
     }
 
+    /// Widen the TSMC's boundary layer on `ŝ` to `phi` (rad/s) from the
+    /// next tick on ([`Tsmc::set_boundary_layer`]).
+    pub fn set_boundary_layer(&mut self, phi: &JointVector<N>) {
+        self.tsmc.set_boundary_layer(phi);
+    }
+
     /// Forget observer state.
     pub fn reset(&mut self) {
         self.spo.reset();

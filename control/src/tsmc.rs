@@ -99,6 +99,9 @@ pub struct Tsmc<const N: usize> {
     gains: TsmcGains<N>,
     switching_gain: JointVector<N>,
     terminal: bool,
+    /// The boundary layer in use (rad/s): `gains.boundary_layer` unless
+    /// widened by [`Tsmc::set_boundary_layer`].
+    layer: JointVector<N>,
 }
 
 impl<const N: usize> Tsmc<N> {
@@ -131,6 +134,7 @@ impl<const N: usize> Tsmc<N> {
             }
         }
         Ok(Self {
+            layer: gains.boundary_layer,
             gains,
             switching_gain,
             terminal: true,
@@ -142,6 +146,28 @@ impl<const N: usize> Tsmc<N> {
     pub fn linear(mut self) -> Self {
         self.terminal = false;
         self
+    }
+
+    /// Use the boundary layer `phi` (rad/s) on `ŝ` from the next
+    /// [`Tsmc::control`] on, per joint; a value below the layer the law was
+    /// built and checked with (`TsmcGains::boundary_layer`), or not finite,
+    /// gives that layer. Only widening is allowed: a wider layer lowers the
+    /// switching term's gain `K_sw/φ` inside it, so the sampled-stability
+    /// check of [`Tsmc::new`] holds for every accepted value.
+    pub fn set_boundary_layer(&mut self, phi: &JointVector<N>) {
+        for j in 0..N {
+            let min = self.gains.boundary_layer[j];
+            self.layer[j] = if phi[j].is_finite() && phi[j] > min {
+                phi[j]
+            } else {
+                min
+            };
+        }
+    }
+
+    /// The boundary layer in use (rad/s).
+    pub fn boundary_layer(&self) -> &JointVector<N> {
+        &self.layer
     }
 
     /// Switching gain `K_sw = Γ R_max (k1/ε0)` of eq 26 per joint (rad/s²).
@@ -183,8 +209,8 @@ impl<const N: usize> Tsmc<N> {
             } else {
                 g.eta3[j] * s
             };
-            let sw = if g.boundary_layer[j] > 0.0 {
-                sat(s, g.boundary_layer[j])
+            let sw = if self.layer[j] > 0.0 {
+                sat(s, self.layer[j])
             } else {
                 crate::math::sign(s)
             };

@@ -24,6 +24,7 @@
 //! the estimated wrench the environment applies to the tool is
 //! `Ŵ = −J^{−T} τ̂_e`.
 
+use super::contact::ContactSchedule;
 use crate::error::ControlError;
 use crate::follower::{FollowerController, FollowerModel, LeaderState};
 use crate::impedance::{ImpedanceFeedforward, TargetImpedance};
@@ -84,8 +85,11 @@ impl CrsNominal {
 pub struct CrsGains {
     /// SPO gains (eq 34, ERRATA 4).
     pub spo: SpoGains<6>,
-    /// TSMC gains (eqs 26-30, 39).
+    /// TSMC gains (eqs 26-30, 39); `tsmc.boundary_layer` is the free one.
     pub tsmc: TsmcGains<6>,
+    /// The boundary layer's schedule on the contact estimate
+    /// ([`super::contact`]).
+    pub contact: ContactSchedule,
 }
 
 impl CrsGains {
@@ -109,7 +113,11 @@ impl CrsGains {
             gamma: Joints::repeat(10.0),
             boundary_layer: Joints::repeat(0.2),
         };
-        Ok(Self { spo, tsmc })
+        Ok(Self {
+            spo,
+            tsmc,
+            contact: ContactSchedule::OFF,
+        })
     }
 }
 
@@ -171,6 +179,11 @@ pub struct CrsTsmcspo {
     law: FollowerController<6>,
     nominal: CrsNominal,
     velocity: Joints,
+    schedule: ContactSchedule,
+    /// The free boundary layer (rad/s), `TsmcGains::boundary_layer`.
+    free_layer: Joints,
+    /// The low-passed magnitude of the estimated contact force (N).
+    contact_force: f64,
 }
 
 impl CrsTsmcspo {
@@ -185,6 +198,7 @@ impl CrsTsmcspo {
         q0: &Joints,
         dt: f64,
     ) -> Result<Self, ControlError> {
+        gains.contact.validate()?;
         let model = FollowerModel {
             inertia: nominal.inertia(q0),
             damping: nominal.viscous,
@@ -210,6 +224,9 @@ impl CrsTsmcspo {
             law,
             nominal,
             velocity: Joints::zeros(),
+            schedule: gains.contact,
+            free_layer: gains.tsmc.boundary_layer,
+            contact_force: 0.0,
         })
     }
 
@@ -230,11 +247,14 @@ impl CrsTsmcspo {
     pub fn reset(&mut self) {
         self.law.reset();
         self.velocity = Joints::zeros();
+        self.contact_force = 0.0;
     }
 
     /// One tick: encoder angles `theta` (rad), the reference, the torque the
     /// drives applied on the previous tick `applied` (N·m), the slow loop's
-    /// Jacobians at `theta` and the period `dt` (s).
+    /// Jacobians at `theta` and the period `dt` (s). The TSMC's boundary
+    /// layer is the schedule's ([`super::contact`]) at the force estimated
+    /// up to the previous tick.
     pub fn step(
         &mut self,
         theta: &Joints,
@@ -250,14 +270,20 @@ impl CrsTsmcspo {
             velocity: reference.velocity,
             operator_torque: Joints::zeros(),
         };
+        let sigma = self.schedule.blend(self.contact_force);
+        let layer = self.free_layer.map(|free| self.schedule.layer(free, sigma));
+        self.law.set_boundary_layer(&layer);
         let out = self.law.step(theta, &inertia, &known, applied, &leader, dt);
         if out.estimate.velocity.iter().all(|v| v.is_finite()) {
             self.velocity = out.estimate.velocity;
         }
+        let wrench = jacobian.wrench(&(-out.reaction_torque));
+        let force = wrench.fixed_rows::<3>(0).norm();
+        self.contact_force = self.schedule.filter(self.contact_force, force, dt);
         CrsOutput {
             torque: out.torque,
             reaction_torque: out.reaction_torque,
-            wrench: jacobian.wrench(&(-out.reaction_torque)),
+            wrench,
             velocity: out.estimate.velocity,
             saturated: out.saturated,
         }

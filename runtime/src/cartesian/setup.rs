@@ -11,6 +11,7 @@ use super::station::{
 };
 use crate::config::{ConfigError, ContactEstimate, Identification, SimConfig};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use teleop_control::cartesian::contact::ContactSchedule;
 use teleop_control::cartesian::follower::{ContactModel, FollowerParams, WrenchSource};
 use teleop_control::cartesian::leader::{CartesianLeader, LeaderParams};
 use teleop_control::cartesian::scheme::{CartesianScheme, SchemeParams};
@@ -138,7 +139,13 @@ pub fn slave_station_on(
     let dt = cfg.period();
     let mut gains =
         CrsGains::standard(dt).map_err(|e| invalid(file, "run.period_ms", e.to_string()))?;
-    gains.tsmc.boundary_layer = SlaveJoints::repeat(cfg.cartesian.boundary_layer_rad_s);
+    let c = &cfg.cartesian;
+    gains.tsmc.boundary_layer = SlaveJoints::repeat(c.boundary_layer_rad_s);
+    gains.contact = ContactSchedule {
+        boundary_layer: c.contact_boundary_layer_rad_s,
+        force: (c.contact_force_n[0], c.contact_force_n[1]),
+        time_constant: c.contact_filter_ms * 1e-3,
+    };
     let params = FollowerParams {
         clutch: ClutchParams {
             scale: cfg.cartesian.motion_scale,

@@ -176,13 +176,24 @@ pub struct CartesianConfig {
     /// `"point-force"` (a force at the tool point, no moment, least squares
     /// on the six torques).
     pub estimate: ContactEstimate,
-    /// Boundary layer of the slave's TSMC on its sliding variable `ŝ`
-    /// (rad/s, every joint), 0 ..= 100. Wider, the TSMC chatters less and
-    /// the stiff contact's force is smoother, which the estimate follows
-    /// better (crs-writing 18.9 % → 11.2 % of the peak at 2 rad/s), but the
-    /// tool tracks worse (1.2 → 3.7 mm out of contact): 0.2 stays the
-    /// default (README "6-DOF system (001)").
+    /// Boundary layer of the slave's TSMC on its sliding variable `ŝ` out
+    /// of contact (rad/s, every joint), 0 ..= 100. Wider, the TSMC chatters
+    /// less, but the tool tracks worse (crs-writing 1.2 → 3.7 mm out of
+    /// contact at 2 rad/s; README "6-DOF system (001)").
     pub boundary_layer_rad_s: f64,
+    /// The layer in contact (rad/s), 0 ..= 100; at or below
+    /// `boundary_layer_rad_s` the layer is not scheduled. The layer blends
+    /// to it as the slave's own estimated contact force (the force part of
+    /// `−J^{−T} τ̂_e`, low-passed by `contact_filter_ms`) rises through
+    /// `contact_force_n` (`teleop_control::cartesian::contact`): the
+    /// stiff contact is smoother, which the estimate follows better.
+    pub contact_boundary_layer_rad_s: f64,
+    /// Estimated force where the blend starts and where it is complete
+    /// (N), 0 ..= 1000, the first below the second.
+    pub contact_force_n: [f64; 2],
+    /// Time constant of the low-pass on the estimated force the schedule
+    /// reads (ms), 0 ..= 1000.
+    pub contact_filter_ms: f64,
     /// Triple pole `λd` of the SPO that estimates `τ̂_e` (rad/s, every
     /// joint), 1 ..= 1000; `None`: the tracking observer's (60 rad/s).
     /// Faster is worse here: at 120 rad/s crs-writing's estimate error went
@@ -244,6 +255,9 @@ impl Default for CartesianConfig {
             sensor: WristSensorConfig::default(),
             estimate: ContactEstimate::default(),
             boundary_layer_rad_s: 0.2,
+            contact_boundary_layer_rad_s: 0.0,
+            contact_force_n: [5.0, 10.0],
+            contact_filter_ms: 20.0,
             estimation_pole_rad_s: None,
         }
     }
@@ -275,6 +289,28 @@ impl CartesianConfig {
             self.boundary_layer_rad_s,
             0.0,
             100.0,
+        )?;
+        c.range(
+            "cartesian.contact_boundary_layer_rad_s",
+            self.contact_boundary_layer_rad_s,
+            0.0,
+            100.0,
+        )?;
+        c.all("cartesian.contact_force_n", &self.contact_force_n, 0.0, 1000.0)?;
+        if self.contact_force_n[0] >= self.contact_force_n[1] {
+            return Err(c.invalid(
+                "cartesian.contact_force_n",
+                format!(
+                    "[start, full] = {:?} N: the start must be below the full level",
+                    self.contact_force_n
+                ),
+            ));
+        }
+        c.range(
+            "cartesian.contact_filter_ms",
+            self.contact_filter_ms,
+            0.0,
+            1000.0,
         )?;
         if let Some(l) = self.estimation_pole_rad_s {
             c.range("cartesian.estimation_pole_rad_s", l, 1.0, 1000.0)?;

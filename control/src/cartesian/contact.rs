@@ -1,0 +1,138 @@
+//! The slave's TSMC boundary layer scheduled on its own contact estimate: a
+//! departure from 000, whose layer (eq 26's `sign(ŝ)`, smoothed as
+//! `sat(ŝ/φ)` in [`crate::tsmc`]) is one constant.
+//!
+//! Why: on a stiff surface the TSMC's switching term, a gain `K_sw/φ` on `ŝ`
+//! inside the layer (eq 26, `K_sw = Γ R_max k1/ε0` of eq 27), turns the
+//! master's encoder steps and its own chatter into a 10-25 Hz oscillation
+//! of the contact force that the SPO's estimate (eq 47, a triple pole at
+//! `λd`, eq 34) cannot follow. A wider layer smooths the contact, and a
+//! wider layer out of contact costs tracking. So the layer is widened only
+//! where there is contact, judged by the slave's own sensorless estimate
+//! (no sensor, no truth): the force part of `Ŵ = −J^{−T} τ̂_e`, low-passed,
+//! blends the layer from the free value (`TsmcGains::boundary_layer`) to
+//! [`ContactSchedule::boundary_layer`] between two force levels, with a
+//! smooth step so the schedule has no corner.
+//!
+//! A wider layer only lowers the switching gain inside it, so the sampled
+//! stability check of [`crate::tsmc::Tsmc::new`] holds all along
+//! ([`crate::tsmc::Tsmc::set_boundary_layer`] never narrows below the
+//! checked layer); outside the layer the reaching condition of eq 26 is
+//! unchanged.
+
+use crate::error::{check_range, ControlError};
+
+/// When and how far the layer widens in contact.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactSchedule {
+    /// Layer on `ŝ` in full contact (rad/s), every joint; at or below the
+    /// free layer the schedule does nothing.
+    pub boundary_layer: f64,
+    /// Estimated force (N) at which the blend starts and at which it is
+    /// complete, `0 ≤ start < full`.
+    pub force: (f64, f64),
+    /// Time constant of the first-order low-pass on the estimated force's
+    /// magnitude (s), 0 for none: keeps the schedule from following the
+    /// estimate's own ripple.
+    pub time_constant: f64,
+}
+
+impl ContactSchedule {
+    /// No schedule: the layer stays the free one.
+    pub const OFF: Self = Self {
+        boundary_layer: 0.0,
+        force: (5.0, 10.0),
+        time_constant: 0.0,
+    };
+
+    /// Check ranges.
+    ///
+    /// # Errors
+    /// [`ControlError::OutOfRange`] naming the first value out of range.
+    pub fn validate(&self) -> Result<(), ControlError> {
+        let none = usize::MAX;
+        check_range(none, "contact.boundary_layer", self.boundary_layer, 0.0, 1e6)?;
+        check_range(none, "contact.force.start", self.force.0, 0.0, 1e4)?;
+        check_range(
+            none,
+            "contact.force.full",
+            self.force.1,
+            self.force.0 + 1e-6,
+            1e4,
+        )?;
+        check_range(none, "contact.time_constant", self.time_constant, 0.0, 10.0)?;
+        Ok(())
+    }
+
+    /// The blend `σ ∈ [0, 1]` at the filtered force `f` (N): 0 below the
+    /// start, 1 above the full level, `x²(3 − 2x)` between.
+    pub fn blend(&self, f: f64) -> f64 {
+        let x = ((f - self.force.0) / (self.force.1 - self.force.0)).clamp(0.0, 1.0);
+        if x.is_finite() {
+            x * x * (3.0 - 2.0 * x)
+        } else {
+            0.0
+        }
+    }
+
+    /// The layer (rad/s) at the blend `sigma` from the free layer `free`.
+    pub fn layer(&self, free: f64, sigma: f64) -> f64 {
+        free + sigma * (self.boundary_layer - free).max(0.0)
+    }
+
+    /// The low-pass's step: the filtered force `filtered` (N) after the
+    /// force `f` (N) was seen over `dt` (s). A non-finite `f` is ignored.
+    pub fn filter(&self, filtered: f64, f: f64, dt: f64) -> f64 {
+        if !f.is_finite() {
+            return filtered;
+        }
+        let a = if self.time_constant > 0.0 {
+            -(-dt / self.time_constant).exp_m1()
+        } else {
+            1.0
+        };
+        if a.is_finite() {
+            filtered + (f - filtered) * a.clamp(0.0, 1.0)
+        } else {
+            f
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_layer_blends_smoothly_from_free_to_contact_and_never_narrows() {
+        let s = ContactSchedule {
+            boundary_layer: 4.0,
+            force: (5.0, 10.0),
+            time_constant: 0.02,
+        };
+        s.validate().unwrap();
+        assert_eq!(s.layer(0.2, s.blend(0.0)), 0.2);
+        assert_eq!(s.layer(0.2, s.blend(5.0)), 0.2);
+        assert!((s.layer(0.2, s.blend(7.5)) - 2.1).abs() < 1e-12);
+        assert_eq!(s.layer(0.2, s.blend(50.0)), 4.0);
+        assert_eq!(s.layer(0.2, s.blend(f64::NAN)), 0.2);
+        // A contact layer below the free one does nothing.
+        let thin = ContactSchedule {
+            boundary_layer: 0.1,
+            ..s
+        };
+        assert_eq!(thin.layer(0.2, 1.0), 0.2);
+        // The low-pass: e^{−1} of the way left after one time constant.
+        let mut f = 0.0;
+        for _ in 0..20 {
+            f = s.filter(f, 10.0, 0.001);
+        }
+        assert!((f - 10.0 * (1.0 - (-1.0f64).exp())).abs() < 1e-9, "{f}");
+        assert_eq!(s.filter(f, f64::INFINITY, 0.001), f);
+        let bad = ContactSchedule {
+            force: (10.0, 5.0),
+            ..s
+        };
+        assert!(bad.validate().is_err());
+    }
+}
