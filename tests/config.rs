@@ -174,3 +174,25 @@ fn sim_out_into_an_unwritable_directory_fails_before_the_run() {
         String::from_utf8_lossy(&out.stdout)
     );
 }
+
+#[test]
+fn the_contact_schedule_of_the_6dof_slave_is_range_checked_naming_its_key() {
+    let msg = err("[cartesian]\ncontact_boundary_layer_rad_s = 500.0\n");
+    assert!(
+        msg.contains("cartesian.contact_boundary_layer_rad_s"),
+        "{msg}"
+    );
+    let msg = err("[cartesian]\ncontact_force_n = [8.0, 3.0]\n");
+    assert!(msg.contains("cartesian.contact_force_n"), "{msg}");
+    let msg = err("[cartesian]\ncontact_force_n = [-1.0, 3.0]\n");
+    assert!(msg.contains("cartesian.contact_force_n"), "{msg}");
+    let msg = err("[cartesian]\ncontact_filter_ms = -5.0\n");
+    assert!(msg.contains("cartesian.contact_filter_ms"), "{msg}");
+    let msg = err("[cartesian]\ncontact_release_mm_s = 1e9\n");
+    assert!(msg.contains("cartesian.contact_release_mm_s"), "{msg}");
+    SimConfig::parse(
+        "[cartesian]\ncontact_boundary_layer_rad_s = 50.0\ncontact_force_n = [3.0, 8.0]\n",
+        "ok.toml",
+    )
+    .unwrap();
+}

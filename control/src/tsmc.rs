@@ -227,3 +227,49 @@ impl<const N: usize> Tsmc<N> {
         out
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector1;
+
+    #[test]
+    fn the_boundary_layer_widens_on_request_and_never_narrows_below_the_checked_one() {
+        let dt = 1e-3;
+        let spo = SpoGains::from_pole(Vector1::new(60.0), Vector1::new(0.0035), dt).unwrap();
+        let g = TsmcGains {
+            beta: Vector1::new(10.0),
+            r: Vector1::new(0.7),
+            delta: Vector1::new(1e-5),
+            eta3: Vector1::new(0.0),
+            gamma: Vector1::new(10.0),
+            boundary_layer: Vector1::new(0.2),
+        };
+        let mut t = Tsmc::new(g, &spo, dt).unwrap();
+        // ŝ = 0.1 rad/s from a velocity error alone (ê = 0, x̃1 = 0).
+        let est = SpoEstimate {
+            position: Vector1::new(0.0),
+            velocity: Vector1::new(0.1),
+            perturbation: Vector1::new(0.0),
+            position_error: Vector1::new(0.0),
+        };
+        let r = Reference {
+            position: Vector1::new(0.0),
+            velocity: Vector1::new(0.0),
+            acceleration: Vector1::new(0.0),
+        };
+        let k = t.switching_gain()[0];
+        let switching = |t: &Tsmc<1>| {
+            let singular = 10.0 * 0.7 * 1e-5f64.powf(-0.3) * 0.1;
+            -t.control(&spo, &est, &r).ubar[0] * spo.alpha3[0] - singular
+        };
+        assert!((switching(&t) - k * 0.5).abs() < 1e-9 * k);
+        t.set_boundary_layer(&Vector1::new(5.0));
+        assert_eq!(t.boundary_layer()[0], 5.0);
+        assert!((switching(&t) - k * 0.02).abs() < 1e-9 * k);
+        for thin in [0.05, f64::NAN, -1.0] {
+            t.set_boundary_layer(&Vector1::new(thin));
+            assert_eq!(t.boundary_layer()[0], 0.2);
+        }
+    }
+}

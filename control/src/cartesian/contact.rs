@@ -14,6 +14,15 @@
 //! [`ContactSchedule::boundary_layer`] between two force levels, with a
 //! smooth step so the schedule has no corner.
 //!
+//! Leaving contact, the estimate lags the truth by the observer's `3/λd`
+//! (50 ms at 60 rad/s), and in that time the law still cancels the contact
+//! torque it no longer meets (eq 28's `−ψ̂`): with the wide layer's weak
+//! switching term the tool then falls behind a lifting hand by several
+//! millimetres. So the schedule also releases, with a second smooth step,
+//! as the reference's tool velocity points away from the surface (along
+//! the estimated force, which pushes out of it) faster than
+//! [`ContactSchedule::release_speed`]: the hand lifting off.
+//!
 //! A wider layer only lowers the switching gain inside it, so the sampled
 //! stability check of [`crate::tsmc::Tsmc::new`] holds all along
 //! ([`crate::tsmc::Tsmc::set_boundary_layer`] never narrows below the
@@ -21,6 +30,7 @@
 //! unchanged.
 
 use crate::error::{check_range, ControlError};
+use nalgebra::Vector3;
 
 /// When and how far the layer widens in contact.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -35,6 +45,9 @@ pub struct ContactSchedule {
     /// magnitude (s), 0 for none: keeps the schedule from following the
     /// estimate's own ripple.
     pub time_constant: f64,
+    /// Reference tool speed away from the surface (m/s) at which the layer
+    /// is back to the free one; 0 for no release.
+    pub release_speed: f64,
 }
 
 impl ContactSchedule {
@@ -43,6 +56,7 @@ impl ContactSchedule {
         boundary_layer: 0.0,
         force: (5.0, 10.0),
         time_constant: 0.0,
+        release_speed: 0.0,
     };
 
     /// Check ranges.
@@ -51,7 +65,13 @@ impl ContactSchedule {
     /// [`ControlError::OutOfRange`] naming the first value out of range.
     pub fn validate(&self) -> Result<(), ControlError> {
         let none = usize::MAX;
-        check_range(none, "contact.boundary_layer", self.boundary_layer, 0.0, 1e6)?;
+        check_range(
+            none,
+            "contact.boundary_layer",
+            self.boundary_layer,
+            0.0,
+            1e6,
+        )?;
         check_range(none, "contact.force.start", self.force.0, 0.0, 1e4)?;
         check_range(
             none,
@@ -61,15 +81,29 @@ impl ContactSchedule {
             1e4,
         )?;
         check_range(none, "contact.time_constant", self.time_constant, 0.0, 10.0)?;
+        check_range(none, "contact.release_speed", self.release_speed, 0.0, 10.0)?;
         Ok(())
     }
 
-    /// The blend `σ ∈ [0, 1]` at the filtered force `f` (N): 0 below the
-    /// start, 1 above the full level, `x²(3 − 2x)` between.
-    pub fn blend(&self, f: f64) -> f64 {
-        let x = ((f - self.force.0) / (self.force.1 - self.force.0)).clamp(0.0, 1.0);
-        if x.is_finite() {
+    /// The blend `σ ∈ [0, 1]` at the filtered force `force` (N, on the
+    /// tool, base frame) and the reference tool velocity `velocity` (m/s):
+    /// `step((|F| − start)/(full − start)) · (1 − step(v·F/|F| / release))`,
+    /// `step(x) = x²(3 − 2x)` on `x` clamped to `[0, 1]`; 0 if not finite.
+    pub fn blend(&self, force: &Vector3<f64>, velocity: &Vector3<f64>) -> f64 {
+        let step = |x: f64| {
+            let x = x.clamp(0.0, 1.0);
             x * x * (3.0 - 2.0 * x)
+        };
+        let f = force.norm();
+        let on = step((f - self.force.0) / (self.force.1 - self.force.0));
+        let away = if self.release_speed > 0.0 && f > 0.0 {
+            step(velocity.dot(force) / (f * self.release_speed))
+        } else {
+            0.0
+        };
+        let sigma = on * (1.0 - away);
+        if sigma.is_finite() {
+            sigma
         } else {
             0.0
         }
@@ -82,9 +116,9 @@ impl ContactSchedule {
 
     /// The low-pass's step: the filtered force `filtered` (N) after the
     /// force `f` (N) was seen over `dt` (s). A non-finite `f` is ignored.
-    pub fn filter(&self, filtered: f64, f: f64, dt: f64) -> f64 {
-        if !f.is_finite() {
-            return filtered;
+    pub fn filter(&self, filtered: &Vector3<f64>, f: &Vector3<f64>, dt: f64) -> Vector3<f64> {
+        if !f.iter().all(|x| x.is_finite()) {
+            return *filtered;
         }
         let a = if self.time_constant > 0.0 {
             -(-dt / self.time_constant).exp_m1()
@@ -94,7 +128,7 @@ impl ContactSchedule {
         if a.is_finite() {
             filtered + (f - filtered) * a.clamp(0.0, 1.0)
         } else {
-            f
+            *f
         }
     }
 }
@@ -109,13 +143,24 @@ mod tests {
             boundary_layer: 4.0,
             force: (5.0, 10.0),
             time_constant: 0.02,
+            release_speed: 0.01,
         };
         s.validate().unwrap();
-        assert_eq!(s.layer(0.2, s.blend(0.0)), 0.2);
-        assert_eq!(s.layer(0.2, s.blend(5.0)), 0.2);
-        assert!((s.layer(0.2, s.blend(7.5)) - 2.1).abs() < 1e-12);
-        assert_eq!(s.layer(0.2, s.blend(50.0)), 4.0);
-        assert_eq!(s.layer(0.2, s.blend(f64::NAN)), 0.2);
+        let up = |f: f64| Vector3::new(0.0, 0.0, f);
+        let still = Vector3::zeros();
+        assert_eq!(s.layer(0.2, s.blend(&up(0.0), &still)), 0.2);
+        assert_eq!(s.layer(0.2, s.blend(&up(5.0), &still)), 0.2);
+        assert!((s.layer(0.2, s.blend(&up(7.5), &still)) - 2.1).abs() < 1e-12);
+        assert_eq!(s.layer(0.2, s.blend(&up(50.0), &still)), 4.0);
+        assert_eq!(s.layer(0.2, s.blend(&up(f64::NAN), &still)), 0.2);
+        // Sliding along the surface or pressing into it keeps the layer;
+        // lifting off at the release speed gives the free one back.
+        let along = Vector3::new(0.0, 0.05, -0.001);
+        assert_eq!(s.layer(0.2, s.blend(&up(50.0), &along)), 4.0);
+        let half = Vector3::new(0.0, 0.0, 0.005);
+        assert!((s.layer(0.2, s.blend(&up(50.0), &half)) - 2.1).abs() < 1e-12);
+        let lift = Vector3::new(0.0, 0.0, 0.01);
+        assert_eq!(s.layer(0.2, s.blend(&up(50.0), &lift)), 0.2);
         // A contact layer below the free one does nothing.
         let thin = ContactSchedule {
             boundary_layer: 0.1,
@@ -123,12 +168,12 @@ mod tests {
         };
         assert_eq!(thin.layer(0.2, 1.0), 0.2);
         // The low-pass: e^{−1} of the way left after one time constant.
-        let mut f = 0.0;
+        let mut f = Vector3::zeros();
         for _ in 0..20 {
-            f = s.filter(f, 10.0, 0.001);
+            f = s.filter(&f, &up(10.0), 0.001);
         }
-        assert!((f - 10.0 * (1.0 - (-1.0f64).exp())).abs() < 1e-9, "{f}");
-        assert_eq!(s.filter(f, f64::INFINITY, 0.001), f);
+        assert!((f.z - 10.0 * (1.0 - (-1.0f64).exp())).abs() < 1e-9, "{f}");
+        assert_eq!(s.filter(&f, &up(f64::INFINITY), 0.001), f);
         let bad = ContactSchedule {
             force: (10.0, 5.0),
             ..s

@@ -33,7 +33,7 @@ use crate::kinematics::multirate::CrsJacobian;
 use crate::kinematics::rnea::RigidChain;
 use crate::spo::SpoGains;
 use crate::tsmc::TsmcGains;
-use nalgebra::{Isometry3, SVector};
+use nalgebra::{Isometry3, SVector, Vector3};
 
 /// Velocity scale of the nominal Coulomb friction's smooth sign (rad/s):
 /// small against the joint rates of a slow motion (0.1 rad/s), so that the
@@ -182,8 +182,8 @@ pub struct CrsTsmcspo {
     schedule: ContactSchedule,
     /// The free boundary layer (rad/s), `TsmcGains::boundary_layer`.
     free_layer: Joints,
-    /// The low-passed magnitude of the estimated contact force (N).
-    contact_force: f64,
+    /// The low-passed estimated contact force on the tool (N, base frame).
+    contact_force: Vector3<f64>,
 }
 
 impl CrsTsmcspo {
@@ -226,7 +226,7 @@ impl CrsTsmcspo {
             velocity: Joints::zeros(),
             schedule: gains.contact,
             free_layer: gains.tsmc.boundary_layer,
-            contact_force: 0.0,
+            contact_force: Vector3::zeros(),
         })
     }
 
@@ -247,7 +247,7 @@ impl CrsTsmcspo {
     pub fn reset(&mut self) {
         self.law.reset();
         self.velocity = Joints::zeros();
-        self.contact_force = 0.0;
+        self.contact_force = Vector3::zeros();
     }
 
     /// One tick: encoder angles `theta` (rad), the reference, the torque the
@@ -270,7 +270,10 @@ impl CrsTsmcspo {
             velocity: reference.velocity,
             operator_torque: Joints::zeros(),
         };
-        let sigma = self.schedule.blend(self.contact_force);
+        let v = (jacobian.jacobian * reference.velocity)
+            .fixed_rows::<3>(0)
+            .into_owned();
+        let sigma = self.schedule.blend(&self.contact_force, &v);
         let layer = self.free_layer.map(|free| self.schedule.layer(free, sigma));
         self.law.set_boundary_layer(&layer);
         let out = self.law.step(theta, &inertia, &known, applied, &leader, dt);
@@ -278,8 +281,8 @@ impl CrsTsmcspo {
             self.velocity = out.estimate.velocity;
         }
         let wrench = jacobian.wrench(&(-out.reaction_torque));
-        let force = wrench.fixed_rows::<3>(0).norm();
-        self.contact_force = self.schedule.filter(self.contact_force, force, dt);
+        let force = wrench.fixed_rows::<3>(0).into_owned();
+        self.contact_force = self.schedule.filter(&self.contact_force, &force, dt);
         CrsOutput {
             torque: out.torque,
             reaction_torque: out.reaction_torque,

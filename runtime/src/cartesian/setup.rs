@@ -145,6 +145,7 @@ pub fn slave_station_on(
         boundary_layer: c.contact_boundary_layer_rad_s,
         force: (c.contact_force_n[0], c.contact_force_n[1]),
         time_constant: c.contact_filter_ms * 1e-3,
+        release_speed: c.contact_release_mm_s * 1e-3,
     };
     let params = FollowerParams {
         clutch: ClutchParams {

@@ -194,6 +194,10 @@ pub struct CartesianConfig {
     /// Time constant of the low-pass on the estimated force the schedule
     /// reads (ms), 0 ..= 1000.
     pub contact_filter_ms: f64,
+    /// Reference tool speed away from the surface (along the estimated
+    /// force) at which the layer is back to the free one, the hand lifting
+    /// off (mm/s), 0 ..= 1000; 0: no release.
+    pub contact_release_mm_s: f64,
     /// Triple pole `λd` of the SPO that estimates `τ̂_e` (rad/s, every
     /// joint), 1 ..= 1000; `None`: the tracking observer's (60 rad/s).
     /// Faster is worse here: at 120 rad/s crs-writing's estimate error went
@@ -258,6 +262,7 @@ impl Default for CartesianConfig {
             contact_boundary_layer_rad_s: 0.0,
             contact_force_n: [5.0, 10.0],
             contact_filter_ms: 20.0,
+            contact_release_mm_s: 0.0,
             estimation_pole_rad_s: None,
         }
     }
@@ -296,7 +301,12 @@ impl CartesianConfig {
             0.0,
             100.0,
         )?;
-        c.all("cartesian.contact_force_n", &self.contact_force_n, 0.0, 1000.0)?;
+        c.all(
+            "cartesian.contact_force_n",
+            &self.contact_force_n,
+            0.0,
+            1000.0,
+        )?;
         if self.contact_force_n[0] >= self.contact_force_n[1] {
             return Err(c.invalid(
                 "cartesian.contact_force_n",
@@ -309,6 +319,12 @@ impl CartesianConfig {
         c.range(
             "cartesian.contact_filter_ms",
             self.contact_filter_ms,
+            0.0,
+            1000.0,
+        )?;
+        c.range(
+            "cartesian.contact_release_mm_s",
+            self.contact_release_mm_s,
             0.0,
             1000.0,
         )?;
