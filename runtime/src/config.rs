@@ -28,6 +28,7 @@ mod safety;
 mod scheme;
 mod sim_link;
 mod system;
+mod wrist_sensor;
 pub use alignment::AlignmentConfig;
 pub use checker::Checker;
 pub use control::{
@@ -49,8 +50,9 @@ pub use scheme::{
 pub use sim_link::SimLinkConfig;
 pub use system::{
     device_name, robot_name, CartesianConfig, ContactEstimate, Device, Identification, Robot,
-    System, WristSensorConfig, CARTESIAN_SCHEMES,
+    System, CARTESIAN_SCHEMES,
 };
+pub use wrist_sensor::WristSensorConfig;
 
 /// A configuration error, naming the file and the key.
 #[derive(Debug, thiserror::Error)]
