@@ -99,6 +99,9 @@ pub struct Tsmc<const N: usize> {
     gains: TsmcGains<N>,
     switching_gain: JointVector<N>,
     terminal: bool,
+    /// The boundary layer in use (rad/s): `gains.boundary_layer` unless
+    /// widened by [`Tsmc::set_boundary_layer`].
+    layer: JointVector<N>,
 }
 
 impl<const N: usize> Tsmc<N> {
@@ -131,6 +134,7 @@ impl<const N: usize> Tsmc<N> {
             }
         }
         Ok(Self {
+            layer: gains.boundary_layer,
             gains,
             switching_gain,
             terminal: true,
@@ -142,6 +146,28 @@ impl<const N: usize> Tsmc<N> {
     pub fn linear(mut self) -> Self {
         self.terminal = false;
         self
+    }
+
+    /// Use the boundary layer `phi` (rad/s) on `ŝ` from the next
+    /// [`Tsmc::control`] on, per joint; a value below the layer the law was
+    /// built and checked with (`TsmcGains::boundary_layer`), or not finite,
+    /// gives that layer. Only widening is allowed: a wider layer lowers the
+    /// switching term's gain `K_sw/φ` inside it, so the sampled-stability
+    /// check of [`Tsmc::new`] holds for every accepted value.
+    pub fn set_boundary_layer(&mut self, phi: &JointVector<N>) {
+        for j in 0..N {
+            let min = self.gains.boundary_layer[j];
+            self.layer[j] = if phi[j].is_finite() && phi[j] > min {
+                phi[j]
+            } else {
+                min
+            };
+        }
+    }
+
+    /// The boundary layer in use (rad/s).
+    pub fn boundary_layer(&self) -> &JointVector<N> {
+        &self.layer
     }
 
     /// Switching gain `K_sw = Γ R_max (k1/ε0)` of eq 26 per joint (rad/s²).
@@ -183,8 +209,8 @@ impl<const N: usize> Tsmc<N> {
             } else {
                 g.eta3[j] * s
             };
-            let sw = if g.boundary_layer[j] > 0.0 {
-                sat(s, g.boundary_layer[j])
+            let sw = if self.layer[j] > 0.0 {
+                sat(s, self.layer[j])
             } else {
                 crate::math::sign(s)
             };
@@ -199,5 +225,51 @@ impl<const N: usize> Tsmc<N> {
             out.error[j] = e;
         }
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector1;
+
+    #[test]
+    fn the_boundary_layer_widens_on_request_and_never_narrows_below_the_checked_one() {
+        let dt = 1e-3;
+        let spo = SpoGains::from_pole(Vector1::new(60.0), Vector1::new(0.0035), dt).unwrap();
+        let g = TsmcGains {
+            beta: Vector1::new(10.0),
+            r: Vector1::new(0.7),
+            delta: Vector1::new(1e-5),
+            eta3: Vector1::new(0.0),
+            gamma: Vector1::new(10.0),
+            boundary_layer: Vector1::new(0.2),
+        };
+        let mut t = Tsmc::new(g, &spo, dt).unwrap();
+        // ŝ = 0.1 rad/s from a velocity error alone (ê = 0, x̃1 = 0).
+        let est = SpoEstimate {
+            position: Vector1::new(0.0),
+            velocity: Vector1::new(0.1),
+            perturbation: Vector1::new(0.0),
+            position_error: Vector1::new(0.0),
+        };
+        let r = Reference {
+            position: Vector1::new(0.0),
+            velocity: Vector1::new(0.0),
+            acceleration: Vector1::new(0.0),
+        };
+        let k = t.switching_gain()[0];
+        let switching = |t: &Tsmc<1>| {
+            let singular = 10.0 * 0.7 * 1e-5f64.powf(-0.3) * 0.1;
+            -t.control(&spo, &est, &r).ubar[0] * spo.alpha3[0] - singular
+        };
+        assert!((switching(&t) - k * 0.5).abs() < 1e-9 * k);
+        t.set_boundary_layer(&Vector1::new(5.0));
+        assert_eq!(t.boundary_layer()[0], 5.0);
+        assert!((switching(&t) - k * 0.02).abs() < 1e-9 * k);
+        for thin in [0.05, f64::NAN, -1.0] {
+            t.set_boundary_layer(&Vector1::new(thin));
+            assert_eq!(t.boundary_layer()[0], 0.2);
+        }
     }
 }
