@@ -72,10 +72,12 @@ const REORDERING: Link = Link {
     reorder: true,
 };
 
-#[test]
-fn wave_integral_stays_bounded_and_passive_with_loss_and_reordering() {
-    for seed in [0, 1] {
-        let s = run(Scheme::WaveIntegral, "base-free", seed, REORDERING, 20.0);
+/// The wave integral over `link` on `base-free`, each of `seeds` for
+/// `seconds`: no fault, and neither observer nor the ports' true energy
+/// below zero.
+fn assert_bounded_and_passive(link: Link, seeds: std::ops::Range<u64>, seconds: f64) {
+    for seed in seeds {
+        let s = run(Scheme::WaveIntegral, "base-free", seed, link, seconds);
         assert_eq!(s.fault, None, "seed {seed}");
         for (what, e) in [
             ("leader observer", s.leader),
@@ -85,6 +87,11 @@ fn wave_integral_stays_bounded_and_passive_with_loss_and_reordering() {
             assert!(e >= -1e-9, "seed {seed}: {what} {e} J");
         }
     }
+}
+
+#[test]
+fn wave_integral_stays_bounded_and_passive_with_loss_and_reordering() {
+    assert_bounded_and_passive(REORDERING, 0..2, 20.0);
 }
 
 /// Gilbert-Elliott loss, 10 % in bursts of 10 on average: one burst in
@@ -99,23 +106,7 @@ fn wave_integral_stays_bounded_and_passive_through_loss_bursts() {
         burst: 10.0,
         reorder: false,
     };
-    for seed in 0..4 {
-        let s = run(
-            Scheme::WaveIntegral,
-            "base-free",
-            seed,
-            bursts,
-            f64::INFINITY,
-        );
-        assert_eq!(s.fault, None, "seed {seed}");
-        for (what, e) in [
-            ("leader observer", s.leader),
-            ("follower observer", s.follower),
-            ("ports", s.ports),
-        ] {
-            assert!(e >= -1e-9, "seed {seed}: {what} {e} J");
-        }
-    }
+    assert_bounded_and_passive(bursts, 0..4, f64::INFINITY);
 }
 
 #[test]
