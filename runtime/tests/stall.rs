@@ -59,8 +59,9 @@ fn config() -> SimConfig {
     SimConfig::default()
 }
 
-/// Run `seconds` of ee-contact; `stall(k)` gives the freeze (s) before tick k.
-fn run(seconds: f64, frozen: Frozen, stall: impl Fn(u64) -> f64) -> Outcome {
+/// Run `seconds` of ee-contact; `stall(k)` gives which loops freeze before
+/// tick k, and for how long (s).
+fn run(seconds: f64, stall: impl Fn(u64) -> (Frozen, f64)) -> Outcome {
     let cfg = config();
     let sc = scenario::find("ee-contact").unwrap();
     let mut leader = LeaderSim::new(&cfg, &sc, "<test>").unwrap();
@@ -74,7 +75,7 @@ fn run(seconds: f64, frozen: Frozen, stall: impl Fn(u64) -> f64) -> Outcome {
     let mut now = 0.0;
     let mut l_state = None;
     'run: for k in 0..(seconds / PERIOD) as u64 {
-        let freeze = stall(k);
+        let (frozen, freeze) = stall(k);
         // The side that runs on during the other's freeze ticks on stale data.
         let n = (freeze / PERIOD).round() as u64;
         for _ in 0..n {
@@ -133,8 +134,8 @@ fn run(seconds: f64, frozen: Frozen, stall: impl Fn(u64) -> f64) -> Outcome {
 fn check(frozen: Frozen) {
     static CALM: OnceLock<Outcome> = OnceLock::new();
     // the calm run plays the whole script: the contact sets the largest torque
-    let calm = CALM.get_or_init(|| run(140.0, Frozen::Both, |_| 0.0));
-    let s = run(140.0, frozen, |k| if k % 1370 == 1369 { 0.05 } else { 0.0 });
+    let calm = CALM.get_or_init(|| run(140.0, |_| (Frozen::Both, 0.0)));
+    let s = run(140.0, |k| (frozen, if k % 1370 == 1369 { 0.05 } else { 0.0 }));
     println!("no stalls: {calm:?}\n{frozen:?} frozen 50 ms every 1.37 s: {s:?}");
     assert_eq!(s.fault, None, "a stall below the watchdog must not fault");
     // Measured on the default plant: at most 0.87 deg (the base, catching up
@@ -155,6 +156,40 @@ fn check(frozen: Frozen) {
             "joint {j}: leader torque {:.2} N·m across stalls, {calm_peak:.2} N·m without",
             s.max_leader_torque[j]
         );
+    }
+}
+
+/// A deterministic stream of short freezes like a loaded VM's stolen time
+/// (`teleop bench` measured 24-38 % steal on these hosts under builds): on
+/// average every `every` ticks a freeze of 2-20 ms, of either loop or both.
+fn steal(k: u64, every: u64) -> (Frozen, f64) {
+    // SplitMix64 of the tick index: the same stream every run
+    let mut z = k.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    if z % every != 0 {
+        return (Frozen::Both, 0.0);
+    }
+    let which = [Frozen::Both, Frozen::Leader, Frozen::Follower][((z >> 20) % 3) as usize];
+    (which, 0.002 + 0.018 * ((z >> 32) as f64 / u32::MAX as f64))
+}
+
+#[test]
+fn dense_short_freezes_as_on_a_loaded_vm_do_not_fault() {
+    for every in [100, 40] {
+        let s = run(140.0, |k| steal(k, every));
+        println!("a 2-20 ms freeze every {every} ticks on average: {s:?}");
+        assert_eq!(s.fault, None, "freezes below the watchdog must not fault");
+        // Measured: at most 0.41 deg (every 40 ticks, about 22 % of the time
+        // frozen); 0.32 deg at every 100.
+        for j in 0..3 {
+            assert!(
+                s.max_error_deg[j] <= 1.0,
+                "joint {j}: the follower strays {:.2} deg from the leader",
+                s.max_error_deg[j]
+            );
+        }
     }
 }
 
