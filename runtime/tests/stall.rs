@@ -135,7 +135,9 @@ fn check(frozen: Frozen) {
     static CALM: OnceLock<Outcome> = OnceLock::new();
     // the calm run plays the whole script: the contact sets the largest torque
     let calm = CALM.get_or_init(|| run(140.0, |_| (Frozen::Both, 0.0)));
-    let s = run(140.0, |k| (frozen, if k % 1370 == 1369 { 0.05 } else { 0.0 }));
+    let s = run(140.0, |k| {
+        (frozen, if k % 1370 == 1369 { 0.05 } else { 0.0 })
+    });
     println!("no stalls: {calm:?}\n{frozen:?} frozen 50 ms every 1.37 s: {s:?}");
     assert_eq!(s.fault, None, "a stall below the watchdog must not fault");
     // Measured on the default plant: at most 0.87 deg (the base, catching up
