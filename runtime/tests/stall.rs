@@ -170,7 +170,7 @@ fn steal(k: u64, every: u64) -> (Frozen, f64) {
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^= z >> 31;
-    if z % every != 0 {
+    if !z.is_multiple_of(every) {
         return (Frozen::Both, 0.0);
     }
     let which = [Frozen::Both, Frozen::Leader, Frozen::Follower][((z >> 20) % 3) as usize];
