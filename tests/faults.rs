@@ -231,6 +231,10 @@ struct Bursty {
     /// the driver's `driver_time_ns`; without, the tick's time is assumed.
     stamped: bool,
     dt: f64,
+    /// From this tick on the link-2 piston-side transducer repeats its
+    /// reading in every fresh frame (a stuck transducer), and the value held.
+    stuck_from: Option<u32>,
+    stuck: Option<f64>,
 }
 
 impl FollowerHardware for Bursty {
@@ -245,10 +249,13 @@ impl FollowerHardware for Bursty {
             };
         }
         let gap = if phase == 26 { 26.0 } else { 1.0 };
-        let fresh = FollowerSensors {
+        let mut fresh = FollowerSensors {
             interval: stamp(Some(gap * self.dt)),
             ..self.arm.read()
         };
+        if self.stuck_from.is_some_and(|k| self.tick > k) {
+            fresh.pressures[0][0] = *self.stuck.get_or_insert(fresh.pressures[0][0]);
+        }
         self.held = Some(fresh);
         fresh
     }
@@ -258,8 +265,9 @@ impl FollowerHardware for Bursty {
 }
 
 /// Link 2 follows a 0.6 rad/s (34°/s) sweep for 6 s behind a driver whose
-/// frames stall for 25 ms every 200 ms; the first fault, if any.
-fn bursty_driver(stamped: bool) -> Option<(u32, Fault)> {
+/// frames stall for 25 ms every 200 ms (from tick `stuck_from` on with
+/// link 2's piston-side transducer stuck); the first fault, if any.
+fn bursty_driver(stamped: bool, stuck_from: Option<u32>) -> Option<(u32, Fault)> {
     let cfg = SimConfig::default();
     let sc = scenario::find("link2-free").unwrap();
     let start = sc.trajectory.sample(20.0).0;
@@ -272,6 +280,8 @@ fn bursty_driver(stamped: bool) -> Option<(u32, Fault)> {
         held: None,
         stamped,
         dt,
+        stuck_from,
+        stuck: None,
     };
     hw.arm.set_amplifiers(true);
     for k in 0..6000u32 {
@@ -298,7 +308,7 @@ fn bursty_driver(stamped: bool) -> Option<(u32, Fault)> {
 /// same motion faults, as overspeed or as a stuck transducer.
 #[test]
 fn a_stalling_driver_is_judged_by_its_frames_stamps() {
-    let baseline = bursty_driver(false);
+    let baseline = bursty_driver(false, None);
     println!("tick times: {baseline:?}");
     assert!(
         matches!(
@@ -307,7 +317,23 @@ fn a_stalling_driver_is_judged_by_its_frames_stamps() {
         ),
         "the baseline must show the false fault: {baseline:?}"
     );
-    let stamped = bursty_driver(true);
+    let stamped = bursty_driver(true, None);
     println!("frame stamps: {stamped:?}");
     assert_eq!(stamped, None, "a fault on sound hardware");
+}
+
+/// The stamps do not hide a real fault: behind the same stalling driver, a
+/// transducer that sticks at tick 2050 (in a stall-free stretch: the
+/// stalls are at ticks 2001-2025 and 2201-2225) still faults, within the
+/// stuck rule's 30 identical frames.
+#[test]
+fn a_stuck_transducer_behind_a_stalling_driver_still_faults() {
+    let at = 2050;
+    let got = bursty_driver(true, Some(at));
+    println!("stuck from tick {at}, frame stamps: {got:?}");
+    let Some((k, f)) = got else {
+        panic!("a stuck transducer behind a stalling driver went unnoticed");
+    };
+    assert!(matches!(f, Fault::PressureStuck { .. }), "{f}");
+    assert!(k > at && k <= at + 32, "faulted at tick {k}, stuck at {at}");
 }
