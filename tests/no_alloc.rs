@@ -97,6 +97,12 @@ impl<S: teleop_runtime::node::Side> teleop_runtime::node::Side for Counted<S> {
     fn partner_flags(r: &S::Remote) -> (bool, bool) {
         S::partner_flags(r)
     }
+    fn echo(r: &S::Remote) -> Option<(u64, u64)> {
+        S::echo(r)
+    }
+    fn sent_us(r: &S::Remote) -> Option<u64> {
+        S::sent_us(r)
+    }
     fn set_amplifiers(&mut self, on: bool) {
         self.inner.set_amplifiers(on)
     }
@@ -119,9 +125,6 @@ impl<S: teleop_runtime::node::Side> teleop_runtime::node::Side for Counted<S> {
         g: &teleop_protocol::message::Gains,
     ) -> Result<(), teleop_control::ControlError> {
         self.inner.set_gains(g)
-    }
-    fn remote_time_us(r: &S::Remote) -> u64 {
-        S::remote_time_us(r)
     }
     fn tick(
         &mut self,

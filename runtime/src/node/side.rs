@@ -101,11 +101,6 @@ pub trait Side: Send + 'static {
     fn set_gains(&mut self, _g: &Gains) -> Result<(), ControlError> {
         Ok(())
     }
-    /// The partner's clock time in its state (µs): the time a follower
-    /// evaluates the gains' ramp at.
-    fn remote_time_us(_remote: &Self::Remote) -> u64 {
-        0
-    }
     /// Write the safe command whatever state the controller is in (after a panic).
     fn emergency_stop(&mut self);
     /// Latest joint values for `/status`.

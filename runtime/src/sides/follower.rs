@@ -119,10 +119,6 @@ impl Side for FollowerSim {
         self.station.set_impedance(crate::gains::impedance(g))
     }
 
-    fn remote_time_us(r: &LeaderState) -> u64 {
-        r.time_us
-    }
-
     fn check_read(&self, remote: Option<&LeaderState>) -> Result<(), Refused> {
         let Some(r) = remote else {
             return Err(Refused::LeaderNotReading);
