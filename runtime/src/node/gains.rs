@@ -56,7 +56,7 @@ impl<S: Side> Node<S> {
 
     /// Follower: the leader's proposal; answered at once.
     pub(super) fn gain_proposal(&mut self, p: &Proposal) {
-        let t = self.newest_remote_sent_us;
+        let t = self.remote.as_ref().and_then(S::sent_us).unwrap_or(0);
         let verdict = match (S::SIDE, self.retune.as_mut()) {
             (SafetySide::Follower, Some(r)) => r.proposal(p, t),
             _ => return,
@@ -134,11 +134,13 @@ impl<S: Side> Node<S> {
                 }
                 now_us
             }
-            // The leader's clock in its newest state, not the one held
-            // last: a state reordered behind a newer one (UDP) must not
-            // move the ramp back.
-            SafetySide::Follower if self.remote.is_some() => self.newest_remote_sent_us,
-            SafetySide::Follower => return,
+            // The leader's clock in the state this tick uses, a reordered
+            // older one included: the same values with the same state on
+            // both sides (PROTOCOL.md §10.3).
+            SafetySide::Follower => match self.remote.as_ref().and_then(S::sent_us) {
+                Some(t) => t,
+                None => return,
+            },
         };
         self.gains_time_us = t;
         let Some(r) = self.retune.as_mut() else {
