@@ -54,7 +54,10 @@
 //! a faster pole on those two joints takes some of it out. On the datasheet
 //! model the same poles make link 2's estimate worse (its error there is
 //! the bias, which no pole removes; README "Results"), so they are not the
-//! default.
+//! default. It also sets `friction_memory_deg` to [`FRICTION_MEMORY_DEG`]:
+//! with the bias gone, link 2's free-space `τ̂_e` is the seals' friction in
+//! its stick-slip while it stands, which a friction that follows the
+//! displacement (Dahl's model) takes out and the velocity law does not.
 
 use crate::config::{NominalConfig, SimConfig};
 use crate::scenario::Scenario;
@@ -84,6 +87,18 @@ use teleop_sim::Trajectory;
 /// the pole, 1.5° at 60, 2.3° at 100, 3.1-4.2° at 110, a fault (over-speed)
 /// at 160, where `ee-contact` would be at 7.3 %.
 pub const ESTIMATION_LAMBDA_D: [f64; 3] = [60.0, 90.0, 100.0];
+
+/// The estimate's seal-friction memory per joint (deg, Dahl's `x0`;
+/// `follower.friction_memory_deg`) that `teleop identify` writes beside the
+/// fitted model: 0.005° (about two encoder counts) on link 2, none on the
+/// base and the end effector. Once the gravity bias is gone, what is left
+/// of link 2's free-space `τ̂_e` is its stick-slip while it stands (slips
+/// of 0.01-0.05° about once a second), whose friction the velocity law
+/// misses. Seeds 1-3 of `ee-contact`: the free-space RMS 22.9-23.6 →
+/// 18.0-18.2 N·m, the contact estimate 6.9-7.4 → 6.9-7.1 %; on the end
+/// effector it made the contact estimate no better (8.2-8.8 % with 0.005°
+/// on all joints). Chosen over 0.002-0.02° (README "Identification").
+pub const FRICTION_MEMORY_DEG: [f64; 3] = [0.0, 0.005, 0.0];
 
 /// Joints slower than this do not enter the fit (deg/s): at rest, stiction
 /// holds any torque within its break-away band.
@@ -368,18 +383,21 @@ pub fn free_space_bias(cfg: &SimConfig, sc: &Scenario) -> Result<FreeSpaceBias, 
     })
 }
 
-/// `cfg` with the identified model and [`ESTIMATION_LAMBDA_D`]: what
+/// `cfg` with the identified model, [`ESTIMATION_LAMBDA_D`] and
+/// [`FRICTION_MEMORY_DEG`]: what
 /// loading [`model_toml`]'s file over `cfg` gives.
 pub fn identified_config(cfg: &SimConfig, id: &Identification) -> SimConfig {
     let mut c = cfg.clone();
     c.nominal = id.model;
     c.follower.estimation_lambda_d = Some(ESTIMATION_LAMBDA_D);
+    c.follower.friction_memory_deg = FRICTION_MEMORY_DEG;
     c
 }
 
 /// The configuration file `teleop identify` writes: the `[nominal]` section
-/// and `[follower] estimation_lambda_d` ([`ESTIMATION_LAMBDA_D`]), with a
-/// header saying where they came from.
+/// and `[follower] estimation_lambda_d` ([`ESTIMATION_LAMBDA_D`]) and
+/// `friction_memory_deg` ([`FRICTION_MEMORY_DEG`]), with a header saying
+/// where they came from.
 ///
 /// # Errors
 /// A TOML serialisation error.
@@ -390,16 +408,19 @@ pub fn model_toml(id: &Identification) -> Result<String, toml::ser::Error> {
     }
     let body = toml::to_string(&File { nominal: &id.model })?;
     let [b, l, e] = ESTIMATION_LAMBDA_D;
+    let [fb, fl, fe] = FRICTION_MEMORY_DEG;
     Ok(format!(
         "# [nominal] written by `teleop identify`: gravity products fitted by least squares\n\
          # from {} rows of a slow sweep through the sensors (src/identify.rs).\n\
          # P1 = m2·l_c2 + m3·L2 = {:.4} kg·m (was {:.4}), P2 = m3·l_c3 = {:.4} kg·m (was {:.4});\n\
          # centres of mass kept, masses solved; annulus areas {:.4e} / {:.4e} m² (were {:.4e} / {:.4e}).\n\
          # [follower] estimation_lambda_d: the estimation observer's poles for this model\n\
-         # (rad/s; identify::ESTIMATION_LAMBDA_D).\n\
+         # (rad/s; identify::ESTIMATION_LAMBDA_D); friction_memory_deg: the estimate's\n\
+         # seal-friction memory (deg; identify::FRICTION_MEMORY_DEG).\n\
          # Load with `teleop sim --config FILE`, or merge these sections into your configuration.\n\
          [follower]\n\
-         estimation_lambda_d = [{b:.1}, {l:.1}, {e:.1}]\n\n{body}",
+         estimation_lambda_d = [{b:.1}, {l:.1}, {e:.1}]\n\
+         friction_memory_deg = [{fb:?}, {fl:?}, {fe:?}]\n\n{body}",
         id.rows,
         id.fitted.link2,
         id.nominal.link2,

@@ -106,6 +106,9 @@ pub struct FollowerController<const N: usize> {
     /// Low-passed velocity of the estimation observer (rad/s), the
     /// friction's direction ([`FRICTION_VELOCITY_TIME_CONSTANT`]).
     friction_velocity: JointVector<N>,
+    /// Dahl state `z ∈ [−1, 1]` of each joint with a friction memory
+    /// ([`FrictionCompensation::memory_state`]).
+    friction_state: JointVector<N>,
 }
 
 impl<const N: usize> FollowerController<N> {
@@ -145,6 +148,7 @@ impl<const N: usize> FollowerController<N> {
             pending: None,
             friction: FrictionCompensation::off(),
             friction_velocity: JointVector::zeros(),
+            friction_state: JointVector::zeros(),
         })
     }
 
@@ -209,16 +213,31 @@ impl<const N: usize> FollowerController<N> {
         self.estimation.gains()
     }
 
-    /// The seal friction taken out of the measured actuator torque (N·m),
-    /// along the low-passed velocity of the estimation observer after
-    /// `velocity` (rad/s) was seen over `dt` (s).
+    /// The seal friction taken out of the measured actuator torque (N·m)
+    /// after the estimation observer's `velocity` (rad/s) was seen over
+    /// `dt` (s): along its low-passed velocity, or, on a joint with a
+    /// friction memory, along its Dahl state, advanced by `velocity · dt`
+    /// ([`FrictionCompensation::memory_state`]).
     fn estimated_friction(&mut self, velocity: &JointVector<N>, dt: f64) -> JointVector<N> {
         if velocity.iter().all(|v| v.is_finite()) {
             let k = dt / (FRICTION_VELOCITY_TIME_CONSTANT + dt);
             self.friction_velocity += (velocity - self.friction_velocity) * k;
         }
         let f = self.friction;
-        JointVector::from_fn(|j, _| f.torque(j, f.estimate, self.friction_velocity[j]))
+        JointVector::from_fn(|j, _| {
+            if f.memory[j] > 0.0 {
+                let z = f.memory_state(j, self.friction_state[j], velocity[j] * dt);
+                self.friction_state[j] = z;
+                let t = f.estimate * f.coulomb[j] * z;
+                if t.is_finite() {
+                    t
+                } else {
+                    0.0
+                }
+            } else {
+                f.torque(j, f.estimate, self.friction_velocity[j])
+            }
+        })
     }
 
     /// The same controller with another law or estimator (default: TSMCSPO
@@ -265,6 +284,7 @@ impl<const N: usize> FollowerController<N> {
         self.holding = false;
         self.pending = None;
         self.friction_velocity = JointVector::zeros();
+        self.friction_state = JointVector::zeros();
     }
 
     /// Enter or leave a controlled (category-1) stop: while holding, the
@@ -334,6 +354,16 @@ impl<const N: usize> FollowerController<N> {
     /// ([`FRICTION_VELOCITY_TIME_CONSTANT`]). A joint at rest is taken as
     /// free of friction: stuck, its friction is anything within break-away,
     /// which no actuator-side estimate can know.
+    ///
+    /// A joint with a friction memory ([`FrictionCompensation::memory`])
+    /// takes `F_c z` instead, `z` Dahl's state, which follows the joint's
+    /// displacement: link 2 stands in free space in a stick-slip cycle
+    /// (slips of 0.01-0.05° at 0.2-2°/s, about once a second, the law's
+    /// observer integrating through the seals' break-away), too short and
+    /// slow for `sat(v̄/width)` to take the friction out while it slides;
+    /// Dahl's `z` reaches ±1 within a few `x0` of each slip and keeps its
+    /// sign between slips. Still no stiction: a stuck joint's friction
+    /// beyond `F_c` is not estimated.
     pub fn step(
         &mut self,
         theta: &JointVector<N>,

@@ -162,6 +162,7 @@ pub fn follower_station(
         estimate: f.friction_estimate,
         feedforward: f.friction_feedforward,
         velocity_width: f.friction_velocity_deg_s.to_radians(),
+        memory: v3(f.friction_memory_deg.map(f64::to_radians)),
     };
     let mut controller = FollowerController::new(model, impedance, f.feedforward, spo, tsmc, dt)
         .and_then(|c| c.with_law(law))

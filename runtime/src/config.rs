@@ -264,6 +264,12 @@ impl SimConfig {
             1e-4,
             100.0,
         )?;
+        c.all(
+            "follower.friction_memory_deg",
+            &f.friction_memory_deg,
+            0.0,
+            5.0,
+        )?;
         c.all("follower.torque_limit", &f.torque_limit, 1.0, 1e5)?;
         c.range(
             "follower.inertia_uncertainty",

@@ -26,6 +26,11 @@ pub struct FrictionCompensation<const N: usize> {
     /// Speed at which the friction's direction counts as certain (rad/s),
     /// > 0: the friction taken is `F_c sat(v / width)`.
     pub velocity_width: f64,
+    /// Per joint, the displacement over which the estimate's friction
+    /// builds up to `F_c` after the joint starts to slide, and which it then
+    /// keeps while the joint stands (rad), 0 ..= 0.1 (a Dahl model,
+    /// [`Self::memory_state`]); 0 = the velocity law `sat(v / width)`.
+    pub memory: JointVector<N>,
 }
 
 impl<const N: usize> FrictionCompensation<N> {
@@ -36,6 +41,7 @@ impl<const N: usize> FrictionCompensation<N> {
             estimate: 0.0,
             feedforward: 0.0,
             velocity_width: 1.0,
+            memory: JointVector::zeros(),
         }
     }
 
@@ -50,7 +56,27 @@ impl<const N: usize> FrictionCompensation<N> {
         check_range(0, "friction_estimate", self.estimate, 0.0, 2.0)?;
         check_range(0, "friction_feedforward", self.feedforward, 0.0, 2.0)?;
         check_range(0, "friction_velocity", self.velocity_width, 1e-9, 10.0)?;
+        for j in 0..N {
+            check_range(j, "friction_memory", self.memory[j], 0.0, 0.1)?;
+        }
         Ok(())
+    }
+
+    /// The friction state `z ∈ [−1, 1]` of joint `j` after a displacement
+    /// `dx` (rad) from state `z`: Dahl's model, `dz/dx = (1 − z sgn(dx)) / x0`
+    /// with `x0` = [`memory`](Self::memory) (P. R. Dahl, "A solid friction
+    /// model", Aerospace Corp. TOR-0158, 1968; 000 has no friction model).
+    /// The friction follows the joint's *displacement*, not its speed: it
+    /// reaches `F_c` within a few `x0` of sliding, however slowly, and a
+    /// joint that stops keeps the friction of its last slide until it moves
+    /// the other way. A non-finite `dx` leaves `z` as it was.
+    pub(super) fn memory_state(&self, j: usize, z: f64, dx: f64) -> f64 {
+        let next = z + dx / self.memory[j] * (1.0 - z * dx.signum());
+        if next.is_finite() {
+            next.clamp(-1.0, 1.0)
+        } else {
+            z
+        }
     }
 
     /// `share · F_c,j · sat(v / width)` (N·m).

@@ -139,6 +139,7 @@ fn known_coulomb_friction_is_not_read_as_reaction_torque() {
             estimate: share,
             feedforward: 0.0,
             velocity_width: 0.3f64.to_radians(),
+            memory: Vector1::new(0.0),
         };
         let mut c = controller(5.0).with_friction(friction).unwrap();
         let (j, d, fc, v) = (2.0, 10.0, 20.0, 0.2);
@@ -177,6 +178,55 @@ fn known_coulomb_friction_is_not_read_as_reaction_torque() {
     assert!(FrictionCompensation::<1> {
         velocity_width: 0.0,
         ..FrictionCompensation::off()
+    }
+    .validate()
+    .is_err());
+}
+
+/// Dahl's friction memory: a slip of 0.03° at 0.1°/s (a third of the
+/// velocity law's width) brings the estimate's friction to within 1 % of
+/// `F_c`, and it stays there while the joint stands; the velocity law takes
+/// a third of it while the joint slides and none once it stands. A slip
+/// back reverses it; a bad `x0` or a non-finite displacement is handled.
+#[test]
+fn friction_memory_follows_the_displacement() {
+    let f = FrictionCompensation {
+        coulomb: Vector1::new(36.0),
+        estimate: 1.0,
+        feedforward: 0.0,
+        velocity_width: 0.3f64.to_radians(),
+        memory: Vector1::new(0.005f64.to_radians()),
+    };
+    let slide = |c: &mut FollowerController<1>, v_deg_s: f64, ticks: usize| {
+        let mut last = 0.0;
+        for _ in 0..ticks {
+            last = c.estimated_friction(&Vector1::new(v_deg_s.to_radians()), 1e-3)[0];
+        }
+        last
+    };
+    let mut dahl = controller(5.0).with_friction(f).unwrap();
+    let sliding = slide(&mut dahl, 0.1, 300);
+    let standing = slide(&mut dahl, 0.0, 1000);
+    assert!((sliding - 36.0).abs() < 0.36, "sliding {sliding}");
+    assert!((standing - sliding).abs() < 1e-12, "standing {standing}");
+    let back = slide(&mut dahl, -0.1, 300);
+    assert!((back + 36.0).abs() < 0.36, "back {back}");
+    let velocity = FrictionCompensation {
+        memory: Vector1::new(0.0),
+        ..f
+    };
+    let mut law = controller(5.0).with_friction(velocity).unwrap();
+    let sliding = slide(&mut law, 0.1, 200);
+    let standing = slide(&mut law, 0.0, 1000);
+    assert!(
+        (sliding - 12.0).abs() < 0.5,
+        "velocity law sliding {sliding}"
+    );
+    assert!(standing.abs() < 0.01, "velocity law standing {standing}");
+    assert_eq!(f.memory_state(0, 0.5, f64::NAN), 0.5);
+    assert!(FrictionCompensation::<1> {
+        memory: Vector1::new(-1e-3),
+        ..f
     }
     .validate()
     .is_err());

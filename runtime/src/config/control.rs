@@ -133,6 +133,14 @@ pub struct FollowerConfig {
     /// Speed at which the friction's direction counts as certain (deg/s),
     /// 1e-4 ..= 100.
     pub friction_velocity_deg_s: f64,
+    /// Per joint, the displacement over which the estimate's seal friction
+    /// builds up to its Coulomb level once the joint slides, and which it
+    /// keeps while the joint stands (deg), 0 ..= 5; 0 = the velocity law of
+    /// `friction_velocity_deg_s` (a Dahl model,
+    /// `teleop_control::follower::FrictionCompensation::memory`). Default
+    /// none; `teleop identify` writes 0.005° for link 2 (README
+    /// "Identification").
+    pub friction_memory_deg: [f64; 3],
     /// Largest joint torque the controller commands (N·m), 1 ..= 1e5.
     pub torque_limit: [f64; 3],
     /// `ρ`: the true joint inertias are at least `1 − ρ` times the nominal
@@ -178,6 +186,7 @@ impl Default for FollowerConfig {
             friction_feedforward: 0.0,
             // Above the observer's velocity noise (about 0.04°/s low-passed).
             friction_velocity_deg_s: 0.3,
+            friction_memory_deg: [0.0; 3],
             torque_limit: [800.0, 4000.0, 1500.0],
             inertia_uncertainty: 0.3,
             safety: FollowerSafetyConfig::default(),
