@@ -58,6 +58,11 @@
 //! with the bias gone, link 2's free-space `τ̂_e` is the seals' friction in
 //! its stick-slip while it stands, which a friction that follows the
 //! displacement (Dahl's model) takes out and the velocity law does not.
+//! And it sets the end effector's `boundary_layer_deg_s` to
+//! [`BOUNDARY_LAYER_DEG_S`]: what is then left of its contact estimate's
+//! error is the tool's stick-slip along the wall while held there, which a
+//! stiffer sliding loop makes smaller. Neither was measured on the
+//! datasheet model, so neither is the default.
 
 use crate::config::{NominalConfig, SimConfig};
 use crate::scenario::Scenario;
@@ -99,6 +104,21 @@ pub const ESTIMATION_LAMBDA_D: [f64; 3] = [60.0, 90.0, 100.0];
 /// effector it made the contact estimate no better (8.2-8.8 % with 0.005°
 /// on all joints). Chosen over 0.002-0.02° (README "Identification").
 pub const FRICTION_MEMORY_DEG: [f64; 3] = [0.0, 0.005, 0.0];
+
+/// The TSMC's boundary layer on `ŝ` per joint (deg/s;
+/// `follower.boundary_layer_deg_s`, 60 by default) that `teleop identify`
+/// writes beside the fitted model: 40 on the end effector. With the model's
+/// bias gone, what is left of the end effector's contact estimate in
+/// `ee-contact` is the stick-slip of the tool along the tilted wall while
+/// it is held there (the true torque swinging by ±60 N·m about once a
+/// second; under SMC or PD with the same estimate it is 5.8-6.3 %). The
+/// narrower layer (1.5 times the gain on `ŝ` inside it) holds the joint
+/// more stiffly: seeds 1-3, the end effector's estimate 8.3-8.8 → 7.8-7.9 %,
+/// link 2's 6.9-7.1 → 7.4-7.5 %, the end effector's max error 0.20-0.22 →
+/// 0.15-0.16° in `ee-contact` and 1.18 → 0.81° in `ee-impact`; 30 and 20
+/// brought link 2 to 7.9-8.4 %, 50 the end effector to 7.9-8.5 %
+/// (README "Results").
+pub const BOUNDARY_LAYER_DEG_S: [f64; 3] = [60.0, 60.0, 40.0];
 
 /// Joints slower than this do not enter the fit (deg/s): at rest, stiction
 /// holds any torque within its break-away band.
@@ -383,20 +403,22 @@ pub fn free_space_bias(cfg: &SimConfig, sc: &Scenario) -> Result<FreeSpaceBias, 
     })
 }
 
-/// `cfg` with the identified model, [`ESTIMATION_LAMBDA_D`] and
-/// [`FRICTION_MEMORY_DEG`]: what
+/// `cfg` with the identified model, [`ESTIMATION_LAMBDA_D`],
+/// [`FRICTION_MEMORY_DEG`] and [`BOUNDARY_LAYER_DEG_S`]: what
 /// loading [`model_toml`]'s file over `cfg` gives.
 pub fn identified_config(cfg: &SimConfig, id: &Identification) -> SimConfig {
     let mut c = cfg.clone();
     c.nominal = id.model;
     c.follower.estimation_lambda_d = Some(ESTIMATION_LAMBDA_D);
     c.follower.friction_memory_deg = FRICTION_MEMORY_DEG;
+    c.follower.boundary_layer_deg_s = BOUNDARY_LAYER_DEG_S;
     c
 }
 
 /// The configuration file `teleop identify` writes: the `[nominal]` section
-/// and `[follower] estimation_lambda_d` ([`ESTIMATION_LAMBDA_D`]) and
-/// `friction_memory_deg` ([`FRICTION_MEMORY_DEG`]), with a header saying
+/// and `[follower] estimation_lambda_d` ([`ESTIMATION_LAMBDA_D`]),
+/// `friction_memory_deg` ([`FRICTION_MEMORY_DEG`]) and
+/// `boundary_layer_deg_s` ([`BOUNDARY_LAYER_DEG_S`]), with a header saying
 /// where they came from.
 ///
 /// # Errors
@@ -409,6 +431,7 @@ pub fn model_toml(id: &Identification) -> Result<String, toml::ser::Error> {
     let body = toml::to_string(&File { nominal: &id.model })?;
     let [b, l, e] = ESTIMATION_LAMBDA_D;
     let [fb, fl, fe] = FRICTION_MEMORY_DEG;
+    let [bb, bl, be] = BOUNDARY_LAYER_DEG_S;
     Ok(format!(
         "# [nominal] written by `teleop identify`: gravity products fitted by least squares\n\
          # from {} rows of a slow sweep through the sensors (src/identify.rs).\n\
@@ -416,11 +439,13 @@ pub fn model_toml(id: &Identification) -> Result<String, toml::ser::Error> {
          # centres of mass kept, masses solved; annulus areas {:.4e} / {:.4e} m² (were {:.4e} / {:.4e}).\n\
          # [follower] estimation_lambda_d: the estimation observer's poles for this model\n\
          # (rad/s; identify::ESTIMATION_LAMBDA_D); friction_memory_deg: the estimate's\n\
-         # seal-friction memory (deg; identify::FRICTION_MEMORY_DEG).\n\
+         # seal-friction memory (deg; identify::FRICTION_MEMORY_DEG); boundary_layer_deg_s:\n\
+         # the TSMC's boundary layer for this model (deg/s; identify::BOUNDARY_LAYER_DEG_S).\n\
          # Load with `teleop sim --config FILE`, or merge these sections into your configuration.\n\
          [follower]\n\
          estimation_lambda_d = [{b:.1}, {l:.1}, {e:.1}]\n\
-         friction_memory_deg = [{fb:?}, {fl:?}, {fe:?}]\n\n{body}",
+         friction_memory_deg = [{fb:?}, {fl:?}, {fe:?}]\n\
+         boundary_layer_deg_s = [{bb:.1}, {bl:.1}, {be:.1}]\n\n{body}",
         id.rows,
         id.fitted.link2,
         id.nominal.link2,

@@ -3,7 +3,7 @@
 //! and on the default noisy plant it removes the free-space bias of `τ̂_e`.
 
 use teleop::config::SimConfig;
-use teleop::identify::{free_space_bias, identify, GravityParams};
+use teleop::identify::{free_space_bias, identified_config, identify, GravityParams};
 use teleop::scenario;
 
 /// Noise-free sensors (no encoder noise, no pressure noise, quantisation or
@@ -42,16 +42,17 @@ fn fit_recovers_the_plant_on_a_noise_free_plant() {
 }
 
 /// The default plant (noise on, the datasheet's areas in `[nominal]`): the
-/// fitted model removes most of the free-space `τ̂_e` before the wall in
-/// `ee-contact`. Measured: link 2 −45.8 → 13.5 N·m (2.0 % of its 665 N·m
-/// contact peak), end effector 65.7 → 2.0 N·m; held to 3 % of the peak on
-/// link 2 and a third of the bias before on both.
+/// fitted model, with what `teleop identify` writes beside it, removes most
+/// of the free-space `τ̂_e` before the wall in `ee-contact`. Measured: link
+/// 2 −54.8 → 2.0 N·m mean, 60.4 → 18.2 N·m RMS (0.3 % and 2.8 % of its
+/// 660 N·m contact peak; 23.3 N·m RMS before the friction memory), end
+/// effector 65.3 → 0.7 N·m; held to a third of the bias before on both,
+/// and on link 2 to 3 % of the peak, mean and RMS (issue 6).
 #[test]
 fn identified_model_removes_the_free_space_bias() {
     let cfg = SimConfig::default();
     let id = identify(&cfg).expect("identify");
-    let mut after = cfg.clone();
-    after.nominal = id.model;
+    let after = identified_config(&cfg, &id);
     let sc = scenario::find("ee-contact").unwrap();
     let before = free_space_bias(&cfg, &sc).expect("before");
     let after = free_space_bias(&after, &sc).expect("after");
@@ -63,6 +64,10 @@ fn identified_model_removes_the_free_space_bias() {
     }
     assert!(
         after.mean_nm[1].abs() <= 0.03 * after.contact_peak_nm[1],
+        "{after:?}"
+    );
+    assert!(
+        after.rms_nm[1] <= 0.03 * after.contact_peak_nm[1],
         "{after:?}"
     );
 }
@@ -86,5 +91,13 @@ fn committed_identified_model_matches_the_command() {
     assert_eq!(
         file.follower.estimation_lambda_d,
         Some(teleop::identify::ESTIMATION_LAMBDA_D)
+    );
+    assert_eq!(
+        file.follower.friction_memory_deg,
+        teleop::identify::FRICTION_MEMORY_DEG
+    );
+    assert_eq!(
+        file.follower.boundary_layer_deg_s,
+        teleop::identify::BOUNDARY_LAYER_DEG_S
     );
 }
