@@ -101,8 +101,8 @@ pub const ESTIMATION_LAMBDA_D: [f64; 3] = [60.0, 90.0, 100.0];
 /// of 0.01-0.05° about once a second), whose friction the velocity law
 /// misses. Seeds 1-3 of `ee-contact`: the free-space RMS 22.9-23.6 →
 /// 18.0-18.2 N·m, the contact estimate 6.9-7.4 → 6.9-7.1 %; on the end
-/// effector it made the contact estimate no better (8.2-8.8 % with 0.005°
-/// on all joints). Chosen over 0.002-0.02° (README "Identification").
+/// effector it made the contact estimate no better (8.2-8.4 %, seed 1,
+/// x0 = 0.005-0.02°). Chosen over 0.002-0.02° (README "Results").
 pub const FRICTION_MEMORY_DEG: [f64; 3] = [0.0, 0.005, 0.0];
 
 /// The TSMC's boundary layer on `ŝ` per joint (deg/s;
