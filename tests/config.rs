@@ -217,3 +217,19 @@ fn an_unknown_backend_or_hardware_transport_is_refused_naming_the_key() {
     );
     assert!(ok.is_ok(), "{ok:?}");
 }
+
+/// `follower.friction_memory_deg` out of its range (0 ..= 5°), negative or
+/// not a number, is refused naming the key; in range it is accepted.
+#[test]
+fn friction_memory_out_of_range_is_refused() {
+    for bad in ["[0.0, -0.01, 0.0]", "[0.0, 6.0, 0.0]", "[0.0, nan, 0.0]"] {
+        let msg = err(&format!("[follower]\nfriction_memory_deg = {bad}\n"));
+        assert!(msg.contains("follower.friction_memory_deg"), "{msg}");
+    }
+    let cfg = SimConfig::parse(
+        "[follower]\nfriction_memory_deg = [0.0, 0.005, 0.0]\n",
+        "my.toml",
+    )
+    .unwrap();
+    assert!(Setup::new(&cfg, &scenario::find("ee-free").unwrap(), "my.toml").is_ok());
+}

@@ -90,16 +90,19 @@ fn identified(extra: &str) -> SimConfig {
 }
 
 /// The reaction-torque estimate over the contact phase, stiff and compliant
-/// wall, on the identified model (`teleop identify`: `[nominal]` and the
-/// estimation poles 60 / 90 / 100 rad/s), end effector and link 2, and the
+/// wall, on the identified model (`teleop identify`: `[nominal]`, the
+/// estimation poles 60 / 90 / 100 rad/s, link 2's friction memory and the
+/// end effector's boundary layer), end effector and link 2, and the
 /// contact is substantial. History (stiff wall, end effector / link 2):
 /// 57 % / unreported with the observer fed with the request; 9.0 / 9.9 %
 /// on the measured actuator torque; 9.5 / 7.2 % with the seal friction out
 /// and the valve overlap compensated; 10.2 / 8.3 % with the end effector's
 /// Γ = 20 (the stick-slip of the slide swung harder); 8.3 / 7.3 % with the
 /// estimation poles (compliant wall 5.4 / 6.9 %), the felt torque 14.2 %
-/// (stiff) and 8.5 % (compliant). Held to 9.5 % (end effector), 8 % (link
-/// 2, issue 6's target) and 17 % (felt).
+/// (stiff) and 8.5 % (compliant); 7.9 / 7.5 % with link 2's friction
+/// memory and the end effector's boundary layer of 40°/s (compliant 5.2 /
+/// 6.3 %), the felt torque 13.9 % and 8.4 %. Held to issue 6's 8 % on both
+/// joints, and 17 % (felt).
 #[test]
 fn contact_estimate_follows_the_contact() {
     for extra in [
@@ -121,7 +124,7 @@ fn contact_estimate_follows_the_contact() {
         assert!(rt.peak_true_nm > 300.0, "peak {}", rt.peak_true_nm);
         assert!(rt.contact_end_s - rt.contact_start_s > 10.0);
         assert!(
-            rt.relative_rmse <= 0.095,
+            rt.relative_rmse <= 0.08,
             "RMSE {:.1} N·m = {:.1}% of peak",
             rt.rmse_nm,
             rt.relative_rmse * 100.0

@@ -363,7 +363,9 @@ impl<const N: usize> FollowerController<N> {
     /// slow for `sat(v̄/width)` to take the friction out while it slides;
     /// Dahl's `z` reaches ±1 within a few `x0` of each slip and keeps its
     /// sign between slips. Still no stiction: a stuck joint's friction
-    /// beyond `F_c` is not estimated.
+    /// beyond `F_c` is not estimated. Both are departures from 000, whose
+    /// eqs 45-48 read the whole perturbation, friction included, as the
+    /// reaction torque; `τ̂_e` stays eq 47's `−J_n ψ̂` of the observer so fed.
     pub fn step(
         &mut self,
         theta: &JointVector<N>,
