@@ -169,20 +169,6 @@ impl<const N: usize> FollowerController<N> {
         &self.impedance
     }
 
-    /// The same controller with the model's Coulomb friction compensated
-    /// (default: none; see [`step`](Self::step)).
-    ///
-    /// # Errors
-    /// [`ControlError::OutOfRange`] if a parameter is out of range.
-    pub fn with_friction(
-        mut self,
-        friction: FrictionCompensation<N>,
-    ) -> Result<Self, ControlError> {
-        friction.validate()?;
-        self.friction = friction;
-        Ok(self)
-    }
-
     /// The same controller with its estimation observer (the one `τ̂_e`
     /// comes from, see [`step`](Self::step)) on gains of its own (default:
     /// the law's observer's). It is outside the tracking loop, so it may be
@@ -211,33 +197,6 @@ impl<const N: usize> FollowerController<N> {
     /// The estimation observer's gains in use.
     pub fn estimation_gains(&self) -> &SpoGains<N> {
         self.estimation.gains()
-    }
-
-    /// The seal friction taken out of the measured actuator torque (N·m)
-    /// after the estimation observer's `velocity` (rad/s) was seen over
-    /// `dt` (s): along its low-passed velocity, or, on a joint with a
-    /// friction memory, along its Dahl state, advanced by `velocity · dt`
-    /// ([`FrictionCompensation::memory_state`]).
-    fn estimated_friction(&mut self, velocity: &JointVector<N>, dt: f64) -> JointVector<N> {
-        if velocity.iter().all(|v| v.is_finite()) {
-            let k = dt / (FRICTION_VELOCITY_TIME_CONSTANT + dt);
-            self.friction_velocity += (velocity - self.friction_velocity) * k;
-        }
-        let f = self.friction;
-        JointVector::from_fn(|j, _| {
-            if f.memory[j] > 0.0 {
-                let z = f.memory_state(j, self.friction_state[j], velocity[j] * dt);
-                self.friction_state[j] = z;
-                let t = f.estimate * f.coulomb[j] * z;
-                if t.is_finite() {
-                    t
-                } else {
-                    0.0
-                }
-            } else {
-                f.torque(j, f.estimate, self.friction_velocity[j])
-            }
-        })
     }
 
     /// The same controller with another law or estimator (default: TSMCSPO

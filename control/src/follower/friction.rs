@@ -1,6 +1,7 @@
 //! The seal and bearing friction the follower's nominal model knows, and
 //! where the follower uses it ([`FollowerController::step`](super::FollowerController::step)).
 
+use super::FollowerController;
 use crate::error::{check_range, ControlError};
 use crate::JointVector;
 
@@ -87,5 +88,52 @@ impl<const N: usize> FrictionCompensation<N> {
         } else {
             0.0
         }
+    }
+}
+
+impl<const N: usize> FollowerController<N> {
+    /// The same controller with the model's Coulomb friction compensated
+    /// (default: none; see [`step`](FollowerController::step)).
+    ///
+    /// # Errors
+    /// [`ControlError::OutOfRange`] if a parameter is out of range.
+    pub fn with_friction(
+        mut self,
+        friction: FrictionCompensation<N>,
+    ) -> Result<Self, ControlError> {
+        friction.validate()?;
+        self.friction = friction;
+        Ok(self)
+    }
+
+    /// The seal friction taken out of the measured actuator torque (N·m)
+    /// after the estimation observer's `velocity` (rad/s) was seen over
+    /// `dt` (s): along its low-passed velocity, or, on a joint with a
+    /// friction memory, along its Dahl state, advanced by `velocity · dt`
+    /// ([`FrictionCompensation::memory_state`]).
+    pub(super) fn estimated_friction(
+        &mut self,
+        velocity: &JointVector<N>,
+        dt: f64,
+    ) -> JointVector<N> {
+        if velocity.iter().all(|v| v.is_finite()) {
+            let k = dt / (FRICTION_VELOCITY_TIME_CONSTANT + dt);
+            self.friction_velocity += (velocity - self.friction_velocity) * k;
+        }
+        let f = self.friction;
+        JointVector::from_fn(|j, _| {
+            if f.memory[j] > 0.0 {
+                let z = f.memory_state(j, self.friction_state[j], velocity[j] * dt);
+                self.friction_state[j] = z;
+                let t = f.estimate * f.coulomb[j] * z;
+                if t.is_finite() {
+                    t
+                } else {
+                    0.0
+                }
+            } else {
+                f.torque(j, f.estimate, self.friction_velocity[j])
+            }
+        })
     }
 }
