@@ -112,6 +112,10 @@ pub struct RunFault {
     pub time: f64,
     /// Cause.
     pub fault: Fault,
+    /// The run's time series up to the tick before the fault, when it was
+    /// recording ([`Setup::run`]'s `record`), so `teleop sim --out` can
+    /// still write what led up to it.
+    pub series: Option<Box<Series>>,
 }
 
 impl Setup {
@@ -179,6 +183,7 @@ impl Setup {
             side,
             time: t,
             fault: f.unwrap_or(Fault::NonFiniteCommand { joint: 0 }),
+            series: None,
         };
         let leader = &mut self.leader;
         self.uplink.deliver(t, |p| leader.receive(p));
@@ -272,7 +277,8 @@ impl Setup {
     /// well, e.g. to record it (`teleop sim --record`).
     ///
     /// # Errors
-    /// [`RunFault`] if a station went to its safe state (the run stops there).
+    /// [`RunFault`] if a station went to its safe state (the run stops
+    /// there; it carries the series recorded so far).
     pub fn run_with(
         mut self,
         scenario: &Scenario,
@@ -284,7 +290,13 @@ impl Setup {
         let started = Instant::now();
         for k in 0..=ticks {
             let t = k as f64 * self.dt;
-            let s = self.step(t)?;
+            let s = match self.step(t) {
+                Ok(s) => s,
+                Err(mut fault) => {
+                    fault.series = series.map(Box::new);
+                    return Err(fault);
+                }
+            };
             let (l, f) = s.truths(t);
             self.metrics.add(t, &l, &f);
             tap(t, &s);

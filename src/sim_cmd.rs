@@ -3,8 +3,9 @@
 
 use crate::find_scenario;
 use anyhow::{Context, Result};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use teleop::config::{SimConfig, System};
+use teleop::series::Series;
 use teleop::{compare, plot, scenario, sim, sweep};
 
 #[derive(clap::Args)]
@@ -167,9 +168,22 @@ pub fn run_sim(args: SimArgs) -> Result<()> {
     } else {
         None
     };
-    let (report, series) = match &args.record {
-        Some(path) => teleop::simrecord::run(setup, &cfg, &sc, record, path)?,
-        None => setup.run(&sc, record)?,
+    let result = match &args.record {
+        Some(path) => teleop::simrecord::run(setup, &cfg, &sc, record, path),
+        None => setup.run(&sc, record).map_err(anyhow::Error::from),
+    };
+    let (report, series) = match result {
+        Ok(r) => r,
+        Err(e) => {
+            // what led up to a fault is what its user wants to see
+            if let Some(series) = e
+                .downcast_ref::<sim::RunFault>()
+                .and_then(|f| f.series.as_deref())
+            {
+                write_series(series, csv, args.plot, sc.name, &dir)?;
+            }
+            return Err(e);
+        }
     };
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
@@ -177,17 +191,30 @@ pub fn run_sim(args: SimArgs) -> Result<()> {
         print!("{}", report.table());
     }
     if let Some(series) = series {
-        if let Some((path, file)) = csv {
-            let mut w = std::io::BufWriter::new(file);
-            series
-                .write_csv(&mut w)
-                .with_context(|| format!("writing {}", path.display()))?;
-            eprintln!("wrote {}", path.display());
-        }
-        if args.plot {
-            for p in plot::write_figures(&series, sc.name, &dir)? {
-                eprintln!("wrote {}", p.display());
-            }
+        write_series(&series, csv, args.plot, sc.name, &dir)?;
+    }
+    Ok(())
+}
+
+/// Write a run's time series as CSV (into `csv`, made before the run) and,
+/// with `plot`, its figures into `dir`.
+fn write_series(
+    series: &Series,
+    csv: Option<(PathBuf, std::fs::File)>,
+    plot: bool,
+    name: &str,
+    dir: &Path,
+) -> anyhow::Result<()> {
+    if let Some((path, file)) = csv {
+        let mut w = std::io::BufWriter::new(file);
+        series
+            .write_csv(&mut w)
+            .with_context(|| format!("writing {}", path.display()))?;
+        eprintln!("wrote {}", path.display());
+    }
+    if plot {
+        for p in plot::write_figures(series, name, dir)? {
+            eprintln!("wrote {}", p.display());
         }
     }
     Ok(())

@@ -120,6 +120,46 @@ fn out_and_plot_write_csv_rows_per_tick_and_figures() {
 }
 
 #[test]
+fn a_run_that_faults_still_writes_what_led_up_to_it() {
+    let dir = std::env::temp_dir().join(format!("teleop-cli-fault-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // base-free turns the base at up to 57°/s: a 20°/s limit stops it early
+    let cfg = dir.join("slow.toml");
+    std::fs::write(
+        &cfg,
+        "[follower.safety]\nmax_velocity_deg_s = [20.0, 360.0, 360.0]\n",
+    )
+    .unwrap();
+    let out = teleop(&[
+        "sim",
+        "--scenario",
+        "base-free",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("follower station went to its safe state") && err.contains("joint 0 velocity"),
+        "{err}"
+    );
+    let csv = std::fs::read_to_string(dir.join("base-free.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    assert!(rows.len() > 100, "{} rows", rows.len());
+    let last: f64 = rows[rows.len() - 1]
+        .split(',')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    // the series stops at the tick before the fault, long before the 55 s end
+    assert!(last < 50.0, "last row at {last} s");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
 fn bad_input_is_a_clear_error_not_a_panic() {
     let out = teleop(&["sim", "--scenario", "moon-landing"]);
     assert!(!out.status.success());
