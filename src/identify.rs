@@ -62,7 +62,9 @@
 //! [`BOUNDARY_LAYER_DEG_S`]: what is then left of its contact estimate's
 //! error is the tool's stick-slip along the wall while held there, which a
 //! stiffer sliding loop makes smaller. Neither was measured on the
-//! datasheet model, so neither is the default.
+//! datasheet model, so neither is the default. Last, it sets the law
+//! observer's pole on link 2 ([`LAW_LAMBDA_D`]), which balances the two
+//! contact estimates on this model.
 
 use crate::config::{NominalConfig, SimConfig};
 use crate::scenario::Scenario;
@@ -81,17 +83,30 @@ use teleop_sim::Trajectory;
 /// Triple pole `λd` per joint (rad/s) of the estimation observer (the one
 /// `τ̂_e` comes from) that `teleop identify` writes beside the fitted model:
 /// 60 on the base (the law observer's), 90 on link 2, 100 on the end
-/// effector. Chosen on the default plant with the identified model over
-/// link 2 from 60 to 150 and the end effector from 60 to 180 rad/s, seeds
-/// 1-3, and the sweep (README "Results"). With 60 everywhere the contact
-/// estimate is 8.0-8.3 % (link 2) and 9.7-10.0 % (end effector) in
-/// `ee-contact`; with these 6.9-7.4 % and 8.3-8.5 %. The end effector is
-/// held at 100 by the sweep's lightest, softest plant (inertia −30 %,
-/// damping −50 %, bulk modulus −40 %): there its τ̂_e carries the inertia
-/// error up to the leader and a 5 Hz cycle of the end effector grows with
-/// the pole, 1.5° at 60, 2.3° at 100, 3.1-4.2° at 110, a fault (over-speed)
-/// at 160, where `ee-contact` would be at 7.3 %.
+/// effector. With 60 everywhere the contact estimate is 8.0-8.3 % (link 2)
+/// and 9.7-10.0 % (end effector) in `ee-contact`: a faster pole takes out
+/// part of the observer's lag behind the contact torque. Chosen, and
+/// checked again with [`LAW_LAMBDA_D`], on the default plant with the
+/// identified model (link 2's force loop at 80 or 100 rad/s, its law pole
+/// 45-60, this pole 75 or 90 on link 2 and 100-140 on the end effector;
+/// seeds 1-3 of `ee-contact`, `ee-impact`, the free scenarios and the
+/// sweep; README "Results"). The end effector's pole is bounded by the sweep's lightest,
+/// softest plant (inertia −30 %, damping −50 %, bulk modulus −40 %): there
+/// its τ̂_e carries the inertia error up to the leader, and at 160 a cycle
+/// of link 2 and the end effector through the leader over-speeds link 2
+/// (five cells fault), where `ee-contact` would be at 7.3-7.5 %.
 pub const ESTIMATION_LAMBDA_D: [f64; 3] = [60.0, 90.0, 100.0];
+
+/// Triple pole `λd` per joint (rad/s) of the law's observer
+/// (`follower.observer.lambda_d`, 60 by default) that `teleop identify`
+/// writes beside the fitted model: 50 on link 2. The identified model's
+/// link 2 is about as heavy as the arm (the datasheet's is 25 % lighter),
+/// so the perturbation observer's loop through the valve force loop runs at
+/// its designed gain; the two estimates then trade against each other: with
+/// 60 on link 2 the end effector's estimate is 7.8-8.2 % in `ee-contact`
+/// (seeds 1-3), with 50 it is 7.0-7.3 % and link 2's 7.5-7.8 %; 40-45
+/// bring link 2 to 8.0-8.4 %.
+pub const LAW_LAMBDA_D: [f64; 3] = [60.0, 50.0, 60.0];
 
 /// The estimate's seal-friction memory per joint (deg, Dahl's `x0`;
 /// `follower.friction_memory_deg`) that `teleop identify` writes beside the
@@ -404,12 +419,13 @@ pub fn free_space_bias(cfg: &SimConfig, sc: &Scenario) -> Result<FreeSpaceBias, 
 }
 
 /// `cfg` with the identified model, [`ESTIMATION_LAMBDA_D`],
-/// [`FRICTION_MEMORY_DEG`] and [`BOUNDARY_LAYER_DEG_S`]: what
+/// [`FRICTION_MEMORY_DEG`], [`BOUNDARY_LAYER_DEG_S`] and [`LAW_LAMBDA_D`]: what
 /// loading [`model_toml`]'s file over `cfg` gives.
 pub fn identified_config(cfg: &SimConfig, id: &Identification) -> SimConfig {
     let mut c = cfg.clone();
     c.nominal = id.model;
     c.follower.estimation_lambda_d = Some(ESTIMATION_LAMBDA_D);
+    c.follower.observer.lambda_d = LAW_LAMBDA_D;
     c.follower.friction_memory_deg = FRICTION_MEMORY_DEG;
     c.follower.boundary_layer_deg_s = BOUNDARY_LAYER_DEG_S;
     c
@@ -418,8 +434,8 @@ pub fn identified_config(cfg: &SimConfig, id: &Identification) -> SimConfig {
 /// The configuration file `teleop identify` writes: the `[nominal]` section
 /// and `[follower] estimation_lambda_d` ([`ESTIMATION_LAMBDA_D`]),
 /// `friction_memory_deg` ([`FRICTION_MEMORY_DEG`]) and
-/// `boundary_layer_deg_s` ([`BOUNDARY_LAYER_DEG_S`]), with a header saying
-/// where they came from.
+/// `boundary_layer_deg_s` ([`BOUNDARY_LAYER_DEG_S`]), and `[follower.observer]
+/// lambda_d` ([`LAW_LAMBDA_D`]), with a header saying where they came from.
 ///
 /// # Errors
 /// A TOML serialisation error.
@@ -432,6 +448,7 @@ pub fn model_toml(id: &Identification) -> Result<String, toml::ser::Error> {
     let [b, l, e] = ESTIMATION_LAMBDA_D;
     let [fb, fl, fe] = FRICTION_MEMORY_DEG;
     let [bb, bl, be] = BOUNDARY_LAYER_DEG_S;
+    let [ob, ol, oe] = LAW_LAMBDA_D;
     Ok(format!(
         "# [nominal] written by `teleop identify`: gravity products fitted by least squares\n\
          # from {} rows of a slow sweep through the sensors (src/identify.rs).\n\
@@ -441,11 +458,15 @@ pub fn model_toml(id: &Identification) -> Result<String, toml::ser::Error> {
          # (rad/s; identify::ESTIMATION_LAMBDA_D); friction_memory_deg: the estimate's\n\
          # seal-friction memory (deg; identify::FRICTION_MEMORY_DEG); boundary_layer_deg_s:\n\
          # the TSMC's boundary layer for this model (deg/s; identify::BOUNDARY_LAYER_DEG_S).\n\
+         # [follower.observer] lambda_d: the law observer's poles for this model\n\
+         # (rad/s; identify::LAW_LAMBDA_D).\n\
          # Load with `teleop sim --config FILE`, or merge these sections into your configuration.\n\
          [follower]\n\
          estimation_lambda_d = [{b:.1}, {l:.1}, {e:.1}]\n\
          friction_memory_deg = [{fb:?}, {fl:?}, {fe:?}]\n\
-         boundary_layer_deg_s = [{bb:.1}, {bl:.1}, {be:.1}]\n\n{body}",
+         boundary_layer_deg_s = [{bb:.1}, {bl:.1}, {be:.1}]\n\n\
+         [follower.observer]\n\
+         lambda_d = [{ob:.1}, {ol:.1}, {oe:.1}]\n\n{body}",
         id.rows,
         id.fitted.link2,
         id.nominal.link2,

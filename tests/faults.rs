@@ -192,7 +192,7 @@ fn nan_torque_faults_and_writes_the_safe_command() {
     nan_arm.link2_com = f64::NAN;
     let force_loops = [0, 1].map(|i| ForceLoop {
         nominal: cfg.plant.cylinders[i],
-        bandwidth: cfg.follower.force_loop_bandwidth,
+        bandwidth: cfg.follower.force_loop_bandwidth[i],
         overlap: cfg.follower.valve_overlap[i],
     });
     let mut station = FollowerStation::new(
@@ -305,7 +305,9 @@ fn bursty_driver(stamped: bool, stuck_from: Option<u32>) -> Option<(u32, Fault)>
 /// pressure rates over the frames' own stamps see neither as a fault; over
 /// the ticks' times (the baseline, and what the daemon did before: a CI run
 /// on a loaded host powered down with "joint 2 velocity 384.5 deg/s") the
-/// same motion faults, as overspeed or as a stuck transducer.
+/// same motion faults, as overspeed, as a pressure rate past its limit (the
+/// first one since link 2's force loop runs at 100 rad/s) or as a stuck
+/// transducer.
 #[test]
 fn a_stalling_driver_is_judged_by_its_frames_stamps() {
     let baseline = bursty_driver(false, None);
@@ -313,7 +315,10 @@ fn a_stalling_driver_is_judged_by_its_frames_stamps() {
     assert!(
         matches!(
             baseline,
-            Some((_, Fault::Overspeed { .. } | Fault::PressureStuck { .. }))
+            Some((
+                _,
+                Fault::Overspeed { .. } | Fault::PressureStuck { .. } | Fault::PressureRate { .. }
+            ))
         ),
         "the baseline must show the false fault: {baseline:?}"
     );

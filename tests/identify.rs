@@ -100,4 +100,8 @@ fn committed_identified_model_matches_the_command() {
         file.follower.boundary_layer_deg_s,
         teleop::identify::BOUNDARY_LAYER_DEG_S
     );
+    assert_eq!(
+        file.follower.observer.lambda_d,
+        teleop::identify::LAW_LAMBDA_D
+    );
 }

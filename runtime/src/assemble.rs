@@ -176,7 +176,7 @@ pub fn follower_station(
     }
     let force_loops = [0, 1].map(|i| ForceLoop {
         nominal: nominal.cylinders[i],
-        bandwidth: f.force_loop_bandwidth,
+        bandwidth: f.force_loop_bandwidth[i],
         overlap: f.valve_overlap[i],
     });
     let law = FollowerLaw::new(scheme_settings(cfg, file)?, q0)

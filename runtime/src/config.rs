@@ -243,9 +243,9 @@ impl SimConfig {
             0.0,
             1000.0,
         )?;
-        c.range(
+        c.all(
             "follower.force_loop_bandwidth",
-            f.force_loop_bandwidth,
+            &f.force_loop_bandwidth,
             1.0,
             2000.0,
         )?;

@@ -118,8 +118,12 @@ pub struct FollowerConfig {
     /// Desired acceleration: the leader's measured one (`"leader-rate"`) or
     /// the target impedance's with eq 41's sign corrected or as printed (ERRATA 8).
     pub feedforward: ImpedanceFeedforward,
-    /// Valve force-loop bandwidth (rad/s), 1 ..= 2000.
-    pub force_loop_bandwidth: f64,
+    /// Valve force-loop bandwidth per valve (link 2, end effector; rad/s),
+    /// 1 ..= 2000. Default 100 and 60: at 60 on link 2 its position loop
+    /// rings against the force loop where the model is heavier than the arm
+    /// (a 5-7 Hz limit cycle near 80°, README "Baselines and robustness");
+    /// 100 on the end effector puts its contact estimate over 8 %.
+    pub force_loop_bandwidth: [f64; 2],
     /// Spool overlap the valve driver compensates per valve (link 2, end
     /// effector; fraction of the stroke), 0 ..= 0.3; 0 = none
     /// (`teleop_control::hydraulic::overlap_compensated`).
@@ -169,7 +173,7 @@ impl Default for FollowerConfig {
             // 60 rad/s: at 150 a plant whose valve gain (flow gain × bulk modulus)
             // is 1.3-1.7 times the nominal model rang the end-effector pressures
             // past the 2000 MPa/s plausibility limit (sweep, README).
-            force_loop_bandwidth: 60.0,
+            force_loop_bandwidth: [100.0, 60.0],
             // The valves' catalogue overlap (2 % of the stroke each side)
             // less a tolerance: compensating more than the true overlap
             // opens the spool on the null bias's side. 60 %: at 90 % (and
