@@ -97,16 +97,15 @@ use teleop_sim::Trajectory;
 /// (five cells fault), where `ee-contact` would be at 7.3-7.5 %.
 pub const ESTIMATION_LAMBDA_D: [f64; 3] = [60.0, 90.0, 100.0];
 
-/// Triple pole `λd` per joint (rad/s) of the law's observer
-/// (`follower.observer.lambda_d`, 60 by default) that `teleop identify`
-/// writes beside the fitted model: 50 on link 2. The identified model's
-/// link 2 is about as heavy as the arm (the datasheet's is 25 % lighter),
-/// so the perturbation observer's loop through the valve force loop runs at
-/// its designed gain; the two estimates then trade against each other: with
-/// 60 on link 2 the end effector's estimate is 7.8-8.2 % in `ee-contact`
-/// (seeds 1-3), with 50 it is 7.0-7.3 % and link 2's 7.5-7.8 %; 40-45
-/// bring link 2 to 8.0-8.4 %.
-pub const LAW_LAMBDA_D: [f64; 3] = [60.0, 50.0, 60.0];
+/// Triple pole `λd` (rad/s) of the law's observer on link 2
+/// (`follower.observer.lambda_d[1]`, 60 by default) that `teleop identify`
+/// writes beside the fitted model; the other joints keep the
+/// configuration's. With link 2's force loop at 100 rad/s the two contact
+/// estimates trade against each other on the identified model: with 60 on
+/// link 2 the end effector's estimate is 7.8-8.2 % in `ee-contact` (seeds
+/// 1-3), with 50 it is 7.4-7.6 % and link 2's 7.5-7.7 %; 40-45 bring link 2
+/// to 8.0-8.4 % (README "Results").
+pub const LINK2_LAW_LAMBDA_D: f64 = 50.0;
 
 /// The estimate's seal-friction memory per joint (deg, Dahl's `x0`;
 /// `follower.friction_memory_deg`) that `teleop identify` writes beside the
@@ -120,9 +119,10 @@ pub const LAW_LAMBDA_D: [f64; 3] = [60.0, 50.0, 60.0];
 /// x0 = 0.005-0.02°). Chosen over 0.002-0.02° (README "Results").
 pub const FRICTION_MEMORY_DEG: [f64; 3] = [0.0, 0.005, 0.0];
 
-/// The TSMC's boundary layer on `ŝ` per joint (deg/s;
-/// `follower.boundary_layer_deg_s`, 60 by default) that `teleop identify`
-/// writes beside the fitted model: 40 on the end effector. With the model's
+/// The TSMC's boundary layer on `ŝ` of the end effector (deg/s;
+/// `follower.boundary_layer_deg_s[2]`, 60 by default) that `teleop
+/// identify` writes beside the fitted model; the other joints keep the
+/// configuration's. With the model's
 /// bias gone, what is left of the end effector's contact estimate in
 /// `ee-contact` is the stick-slip of the tool along the tilted wall while
 /// it is held there (the true torque swinging by ±60 N·m about once a
@@ -133,7 +133,7 @@ pub const FRICTION_MEMORY_DEG: [f64; 3] = [0.0, 0.005, 0.0];
 /// 0.15-0.16° in `ee-contact` and 1.18 → 0.81° in `ee-impact`; 30 and 20
 /// brought link 2 to 7.9-8.4 %, 50 the end effector to 7.9-8.5 %
 /// (README "Results").
-pub const BOUNDARY_LAYER_DEG_S: [f64; 3] = [60.0, 60.0, 40.0];
+pub const END_EFFECTOR_BOUNDARY_LAYER_DEG_S: f64 = 40.0;
 
 /// Joints slower than this do not enter the fit (deg/s): at rest, stiction
 /// holds any torque within its break-away band.
@@ -419,36 +419,39 @@ pub fn free_space_bias(cfg: &SimConfig, sc: &Scenario) -> Result<FreeSpaceBias, 
 }
 
 /// `cfg` with the identified model, [`ESTIMATION_LAMBDA_D`],
-/// [`FRICTION_MEMORY_DEG`], [`BOUNDARY_LAYER_DEG_S`] and [`LAW_LAMBDA_D`]: what
-/// loading [`model_toml`]'s file over `cfg` gives.
+/// [`FRICTION_MEMORY_DEG`], the end effector's boundary layer
+/// [`END_EFFECTOR_BOUNDARY_LAYER_DEG_S`] and link 2's law-observer pole
+/// [`LINK2_LAW_LAMBDA_D`]: what loading [`model_toml`]'s file over `cfg`
+/// gives.
 pub fn identified_config(cfg: &SimConfig, id: &Identification) -> SimConfig {
     let mut c = cfg.clone();
     c.nominal = id.model;
     c.follower.estimation_lambda_d = Some(ESTIMATION_LAMBDA_D);
-    c.follower.observer.lambda_d = LAW_LAMBDA_D;
+    c.follower.observer.lambda_d[1] = LINK2_LAW_LAMBDA_D;
     c.follower.friction_memory_deg = FRICTION_MEMORY_DEG;
-    c.follower.boundary_layer_deg_s = BOUNDARY_LAYER_DEG_S;
+    c.follower.boundary_layer_deg_s[2] = END_EFFECTOR_BOUNDARY_LAYER_DEG_S;
     c
 }
 
-/// The configuration file `teleop identify` writes: the `[nominal]` section
-/// and `[follower] estimation_lambda_d` ([`ESTIMATION_LAMBDA_D`]),
-/// `friction_memory_deg` ([`FRICTION_MEMORY_DEG`]) and
-/// `boundary_layer_deg_s` ([`BOUNDARY_LAYER_DEG_S`]), and `[follower.observer]
-/// lambda_d` ([`LAW_LAMBDA_D`]), with a header saying where they came from.
+/// The configuration file `teleop identify` writes for `cfg`: the
+/// `[nominal]` section and the `[follower]` and `[follower.observer]` keys
+/// that [`identified_config`] sets, with a header saying where they came
+/// from. The values are taken from [`identified_config`], so the file is
+/// that configuration (`tests/identify.rs` loads it back).
 ///
 /// # Errors
 /// A TOML serialisation error.
-pub fn model_toml(id: &Identification) -> Result<String, toml::ser::Error> {
+pub fn model_toml(cfg: &SimConfig, id: &Identification) -> Result<String, toml::ser::Error> {
     #[derive(Serialize)]
     struct File<'a> {
         nominal: &'a NominalConfig,
     }
     let body = toml::to_string(&File { nominal: &id.model })?;
-    let [b, l, e] = ESTIMATION_LAMBDA_D;
-    let [fb, fl, fe] = FRICTION_MEMORY_DEG;
-    let [bb, bl, be] = BOUNDARY_LAYER_DEG_S;
-    let [ob, ol, oe] = LAW_LAMBDA_D;
+    let f = identified_config(cfg, id).follower;
+    let [b, l, e] = f.estimation_lambda_d.unwrap_or(ESTIMATION_LAMBDA_D);
+    let [fb, fl, fe] = f.friction_memory_deg;
+    let [bb, bl, be] = f.boundary_layer_deg_s;
+    let [ob, ol, oe] = f.observer.lambda_d;
     Ok(format!(
         "# [nominal] written by `teleop identify`: gravity products fitted by least squares\n\
          # from {} rows of a slow sweep through the sensors (src/identify.rs).\n\
@@ -457,10 +460,11 @@ pub fn model_toml(id: &Identification) -> Result<String, toml::ser::Error> {
          # [follower] estimation_lambda_d: the estimation observer's poles for this model\n\
          # (rad/s; identify::ESTIMATION_LAMBDA_D); friction_memory_deg: the estimate's\n\
          # seal-friction memory (deg; identify::FRICTION_MEMORY_DEG); boundary_layer_deg_s:\n\
-         # the TSMC's boundary layer for this model (deg/s; identify::BOUNDARY_LAYER_DEG_S).\n\
-         # [follower.observer] lambda_d: the law observer's poles for this model\n\
-         # (rad/s; identify::LAW_LAMBDA_D).\n\
-         # Load with `teleop sim --config FILE`, or merge these sections into your configuration.\n\
+         # the TSMC's boundary layer, the end effector's for this model (deg/s;\n\
+         # identify::END_EFFECTOR_BOUNDARY_LAYER_DEG_S). [follower.observer] lambda_d: the law\n\
+         # observer's poles, link 2's for this model (rad/s; identify::LINK2_LAW_LAMBDA_D).\n\
+         # Load with `teleop sim --config FILE`, or merge these keys into the same tables of\n\
+         # your configuration (a second [follower] or [follower.observer] table is an error).\n\
          [follower]\n\
          estimation_lambda_d = [{b:.1}, {l:.1}, {e:.1}]\n\
          friction_memory_deg = [{fb:?}, {fl:?}, {fe:?}]\n\

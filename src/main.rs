@@ -342,7 +342,7 @@ fn run_identify(args: IdentifyArgs) -> Result<()> {
         identify::free_space_bias(c, &sc).map_err(|e| anyhow::anyhow!("{}: {e}", sc.name))
     };
     let (before_bias, after_bias) = (bias(&cfg)?, bias(&after)?);
-    let text = identify::model_toml(&id)?;
+    let text = identify::model_toml(&cfg, &id)?;
     if args.json {
         #[derive(serde::Serialize)]
         struct Out<'a> {

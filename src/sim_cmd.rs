@@ -175,12 +175,15 @@ pub fn run_sim(args: SimArgs) -> Result<()> {
     let (report, series) = match result {
         Ok(r) => r,
         Err(e) => {
-            // what led up to a fault is what its user wants to see
-            if let Some(series) = e
+            // What led up to a fault is what its user wants to see; a file
+            // that cannot be written must not hide the fault itself.
+            let series = e
                 .downcast_ref::<sim::RunFault>()
-                .and_then(|f| f.series.as_deref())
-            {
-                write_series(series, csv, args.plot, sc.name, &dir)?;
+                .and_then(|f| f.series.as_deref());
+            if let Some(series) = series {
+                if let Err(w) = write_series(series, csv, args.plot, sc.name, &dir) {
+                    eprintln!("teleop: the series before the fault was not written: {w:#}");
+                }
             }
             return Err(e);
         }

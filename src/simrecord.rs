@@ -84,7 +84,19 @@ pub fn run(
         push(&mut ftx, tick(k, f.time_us, s.follower_joints, f));
     });
     drop((ltx, ftx));
-    let written = recorder.finish()?;
-    eprintln!("recorded {written} ticks to {}", path.display());
-    Ok(result?)
+    match (recorder.finish(), result) {
+        (Ok(written), result) => {
+            eprintln!("recorded {written} ticks to {}", path.display());
+            Ok(result?)
+        }
+        // a recording that could not be finished must not hide a fault
+        (Err(e), Err(fault)) => {
+            eprintln!(
+                "teleop: the recording {} was not finished: {e:#}",
+                path.display()
+            );
+            Err(fault.into())
+        }
+        (Err(e), Ok(_)) => Err(e.into()),
+    }
 }

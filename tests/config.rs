@@ -53,6 +53,29 @@ fn setup_err(text: &str) -> String {
     }
 }
 
+/// `follower.force_loop_bandwidth` is per valve; a configuration written
+/// when it was one number still loads, with that number on both valves.
+#[test]
+fn force_loop_bandwidth_takes_one_number_or_one_per_valve() {
+    let one = SimConfig::parse("[follower]\nforce_loop_bandwidth = 60.0\n", "<one>").unwrap();
+    assert_eq!(one.follower.force_loop_bandwidth, [60.0, 60.0]);
+    let int = SimConfig::parse("[follower]\nforce_loop_bandwidth = 80\n", "<int>").unwrap();
+    assert_eq!(int.follower.force_loop_bandwidth, [80.0, 80.0]);
+    let each = SimConfig::parse(
+        "[follower]\nforce_loop_bandwidth = [90.0, 50.0]\n",
+        "<each>",
+    )
+    .unwrap();
+    assert_eq!(each.follower.force_loop_bandwidth, [90.0, 50.0]);
+    let msg = err("[follower]\nforce_loop_bandwidth = [90.0, 50.0, 40.0]\n");
+    assert!(
+        msg.contains("force_loop_bandwidth") && msg.contains("link 2, end effector"),
+        "{msg}"
+    );
+    let msg = err("[follower]\nforce_loop_bandwidth = [0.5, 60.0]\n");
+    assert!(msg.contains("force_loop_bandwidth[0]"), "{msg}");
+}
+
 #[test]
 fn unknown_keys_are_errors_naming_the_key() {
     let msg = err("[follower]\nbetta = [1.0, 1.0, 1.0]\n");

@@ -88,20 +88,55 @@ fn committed_identified_model_matches_the_command() {
     let committed = GravityParams::of(&file.nominal.arm);
     assert!((committed.link2 / id.fitted.link2 - 1.0).abs() < 0.01);
     assert!((committed.end_effector / id.fitted.end_effector - 1.0).abs() < 0.01);
+    let expected = identified_config(&SimConfig::default(), &id).follower;
     assert_eq!(
         file.follower.estimation_lambda_d,
-        Some(teleop::identify::ESTIMATION_LAMBDA_D)
+        expected.estimation_lambda_d
     );
     assert_eq!(
         file.follower.friction_memory_deg,
-        teleop::identify::FRICTION_MEMORY_DEG
+        expected.friction_memory_deg
     );
     assert_eq!(
         file.follower.boundary_layer_deg_s,
-        teleop::identify::BOUNDARY_LAYER_DEG_S
+        expected.boundary_layer_deg_s
+    );
+    assert_eq!(file.follower.observer.lambda_d, expected.observer.lambda_d);
+}
+
+/// What `teleop identify` writes, loaded over a configuration, is what
+/// `identified_config` gives for it, keys of other joints included: a
+/// configuration's own base and end-effector observer poles and base and
+/// link-2 boundary layers are kept, not reset to the defaults.
+#[test]
+fn the_written_file_loads_back_as_the_identified_configuration() {
+    let mut cfg = SimConfig::default();
+    cfg.follower.observer.lambda_d = [55.0, 60.0, 65.0];
+    cfg.follower.boundary_layer_deg_s = [70.0, 80.0, 60.0];
+    let id = identify(&SimConfig::default()).expect("identify");
+    let expected = identified_config(&cfg, &id);
+    assert_eq!(expected.follower.observer.lambda_d, [55.0, 50.0, 65.0]);
+    assert_eq!(expected.follower.boundary_layer_deg_s, [70.0, 80.0, 40.0]);
+    let text = teleop::identify::model_toml(&cfg, &id).expect("toml");
+    let loaded = SimConfig::parse(&text, "<written>").expect("loads");
+    assert_eq!(
+        loaded.follower.observer.lambda_d,
+        expected.follower.observer.lambda_d
     );
     assert_eq!(
-        file.follower.observer.lambda_d,
-        teleop::identify::LAW_LAMBDA_D
+        loaded.follower.boundary_layer_deg_s,
+        expected.follower.boundary_layer_deg_s
+    );
+    assert_eq!(
+        loaded.follower.estimation_lambda_d,
+        expected.follower.estimation_lambda_d
+    );
+    assert_eq!(
+        loaded.follower.friction_memory_deg,
+        expected.follower.friction_memory_deg
+    );
+    assert_eq!(
+        GravityParams::of(&loaded.nominal.arm),
+        GravityParams::of(&expected.nominal.arm)
     );
 }

@@ -119,10 +119,12 @@ pub struct FollowerConfig {
     /// the target impedance's with eq 41's sign corrected or as printed (ERRATA 8).
     pub feedforward: ImpedanceFeedforward,
     /// Valve force-loop bandwidth per valve (link 2, end effector; rad/s),
-    /// 1 ..= 2000. Default 100 and 60: at 60 on link 2 its position loop
-    /// rings against the force loop where the model is heavier than the arm
-    /// (a 5-7 Hz limit cycle near 80°, README "Baselines and robustness");
-    /// 100 on the end effector puts its contact estimate over 8 %.
+    /// 1 ..= 2000; one number sets both (the key's form before it was per
+    /// valve). Default 100 and 60: at 60 link 2's tracking loop rang
+    /// against its force loop on the identified model (a 7 Hz limit cycle
+    /// near 80°, README "Link 2's limit cycle"); 100 on the end effector
+    /// puts its contact estimate over 8 %.
+    #[serde(deserialize_with = "per_valve")]
     pub force_loop_bandwidth: [f64; 2],
     /// Spool overlap the valve driver compensates per valve (link 2, end
     /// effector; fraction of the stroke), 0 ..= 0.3; 0 = none
@@ -341,4 +343,38 @@ impl EnvironmentConfig {
         let (k, b) = teleop_sim::environment::preset(&self.preset).unwrap_or((2.0e5, 1500.0));
         (self.stiffness.unwrap_or(k), self.damping.unwrap_or(b))
     }
+}
+
+/// A per-valve value `[link 2, end effector]`, or one number for both.
+fn per_valve<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[f64; 2], D::Error> {
+    struct PerValve;
+    impl<'de> serde::de::Visitor<'de> for PerValve {
+        type Value = [f64; 2];
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("a number for both valves or [link 2, end effector]")
+        }
+        fn visit_f64<E: serde::de::Error>(self, v: f64) -> Result<[f64; 2], E> {
+            Ok([v, v])
+        }
+        fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<[f64; 2], E> {
+            Ok([v as f64; 2])
+        }
+        fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<[f64; 2], E> {
+            Ok([v as f64; 2])
+        }
+        fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<[f64; 2], A::Error> {
+            use serde::de::Error;
+            let mut out = [0.0; 2];
+            for (i, v) in out.iter_mut().enumerate() {
+                *v = seq
+                    .next_element()?
+                    .ok_or_else(|| A::Error::invalid_length(i, &self))?;
+            }
+            if seq.next_element::<f64>()?.is_some() {
+                return Err(A::Error::invalid_length(3, &self));
+            }
+            Ok(out)
+        }
+    }
+    d.deserialize_any(PerValve)
 }

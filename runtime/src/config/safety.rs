@@ -31,9 +31,11 @@ pub struct FollowerSafetyConfig {
     pub pressure_max_pa: f64,
     /// Fastest plausible change of a chamber pressure (Pa/s), 1e6 ..= 1e12.
     /// Default 3000 MPa/s: ten times the fastest change of the default
-    /// scenarios (300 MPa/s, `all-free`), above the fastest healthy cell of
+    /// scenarios (300 MPa/s, `all-free`, before link 2's force loop went to
+    /// 100 rad/s; 159 MPa/s since), above the fastest healthy cell of
     /// `teleop sim --sweep` (2330 MPa/s: `all-free` at damping −50 %, bulk
-    /// modulus +40 %, flow gain +20 %, which the old 2000 faulted), below
+    /// modulus +40 %, flow gain +20 %, which the old 2000 faulted; 440 MPa/s
+    /// since), below
     /// the step of a transducer that dies from above 3 MPa in one 1 ms tick
     /// (see `SAFETY.md` for how it was measured).
     pub max_pressure_rate_pa_s: f64,
