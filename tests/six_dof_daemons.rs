@@ -51,9 +51,14 @@ fn the_procedure_runs_the_clutch_engages_and_killing_the_leader_powers_the_follo
     });
     let f = status(net.follower_op).unwrap();
     assert!(engaged.is_some(), "{f}\n{}", follower.log_text());
+    // The follower decides the engagement; the leader shows what the
+    // follower's newest state says, a link hop and a tick later.
+    let shown = wait_status(net.leader_op, 5.0, |s| {
+        s["joints"]["cartesian"]["engaged"] == true
+    });
     let l = status(net.leader_op).unwrap();
+    assert!(shown.is_some(), "{l}");
     assert_eq!(l["teleoperating"], true, "{l}");
-    assert_eq!(l["joints"]["cartesian"]["engaged"], true, "{l}");
     assert_eq!(f["amplifiers"], true);
     let t = Instant::now();
     leader.kill9();
