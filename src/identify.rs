@@ -59,11 +59,11 @@
 //! its stick-slip while it stands, which a friction that follows the
 //! displacement (Dahl's model) takes out and the velocity law does not.
 //! And it sets the end effector's `boundary_layer_deg_s` to
-//! [`BOUNDARY_LAYER_DEG_S`]: what is then left of its contact estimate's
+//! [`END_EFFECTOR_BOUNDARY_LAYER_DEG_S`]: what is then left of its contact estimate's
 //! error is the tool's stick-slip along the wall while held there, which a
 //! stiffer sliding loop makes smaller. Neither was measured on the
 //! datasheet model, so neither is the default. Last, it sets the law
-//! observer's pole on link 2 ([`LAW_LAMBDA_D`]), which balances the two
+//! observer's pole on link 2 ([`LINK2_LAW_LAMBDA_D`]), which balances the two
 //! contact estimates on this model.
 
 use crate::config::{NominalConfig, SimConfig};
@@ -86,7 +86,7 @@ use teleop_sim::Trajectory;
 /// effector. With 60 everywhere the contact estimate is 8.0-8.3 % (link 2)
 /// and 9.7-10.0 % (end effector) in `ee-contact`: a faster pole takes out
 /// part of the observer's lag behind the contact torque. Chosen, and
-/// checked again with [`LAW_LAMBDA_D`], on the default plant with the
+/// checked again with [`LINK2_LAW_LAMBDA_D`], on the default plant with the
 /// identified model (link 2's force loop at 80 or 100 rad/s, its law pole
 /// 45-60, this pole 75 or 90 on link 2 and 100-140 on the end effector;
 /// seeds 1-3 of `ee-contact`, `ee-impact`, the free scenarios and the

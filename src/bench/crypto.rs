@@ -14,7 +14,7 @@ use teleop_protocol::{noise, LeaderState, Message};
 const FRAMES: u32 = 200_000;
 
 /// Per-frame cost (ns of this thread's CPU time, so that other processes
-/// on a shared host do not count), the median of 5 runs of [`FRAMES`]
+/// on a shared host do not count), the median of 5 runs of `FRAMES` (200 000)
 /// frames each; and the wall-clock time of the same runs.
 #[derive(Debug, Clone, Copy, Serialize)]
 pub struct CryptoTiming {

@@ -30,7 +30,7 @@ impl Drivers {
     }
 
     /// [`Drivers::start`], with `paced` drivers on their own clock
-    /// ([`MockOptions::paced`]; in shared memory they always are).
+    /// ([`crate::mock_driver::MockOptions::paced`]; in shared memory they always are).
     ///
     /// # Errors
     /// As [`Drivers::start`].

@@ -172,9 +172,10 @@ impl Default for FollowerConfig {
             gamma: [10.0, 10.0, 20.0],
             boundary_layer_deg_s: [60.0; 3],
             feedforward: ImpedanceFeedforward::LeaderRate,
-            // 60 rad/s: at 150 a plant whose valve gain (flow gain × bulk modulus)
-            // is 1.3-1.7 times the nominal model rang the end-effector pressures
-            // past the 2000 MPa/s plausibility limit (sweep, README).
+            // Link 2 at 100 rad/s: at 60 its tracking loop limit-cycled on the
+            // identified model. Neither at 150: a plant whose valve gain (flow
+            // gain × bulk modulus) is 1.3-1.7 times the nominal model rang the
+            // end-effector pressures past the plausibility limit (sweep, README).
             force_loop_bandwidth: [100.0, 60.0],
             // The valves' catalogue overlap (2 % of the stroke each side)
             // less a tolerance: compensating more than the true overlap
