@@ -123,6 +123,9 @@ pub(super) struct Port<const N: usize> {
     pub(super) velocity: JointVector<N>,
     /// The port's flow this tick, the observer's (rad/s).
     flow: JointVector<N>,
+    /// This tick's encoders were differentiated ([`Port::sense`]) and not
+    /// yet accounted ([`Port::account`]).
+    sensed: bool,
 }
 
 impl<const N: usize> Port<N> {
@@ -142,6 +145,7 @@ impl<const N: usize> Port<N> {
             index: 0,
             velocity: JointVector::zeros(),
             flow: JointVector::zeros(),
+            sensed: false,
         }
     }
 
@@ -155,7 +159,18 @@ impl<const N: usize> Port<N> {
     pub(super) fn sense(&mut self, q: &JointVector<N>, dt: f64) -> JointVector<N> {
         self.velocity = self.derivative.step(q, dt);
         self.flow = self.flow_derivative.step(q, dt);
+        self.sensed = true;
         self.velocity
+    }
+
+    /// [`Port::sense`] unless this tick's reading was already taken: a
+    /// follower that tracks the leader (`tsmcspo-impedance`) runs no law
+    /// command, and its port's flow is only differentiated when its packet
+    /// is made.
+    pub(super) fn sense_once(&mut self, q: &JointVector<N>, dt: f64) {
+        if !self.sensed {
+            self.sense(q, dt);
+        }
     }
 
     /// The channel torque `torque` (channel → device) after the passivity
@@ -190,6 +205,7 @@ impl<const N: usize> Port<N> {
     /// flow) and, on a wave channel, its wave powers ([`Port::waves`]) for
     /// the observer, and count the tick; returns the packet index.
     pub(super) fn account(&mut self, torque: &JointVector<N>, dt: f64) -> u64 {
+        self.sensed = false;
         let power = torque.dot(&self.flow);
         self.energy.add(power, dt);
         if self.waves {

@@ -247,6 +247,7 @@ impl<const N: usize> FollowerLaw<N> {
             self.reflected = *r;
             self.channel = *r;
         }
+        self.port.sense_once(q, dt);
         let v = self.port.velocity;
         let index = self.port.account(&self.channel, dt);
         let (wave, wave_energy) = self.waves.outgoing(s, &self.wave, dt);

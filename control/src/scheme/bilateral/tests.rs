@@ -335,3 +335,32 @@ fn the_port_books_the_true_flow_whatever_the_laws_velocity_filter() {
         );
     }
 }
+
+/// Under `tsmcspo-impedance` the follower runs no law command (it tracks),
+/// so its port's flow is taken when its packet is made: a follower pressing
+/// 50 N·m into a surface as it moves in and back out books the energy it
+/// gave the environment and took back, within 10 % of `∫ τ̂_e q̇`. Before,
+/// its port never saw the motion and booked 0 J both ways (the demo's
+/// follower observer read 0.000 J in and out in contact).
+#[test]
+fn a_tracking_follower_books_its_port_energy_from_its_packets() {
+    let mut f = FollowerLaw::new(settings(Scheme::TsmcspoImpedance), V::zeros()).unwrap();
+    let (amp, w, tau) = (0.02, 2.0 * std::f64::consts::PI, 50.0);
+    let mut truth = PortEnergy::default();
+    for k in 0..1000 {
+        let t = k as f64 * DT;
+        let q = V::new(amp * (w * t).sin());
+        assert!(matches!(
+            f.command(&input(q[0], tau)),
+            FollowerCommand::Track(_)
+        ));
+        let v = V::new(amp * w * (w * t).cos());
+        f.packet(&q, Some(&v), Some(&V::new(tau)), DT);
+        truth.add(tau * v[0], DT);
+    }
+    let booked = f.port_energy();
+    assert!(truth.input > 1.0 && truth.output > 1.0, "{truth:?}");
+    for (b, t) in [(booked.input, truth.input), (booked.output, truth.output)] {
+        assert!((b - t).abs() < 0.1 * t, "booked {b} J, true {t} J");
+    }
+}
