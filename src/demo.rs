@@ -2,7 +2,10 @@
 //! hardware and fresh throwaway key pairs, talking over real loopback sockets; the operator
 //! procedure of 000 §4.1; the `ee-contact` scenario in real time; a graceful
 //! stop; and the report of `teleop sim` plus loop and link statistics, made
-//! from the demo's own MCAP recording (`teleop report` on it prints the same).
+//! from the demo's own MCAP recording (`teleop report` on it prints the same,
+//! less the passivity observers and the netem's counts, which are read from
+//! the daemons). Ctrl-C or SIGTERM ends the run early the same way
+//! ([`Scratch`]).
 
 use crate::config::SimConfig;
 use crate::netem::{NetemArgs, NetemStats};
@@ -11,7 +14,10 @@ use crate::scenario;
 use anyhow::{bail, Context, Result};
 use serde::Serialize;
 use std::io::IsTerminal;
+use std::os::unix::fs::DirBuilderExt;
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use teleop_protocol::safety::{Refused, Side};
 use teleop_runtime::bridge::{OperatorCommand, Passivity};
@@ -63,6 +69,8 @@ pub struct DemoReport {
     pub passivity: [Option<Passivity>; 2],
     /// What the `teleop netem` between the daemons did, if there was one.
     pub netem: Option<NetemReport>,
+    /// The script time (s) at which Ctrl-C or SIGTERM ended the run early.
+    pub interrupted_at_s: Option<f64>,
 }
 
 /// The impairments of the demo's `teleop netem` and what it did.
@@ -166,10 +174,19 @@ pub(crate) async fn start_teleoperation(leader: &Running, follower: &Running) ->
 /// If there is none of that name.
 pub fn find_scenario(name: &str) -> Result<scenario::Scenario> {
     scenario::find(name).ok_or_else(|| {
-        let names: Vec<_> = scenario::all().iter().map(|s| s.name).collect();
+        let names: Vec<_> = scenario::all()
+            .into_iter()
+            .chain(scenario::comparison())
+            .map(|s| s.name)
+            .collect();
+        let six: Vec<_> = teleop_runtime::cartesian::scenario::all()
+            .iter()
+            .map(|s| s.name)
+            .collect();
         anyhow::anyhow!(
-            "unknown scenario {name:?}; choose one of {}",
-            names.join(", ")
+            "unknown scenario {name:?}; choose one of {} (the 6-DOF system's, with --system crs-a465 or robot = \"crs-a465\": {}; teleop sim --list describes them)",
+            names.join(", "),
+            six.join(", ")
         )
     })
 }
@@ -184,7 +201,7 @@ fn live(script_time: f64, leader: &Running, follower: &Running) -> String {
         .iter()
         .fold(0.0_f64, |m, e| m.max(e.abs()));
     format!(
-        "script {:6.1} s | RTT p50 {:5.0} µs | follower error {:6.3} deg | τ̂_e {:7.1} N·m",
+        "script {:6.1} s | link RTT p50 {:5.0} µs | follower error {:6.3} deg | τ̂_e {:7.1} N·m",
         script_time,
         l.link_stats.rtt.p50_us,
         err,
@@ -198,18 +215,90 @@ fn live(script_time: f64, leader: &Running, follower: &Running) -> String {
 /// If a daemon fails to start, the procedure is refused, or a fault stops teleoperation.
 pub async fn run(opts: DemoOptions) -> Result<DemoReport> {
     let sc = find_scenario(&opts.scenario)?;
-    let dir = std::env::temp_dir().join(format!("teleop-demo-{}", std::process::id()));
-    std::fs::create_dir_all(&dir)?;
-    let result = run_in(&opts, &sc, &dir).await;
-    let _ = std::fs::remove_dir_all(&dir);
-    result
+    let scratch = Scratch::new("teleop-demo")?;
+    run_in(&opts, &sc, &scratch).await
+}
+
+/// A demo's private temporary directory (mode 0700: the throwaway private
+/// keys and the operator token live there), removed on drop, and its watch
+/// on Ctrl-C and SIGTERM: the first asks for the graceful stop (the run
+/// ends, the daemons stop, the report of what was run is printed, the
+/// directory removed); a second removes the directory and quits at once
+/// (exit status 130).
+pub(crate) struct Scratch {
+    /// The directory.
+    pub dir: PathBuf,
+    interrupted: Arc<AtomicBool>,
+    watcher: tokio::task::JoinHandle<()>,
+}
+
+impl Scratch {
+    /// `$TMPDIR/{prefix}-{pid}`, created, and the watch started.
+    ///
+    /// # Errors
+    /// If the directory cannot be created.
+    pub fn new(prefix: &str) -> Result<Self> {
+        use tokio::signal::unix::{signal, SignalKind};
+        let dir = std::env::temp_dir().join(format!("{prefix}-{}", std::process::id()));
+        std::fs::DirBuilder::new()
+            .recursive(true)
+            .mode(0o700)
+            .create(&dir)
+            .with_context(|| format!("creating {}", dir.display()))?;
+        let interrupted = Arc::new(AtomicBool::new(false));
+        let (set, gone) = (interrupted.clone(), dir.clone());
+        let watcher = tokio::spawn(async move {
+            let mut term = signal(SignalKind::terminate()).ok();
+            let mut first = true;
+            loop {
+                let why = tokio::select! {
+                    _ = tokio::signal::ctrl_c() => "Ctrl-C",
+                    () = async {
+                        match term.as_mut() {
+                            Some(t) => {
+                                t.recv().await;
+                            }
+                            None => std::future::pending::<()>().await,
+                        }
+                    } => "SIGTERM",
+                };
+                if first {
+                    eprintln!("\n{why}: stopping gracefully (once more to quit at once)");
+                    set.store(true, Ordering::SeqCst);
+                    first = false;
+                } else {
+                    let _ = std::fs::remove_dir_all(&gone);
+                    eprintln!("{why} again: quitting without the report");
+                    std::process::exit(130);
+                }
+            }
+        });
+        Ok(Self {
+            dir,
+            interrupted,
+            watcher,
+        })
+    }
+
+    /// Whether Ctrl-C or SIGTERM asked for the stop.
+    pub fn interrupted(&self) -> bool {
+        self.interrupted.load(Ordering::SeqCst)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        self.watcher.abort();
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
 }
 
 async fn run_in(
     opts: &DemoOptions,
     sc: &scenario::Scenario,
-    dir: &std::path::Path,
+    scratch: &Scratch,
 ) -> Result<DemoReport> {
+    let dir = scratch.dir.as_path();
     let mut cfg = opts.config.clone();
     // Throwaway key pairs, made afresh for every run: the repository ships no
     // private key anyone could copy into a real installation.
@@ -311,8 +400,16 @@ async fn run_in(
     let every = if tty { 0.2 } else { 5.0 };
     let start = Instant::now();
     let mut shown = 0.0;
+    let mut interrupted_at_s = None;
     while start.elapsed().as_secs_f64() < real {
         tokio::time::sleep(Duration::from_millis(10)).await;
+        if scratch.interrupted() {
+            if tty {
+                eprintln!();
+            }
+            interrupted_at_s = Some(leader.truth.read().script_time_s);
+            break;
+        }
         if !(leader.status().teleoperating && follower.status().teleoperating) {
             if tty {
                 eprintln!();
@@ -390,6 +487,7 @@ async fn run_in(
             udp: a.udp,
             stats: n.stop(),
         }),
+        interrupted_at_s,
     })
 }
 
@@ -399,6 +497,18 @@ impl DemoReport {
     pub fn table(&self) -> String {
         use std::fmt::Write;
         let mut s = self.replay.table();
+        if self.recording.is_none() {
+            let _ = writeln!(
+                s,
+                "(that recording was the run's temporary file and is removed with it; --record FILE keeps one)"
+            );
+        }
+        if let Some(t) = self.interrupted_at_s {
+            let _ = writeln!(
+                s,
+                "interrupted (Ctrl-C or SIGTERM) at script time {t:.1} s: the figures above cover the run up to there"
+            );
+        }
         for (side, p) in ["leader", "follower"].iter().zip(&self.passivity) {
             if let Some(p) = p {
                 let _ = writeln!(

@@ -66,16 +66,6 @@ pub fn run_demo(args: DemoArgs) -> Result<()> {
         .system
         .parse()
         .map_err(|e| anyhow::anyhow!("--system: {e}"))?;
-    for (option, value, min, max) in [
-        ("--delay-ms", args.delay_ms, 0.0, 60_000.0),
-        ("--jitter-ms", args.jitter_ms, 0.0, 60_000.0),
-        ("--loss-pct", args.loss_pct, 0.0, 95.0),
-        ("--burst", args.burst, 1.0, 1e6),
-    ] {
-        if !(value.is_finite() && (min..=max).contains(&value)) {
-            bail!("{option} {value} is outside {min} ..= {max}");
-        }
-    }
     let impaired =
         args.delay_ms != 0.0 || args.jitter_ms != 0.0 || args.loss_pct != 0.0 || args.burst != 1.0;
     // listen, forward and udp are the demo's to set (`teleop::demo`)
@@ -87,14 +77,8 @@ pub fn run_demo(args: DemoArgs) -> Result<()> {
         ..teleop::netem::NetemArgs::passthrough("", "")
     });
     if let Some(n) = &netem {
-        // What is left of the model's checks: the burst against the loss.
-        n.params("forward").map_err(|e| {
-            anyhow::anyhow!(
-                "--loss-pct {} with --burst {}: {e:#}",
-                args.loss_pct,
-                args.burst
-            )
-        })?;
+        // Each option in its own units, then the burst against the loss.
+        n.params("forward")?;
     }
     if system == teleop::config::System::CrsA465 {
         if args.record.is_some() || args.backend != teleop::demo::Backend::Sim || netem.is_some() {

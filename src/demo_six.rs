@@ -13,7 +13,7 @@
 //! crs-writing` compares estimate and truth.
 
 use crate::config::{SimConfig, System};
-use crate::demo::{start_teleoperation, wait_for};
+use crate::demo::{start_teleoperation, wait_for, Scratch};
 use anyhow::{bail, Context, Result};
 use serde::Serialize;
 use std::time::{Duration, Instant};
@@ -93,18 +93,16 @@ pub async fn run(scenario_name: &str, config: SimConfig) -> Result<SixDemoReport
             names.join(", ")
         )
     })?;
-    let dir = std::env::temp_dir().join(format!("teleop-demo6-{}", std::process::id()));
-    std::fs::create_dir_all(&dir)?;
-    let result = run_in(&sc, config, &dir).await;
-    let _ = std::fs::remove_dir_all(&dir);
-    result
+    let scratch = Scratch::new("teleop-demo6")?;
+    run_in(&sc, config, &scratch).await
 }
 
 async fn run_in(
     sc: &scenario::CartesianScenario,
     mut cfg: SimConfig,
-    dir: &std::path::Path,
+    scratch: &Scratch,
 ) -> Result<SixDemoReport> {
+    let dir = scratch.dir.as_path();
     (cfg.robot, cfg.device) = System::CrsA465.keys();
     teleop_runtime::keyfile::throwaway_pair(&mut cfg, dir)?;
     let token = dir.join("operator.token");
@@ -132,7 +130,7 @@ async fn run_in(
     );
     let start = Instant::now();
     let (mut engaged_after, mut peak, mut faults) = (None, 0.0f64, Vec::new());
-    while start.elapsed().as_secs_f64() < sc.duration {
+    while start.elapsed().as_secs_f64() < sc.duration && !scratch.interrupted() {
         tokio::time::sleep(Duration::from_millis(10)).await;
         let (l, f) = (leader.status(), follower.status());
         if !(l.teleoperating && f.teleoperating) {

@@ -81,11 +81,13 @@ pub struct CalibrateArgs {
     /// The daemon's TOML configuration (`[*_daemon.hardware]`).
     #[arg(long)]
     config: Option<PathBuf>,
-    /// The pose the operator holds, three joint angles (deg), e.g. `0,30,-45`.
+    /// The pose the operator holds, three joint angles (deg), e.g. `0,30,45`
+    /// (or `0 30 45`).
     #[arg(
         long,
         value_delimiter = ',',
-        num_args = 3,
+        num_args = 1..=3,
+        required = true,
         allow_negative_numbers = true
     )]
     pose_deg: Vec<f64>,
@@ -108,7 +110,10 @@ pub fn run_calibrate(args: CalibrateArgs) -> Result<()> {
         bail!("--frames {} is outside 1 ..= 100000", args.frames);
     }
     let [a, b, c] = args.pose_deg[..] else {
-        bail!("--pose-deg needs three angles");
+        bail!(
+            "--pose-deg needs three angles (deg), e.g. 0,30,45; got {}",
+            args.pose_deg.len()
+        );
     };
     if args.out.exists() {
         bail!(

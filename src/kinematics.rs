@@ -35,7 +35,7 @@ enum Query {
     Ik {
         #[command(flatten)]
         common: Common,
-        /// Tool pose X,Y,Z,QW,QX,QY,QZ (m, unit quaternion).
+        /// Tool pose X,Y,Z,QW,QX,QY,QZ (m, unit quaternion; a norm within 1e-3 of 1 is normalised). The exit status is 0 also when no solution is feasible: read `selected`.
         #[arg(long, allow_hyphen_values = true)]
         pose: String,
         /// Current joint vector Q1,..,Q6: the selection picks the feasible solution nearest it (default zeros).
@@ -78,6 +78,27 @@ fn numbers(what: &str, text: &str, n: usize) -> Result<Vec<f64>> {
         bail!("{what} {text:?}: {x} is not finite");
     }
     Ok(v)
+}
+
+/// Largest `| |q| − 1 |` of a pose's quaternion that is taken (and
+/// normalised): four printed decimals of a unit quaternion are off by up to
+/// about 1e-4.
+const QUATERNION_TOLERANCE: f64 = 1e-3;
+
+/// The pose `X,Y,Z,QW,QX,QY,QZ` of `--pose` (m, quaternion normalised).
+fn pose(text: &str) -> Result<Isometry3<f64>> {
+    let v = numbers("--pose", text, 7)?;
+    let quat = Quaternion::new(v[3], v[4], v[5], v[6]);
+    let norm = quat.norm();
+    if (norm - 1.0).abs() > QUATERNION_TOLERANCE {
+        bail!(
+            "--pose {text:?}: the quaternion has norm {norm}, expected a unit quaternion (within {QUATERNION_TOLERANCE})"
+        );
+    }
+    Ok(Isometry3::from_parts(
+        Translation3::new(v[0], v[1], v[2]),
+        UnitQuaternion::from_quaternion(quat),
+    ))
 }
 
 fn joints(what: &str, text: &str, deg: bool) -> Result<Joints> {
@@ -174,19 +195,12 @@ pub fn run(args: &KinematicsArgs) -> Result<String> {
                 &rows,
             ))
         }
-        Query::Ik { common, pose, from } => {
-            let v = numbers("--pose", pose, 7)?;
-            let quat = Quaternion::new(v[3], v[4], v[5], v[6]);
-            let norm = quat.norm();
-            if (norm - 1.0).abs() > 1e-6 {
-                bail!(
-                    "--pose {pose:?}: the quaternion has norm {norm}, expected a unit quaternion"
-                );
-            }
-            let target = Isometry3::from_parts(
-                Translation3::new(v[0], v[1], v[2]),
-                UnitQuaternion::from_quaternion(quat),
-            );
+        Query::Ik {
+            common,
+            pose: text,
+            from,
+        } => {
+            let target = pose(text)?;
             let previous = match from {
                 Some(f) => joints("--from", f, common.deg)?,
                 None => Joints::zeros(),
@@ -201,9 +215,11 @@ pub fn run(args: &KinematicsArgs) -> Result<String> {
                         json!({ "q": q, "feasible": s.feasible, "arm": arm_name(s.waist, s.elbow), "wrist": wrist_name(s.wrist), "singular": s.singular })
                     })
                     .collect();
-                return Ok(serde_json::to_string_pretty(
-                    &json!({ "solutions": list, "selected": selected }),
-                )?);
+                return Ok(serde_json::to_string_pretty(&json!({
+                    "solutions": list,
+                    "selected": selected,
+                    "unit": if common.deg { "deg" } else { "rad" }
+                }))?);
             }
             let unit = if common.deg { "deg" } else { "rad" };
             let mut s = format!(
@@ -291,19 +307,15 @@ fn run_pantograph(query: &Query) -> Result<String> {
                 &rows,
             ))
         }
-        Query::Ik { common, pose, .. } => {
-            let v = numbers("--pose", pose, 7)?;
-            let quat = Quaternion::new(v[3], v[4], v[5], v[6]);
-            if (quat.norm() - 1.0).abs() > 1e-6 {
-                bail!(
-                    "--pose {pose:?}: the quaternion has norm {}, expected a unit quaternion",
-                    quat.norm()
-                );
+        Query::Ik {
+            common,
+            pose: text,
+            from,
+        } => {
+            if from.is_some() {
+                bail!("--from picks among the A465's eight solutions; the twin pantograph has one");
             }
-            let target = Isometry3::from_parts(
-                Translation3::new(v[0], v[1], v[2]),
-                UnitQuaternion::from_quaternion(quat),
-            );
+            let target = pose(text)?;
             let scale = |x: f64| if common.deg { x.to_degrees() } else { x };
             match pantograph::inverse(&params, &target) {
                 Ok(q) => {
@@ -311,7 +323,8 @@ fn run_pantograph(query: &Query) -> Result<String> {
                     if common.json {
                         return Ok(serde_json::to_string_pretty(&json!({
                             "solutions": [{ "q": q, "feasible": true, "arm": "elbows-out", "wrist": "cos-q6-positive" }],
-                            "selected": 0
+                            "selected": 0,
+                            "unit": if common.deg { "deg" } else { "rad" }
                         }))?);
                     }
                     Ok(format!(

@@ -144,7 +144,12 @@ fn run() -> Result<()> {
         Command::MockDriver(args) => hw_cmd::run_mock_driver(args),
         Command::Calibrate(args) => hw_cmd::run_calibrate(args),
         Command::Kinematics(args) => {
-            print!("{}", teleop::kinematics::run(&args)?);
+            let out = teleop::kinematics::run(&args)?;
+            if out.ends_with('\n') {
+                print!("{out}");
+            } else {
+                println!("{out}");
+            }
             Ok(())
         }
         Command::Netem(args) => tokio::runtime::Runtime::new()?.block_on(teleop::netem::run(args)),
@@ -232,9 +237,16 @@ fn run_identify(args: IdentifyArgs) -> Result<()> {
     };
     let sc = find_scenario(&args.scenario)?;
     if !sc.contact {
+        let contact: Vec<_> = scenario::all()
+            .into_iter()
+            .chain(scenario::comparison())
+            .filter(|s| s.contact)
+            .map(|s| s.name)
+            .collect();
         bail!(
-            "--scenario {}: the bias is measured before a contact; choose a contact scenario",
-            sc.name
+            "--scenario {}: the bias is measured before a contact; choose a contact scenario: {}",
+            sc.name,
+            contact.join(", ")
         );
     }
     // Open the output first: an unwritable path fails before the work.

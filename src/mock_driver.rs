@@ -172,6 +172,15 @@ pub fn run(opts: &MockOptions) -> Result<()> {
             .socket
             .clone()
             .unwrap_or_else(|| hw.driver_socket.clone());
+        // A socket file a live driver is bound to accepts a connection; a
+        // stale one (left by a driver that was killed) refuses it and is
+        // replaced.
+        if UnixDatagram::unbound().is_ok_and(|probe| probe.connect(&path).is_ok()) {
+            anyhow::bail!(
+                "{} is in use by a running driver (another teleop mock-driver, or the hardware's): stop it, or give this one --socket",
+                path.display()
+            );
+        }
         let _ = std::fs::remove_file(&path);
         let socket =
             UnixDatagram::bind(&path).with_context(|| format!("binding {}", path.display()))?;

@@ -40,31 +40,31 @@ pub struct NetemArgs {
     /// daemons with `link.transport = "udp"`).
     #[arg(long)]
     pub udp: bool,
-    /// One-way delay (ms).
+    /// One-way delay (ms), 0 ..= 60000.
     #[arg(long, default_value_t = 0.0)]
     pub delay_ms: f64,
-    /// Jitter, uniform in 0 ..= this (ms).
+    /// Jitter, uniform in 0 ..= this (ms), 0 ..= 60000.
     #[arg(long, default_value_t = 0.0)]
     pub jitter_ms: f64,
-    /// Mean loss (% of packets).
+    /// Mean loss (% of packets), 0 ..= 95.
     #[arg(long, default_value_t = 0.0)]
     pub loss_pct: f64,
-    /// Mean length of a loss burst (packets; 1 is independent loss, more is Gilbert-Elliott).
+    /// Mean length of a loss burst (packets; 1 is independent loss, more is Gilbert-Elliott), 1 ..= 10⁶.
     #[arg(long, default_value_t = 1.0)]
     pub burst: f64,
-    /// Duplicated packets (%; UDP only).
+    /// Duplicated packets (%; UDP only), 0 ..= 100.
     #[arg(long, default_value_t = 0.0)]
     pub duplicate_pct: f64,
     /// Let jitter reorder packets (UDP only).
     #[arg(long)]
     pub reorder: bool,
-    /// Bandwidth cap (kbit/s; 0 is none).
+    /// Bandwidth cap (kbit/s; 0 is none), 0 ..= 10⁹.
     #[arg(long, default_value_t = 0.0)]
     pub rate_kbps: f64,
-    /// Longest queueing delay under the cap before a packet is dropped (ms).
+    /// Longest queueing delay under the cap before a packet is dropped (ms), 0 ..= 60000.
     #[arg(long, default_value_t = 1000.0)]
     pub queue_ms: f64,
-    /// TCP: extra delay of a chunk the model loses (its retransmission, ms).
+    /// TCP: extra delay of a chunk the model loses (its retransmission, ms), 0 ..= 60000.
     #[arg(long, default_value_t = 200.0)]
     pub tcp_rto_ms: f64,
     /// Impair only one direction: `forward` (listen → forward) or `backward`.
@@ -102,6 +102,20 @@ impl NetemArgs {
     /// # Errors
     /// A parameter out of range, named with its option.
     pub fn params(&self, direction: &str) -> Result<ImpairmentParams> {
+        for (option, value, min, max) in [
+            ("--delay-ms", self.delay_ms, 0.0, 60_000.0),
+            ("--jitter-ms", self.jitter_ms, 0.0, 60_000.0),
+            ("--loss-pct", self.loss_pct, 0.0, 95.0),
+            ("--burst", self.burst, 1.0, 1e6),
+            ("--duplicate-pct", self.duplicate_pct, 0.0, 100.0),
+            ("--rate-kbps", self.rate_kbps, 0.0, 1e9),
+            ("--queue-ms", self.queue_ms, 0.0, 60_000.0),
+            ("--tcp-rto-ms", self.tcp_rto_ms, 0.0, 60_000.0),
+        ] {
+            if !(value.is_finite() && (min..=max).contains(&value)) {
+                anyhow::bail!("{option} {value} is outside {min} ..= {max}");
+            }
+        }
         if self.only.as_deref().is_some_and(|o| o != direction) {
             return Ok(ImpairmentParams::NONE);
         }
@@ -115,11 +129,9 @@ impl NetemArgs {
             rate: self.rate_kbps * 1e3,
             max_queue: self.queue_ms * 1e-3,
         };
+        // Each option is in range: what is left is the burst against the loss.
         p.validate()
-            .context("--delay-ms, --jitter-ms, --loss-pct, --burst, --duplicate-pct, --rate-kbps or --queue-ms")?;
-        if !(self.tcp_rto_ms.is_finite() && (0.0..=60_000.0).contains(&self.tcp_rto_ms)) {
-            anyhow::bail!("--tcp-rto-ms {} is outside 0 ..= 60000", self.tcp_rto_ms);
-        }
+            .with_context(|| format!("--loss-pct {} with --burst {}", self.loss_pct, self.burst))?;
         Ok(p)
     }
 }

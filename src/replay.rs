@@ -45,6 +45,9 @@ pub struct Replay {
     pub sources: Vec<String>,
     /// Script time per second of run time (the 000 columns are for 1).
     pub script_rate: f64,
+    /// The recording is of a lockstep simulation (`teleop sim --record`):
+    /// no real-time loop or link to report.
+    pub simulated: bool,
     /// The aligned ground truth, for `--plot`.
     #[serde(skip)]
     pub series: Series,
@@ -123,7 +126,7 @@ pub fn replay(leader: &Side, follower: &Side, sources: Vec<String>) -> Result<Re
         .with_context(|| format!("the recording's scenario {:?} is unknown", ls.scenario))?;
     if leader.truth.is_empty() || follower.truth.is_empty() {
         bail!(
-            "no ground truth recorded (a hardware backend): the report needs the simulated truth"
+            "no ground truth in the recording (a hardware backend records none; one cut short early may hold none yet): the report needs the simulated truth"
         );
     }
     let mut metrics = Metrics::new(&cfg);
@@ -159,6 +162,7 @@ pub fn replay(leader: &Side, follower: &Side, sources: Vec<String>) -> Result<Re
         follower: window_stats(follower, from, to),
         sources,
         script_rate: ls.script_rate,
+        simulated: ls.clock == "simulated",
         series,
     })
 }
@@ -243,7 +247,7 @@ fn line(s: &SideStats) -> String {
         l.lateness.p50_us, l.lateness.p99_us, l.lateness.max_us,
         l.misses, l.skipped,
         k.sent, k.received, k.rejected,
-        if k.rtt.count > 0 { format!(" | RTT p50 {:.0} / p99 {:.0} / max {:.0} µs", k.rtt.p50_us, k.rtt.p99_us, k.rtt.max_us) } else { String::new() },
+        if k.rtt.count > 0 { format!(" | RTT at the control loop p50 {:.0} / p99 {:.0} / max {:.0} µs", k.rtt.p50_us, k.rtt.p99_us, k.rtt.max_us) } else { String::new() },
         if s.dropped_records > 0 { format!(" | recording dropped {} records", s.dropped_records) } else { String::new() },
     )
 }
@@ -275,6 +279,16 @@ impl Replay {
                 }
             );
         }
+        if self.simulated {
+            let _ = writeln!(
+                s,
+                "\n(a lockstep simulation's recording: no real-time loop or link statistics)"
+            );
+            for src in &self.sources {
+                let _ = writeln!(s, "from {src}");
+            }
+            return s;
+        }
         let _ = writeln!(
             s,
             "\nloop and link statistics (real time, during teleoperation):"
@@ -285,7 +299,7 @@ impl Replay {
         let threshold = self.leader.miss_threshold_us;
         let _ = writeln!(
             s,
-            "  (lateness: how late a tick started after its deadline; a miss is a tick more than {threshold:.0} µs late; skipped: ticks left out to resynchronise after a tick more than a period late)"
+            "  (lateness: how late a tick started after its deadline; a miss is a tick more than {threshold:.0} µs late; skipped: ticks left out to resynchronise after a tick more than a period late; RTT at the control loop: taken when the control thread reads the partner's echo, so it holds the state's wait for that side's next tick, up to a period, which the link's own figure (the live line, /status, teleop bench) leaves out)"
         );
         for side in [&self.leader, &self.follower] {
             let l = &side.control_loop;
@@ -401,6 +415,7 @@ mod tests {
             follower: stats("follower", 0, 29_000),
             sources: vec![],
             script_rate: rate,
+            simulated: false,
             series: Series::default(),
         }
     }

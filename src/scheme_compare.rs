@@ -33,14 +33,14 @@ pub struct CompareArgs {
     /// Scheme variants, comma-separated: scheme names (`tsmcspo-impedance`, `peb`, `kfb`, `four-channel`, `wave`, `wave-integral`, `csm`, `model-mediated`), `peb-velocity-pi`, `peb-position-corrected`, each optionally with `+pc` (passivity controller on). Default: every scheme, `peb-velocity-pi` and `tsmcspo-impedance+pc`.
     #[arg(long, value_delimiter = ',')]
     pub schemes: Vec<String>,
-    /// One-way delays of each direction (ms), comma-separated, 0 ..= 1000.
-    #[arg(long, value_delimiter = ',', default_values_t = [0.0, 50.0])]
+    /// One-way delays of each direction (ms), comma-separated, each once, 0 ..= 1000.
+    #[arg(long, value_delimiter = ',', default_values_t = [0.0, 50.0], allow_negative_numbers = true)]
     pub delays: Vec<f64>,
-    /// Environments, comma-separated: free, compliant, stiff.
+    /// Environments, comma-separated, each once: free, compliant, stiff. The findings' own cells (PEB's drift in free motion with loss, model-mediated and wave on the compliant lid at 200 and 1000 ms) run whatever this lists.
     #[arg(long, value_delimiter = ',', default_values_t = ["free".to_string(), "compliant".to_string(), "stiff".to_string()])]
     pub environments: Vec<String>,
     /// Fraction of packets lost each way (independent), 0 ..= 0.95.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub loss: f64,
     /// Environment of the stability delay search (free, compliant, stiff).
     #[arg(long, default_value = "stiff")]
@@ -63,8 +63,8 @@ pub struct CompareArgs {
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
-    /// Cut every scenario to this many seconds (quick looks and tests).
-    #[arg(long)]
+    /// Cut every scenario to this many seconds (quick looks and tests), at least 0.1.
+    #[arg(long, allow_negative_numbers = true)]
     pub duration: Option<f64>,
 }
 
@@ -211,7 +211,11 @@ pub fn search(
                 }
             }
             let k = done.fetch_add(1, Ordering::Relaxed) + 1;
-            eprintln!("search [{k}/{n}] {}: {:?}", names[i], row.last());
+            let last = match row.last() {
+                Some((d, v)) if v != "bounded" => format!("first {v} at {d} ms"),
+                _ => "bounded at every delay up to 1000 ms".to_string(),
+            };
+            eprintln!("search [{k}/{n}] {}: {last}", names[i]);
             Ok(row)
         },
     );
@@ -314,17 +318,25 @@ pub fn run(args: &CompareArgs) -> Result<()> {
         .map_err(|e| anyhow::anyhow!("--environments: {e}"))?;
     let (search_env, _) = cell::environment(&args.search_environment)
         .map_err(|e| anyhow::anyhow!("--search-environment: {e}"))?;
-    for &d in &args.delays {
+    for (i, &d) in args.delays.iter().enumerate() {
         if !(0.0..=1000.0).contains(&d) {
             bail!("--delays: {d} ms is outside 0 ..= 1000");
+        }
+        if args.delays[..i].contains(&d) {
+            bail!("--delays: {d} ms is listed twice");
+        }
+    }
+    for (i, e) in envs.iter().enumerate() {
+        if envs[..i].contains(e) {
+            bail!("--environments: {e} is listed twice");
         }
     }
     if !(0.0..=0.95).contains(&args.loss) {
         bail!("--loss: {} is outside 0 ..= 0.95", args.loss);
     }
     if let Some(d) = args.duration {
-        if !(d > 0.0 && d.is_finite()) {
-            bail!("--duration: {d} s must be positive");
+        if !(d >= 0.1 && d.is_finite()) {
+            bail!("--duration: {d} s is below 0.1 s: too short a run for a verdict");
         }
     }
     let threads = args.threads.unwrap_or_else(|| {

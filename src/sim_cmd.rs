@@ -74,14 +74,14 @@ pub fn run_sim(args: SimArgs) -> Result<()> {
         // wall; alone they meet `[environment]`'s).
         for s in scenario::all().into_iter().chain(scenario::comparison()) {
             println!(
-                "{:<17} experiments {:<7} {:>5.0} s  {}",
+                "{:<17} experiments {:<11} {:>5.0} s  {}",
                 s.name, s.experiments, s.duration, s.description
             );
         }
         // 001's 6-DOF system (`--system crs-a465`).
         for s in teleop_runtime::cartesian::scenario::all() {
             println!(
-                "{:<17} system crs-a465 {:>5.1} s  {}",
+                "{:<17} system crs-a465         {:>5.1} s  {}",
                 s.name, s.duration, s.description
             );
         }

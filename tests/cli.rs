@@ -168,7 +168,58 @@ fn bad_input_is_a_clear_error_not_a_panic() {
         err.contains("unknown scenario") && err.contains("ee-contact"),
         "{err}"
     );
+    // every scenario `--scenario` takes is listed, the comparisons' and the
+    // 6-DOF system's too
+    for name in ["payload", "compare-stiff", "crs-writing-50ms"] {
+        assert!(err.contains(name), "{err}");
+    }
     assert!(!err.contains("panicked"));
+    // identify offers only what it takes
+    let out = teleop(&["identify", "--scenario", "ee-free"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("choose a contact scenario: ee-contact, ee-impact"),
+        "{err}"
+    );
+    // compare: a negative value reaches the range check, a delay or an
+    // environment listed twice and a run too short for a verdict are refused
+    for (args, says) in [
+        (
+            &["--loss", "-0.1"][..],
+            "--loss: -0.1 is outside 0 ..= 0.95",
+        ),
+        (
+            &["--delays", "50,50"][..],
+            "--delays: 50 ms is listed twice",
+        ),
+        (
+            &["--environments", "free,free"][..],
+            "--environments: free is listed twice",
+        ),
+        (&["--duration", "1e-9"][..], "too short a run for a verdict"),
+    ] {
+        let out = teleop(&[&["compare"][..], args].concat());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && err.contains(says),
+            "{args:?}: {err}"
+        );
+    }
+    // netem names the option in its own units
+    let out = teleop(&[
+        "netem",
+        "--listen",
+        "127.0.0.1:1",
+        "--forward",
+        "127.0.0.1:2",
+        "--delay-ms",
+        "1e12",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("--delay-ms 1000000000000 is outside 0 ..= 60000"),
+        "{err}"
+    );
 
     let cfg = std::env::temp_dir().join(format!("teleop-bad-{}.toml", std::process::id()));
     std::fs::write(&cfg, "[follower.observer]\npreset = \"table1-literal\"\n").unwrap();

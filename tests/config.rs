@@ -84,6 +84,25 @@ fn unknown_keys_are_errors_naming_the_key() {
     assert!(msg.contains("nonsense"), "{msg}");
 }
 
+/// Serde fills a three-joint array from the first three values and the
+/// `toml` crate ignored the rest: a fourth value, of any type, was dropped
+/// unseen. A longer array is refused naming its key, also inside an array
+/// of tables; a short one was refused already.
+#[test]
+fn an_array_longer_than_its_key_takes_is_refused_naming_the_key() {
+    let e = err("[follower]\nbeta = [10, 10, 10, \"x\"]\n");
+    assert!(
+        e.contains("my.toml")
+            && e.contains("`follower.beta`")
+            && e.contains("4 values given; it takes 3"),
+        "{e}"
+    );
+    let e = err("[[nominal.cylinders]]\njoint_min_deg = -10.0\n[[nominal.cylinders]]\n[[nominal.cylinders]]\n");
+    assert!(e.contains("nominal.cylinders"), "{e}");
+    let e = err("[follower]\nbeta = [10, 10]\n");
+    assert!(e.contains("length 2"), "{e}");
+}
+
 #[test]
 fn out_of_range_values_name_key_value_and_range() {
     let e = SimConfig::parse("[follower]\nr = [0.7, 1.5, 0.7]\n", "my.toml").unwrap_err();

@@ -310,3 +310,32 @@ fn a_joint_wrapped_at_power_up_is_refused() {
     assert_eq!(code, 409, "{body}");
     assert!(body.contains("joint 0's encoder wrapped"), "{body}");
 }
+
+/// A second driver on a socket a running one is bound to is refused,
+/// naming the socket; before, it took the socket over and the first was
+/// cut off without a word.
+#[test]
+fn a_second_driver_on_a_live_socket_is_refused() {
+    let _g = serial();
+    let (dir, net) = (Dir::new("hw-busy"), Net::new());
+    let k = dir.keys();
+    let cfg = hw_config(&dir, &net, &k, None);
+    let mut first = driver(&dir, &cfg, &[]);
+    let out = Command::new(TELEOP)
+        .args(["mock-driver", "--side", "follower", "--config"])
+        .arg(dir.0.join("driver.toml"))
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains("driver.sock") && err.contains("in use by a running driver"),
+        "{err}"
+    );
+    assert!(
+        first.child.try_wait().unwrap().is_none(),
+        "the first driver stopped"
+    );
+    let _ = first.child.kill();
+}

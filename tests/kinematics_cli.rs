@@ -91,6 +91,29 @@ fn bad_vectors_are_named() {
     );
     let (ok, _, err) = teleop(&["kinematics", "ik", "--pose", "0.4,0,0.5,2,0,0,0"]);
     assert!(!ok && err.contains("unit quaternion"), "{err}");
+    // four printed decimals of a unit quaternion are taken (and normalised)
+    let (ok, out, err) = teleop(&[
+        "kinematics",
+        "ik",
+        "--pose",
+        "0.457,0,0.635,0,-0.7071,0,-0.7071",
+        "--json",
+    ]);
+    assert!(ok && out.ends_with('\n'), "{err}{out}");
+    let ik: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(ik["unit"], "rad");
+    // --from picks among the A465's eight; the pantograph has one
+    let (ok, _, err) = teleop(&[
+        "kinematics",
+        "ik",
+        "--robot",
+        "twin-pantograph",
+        "--pose",
+        "0.25,0,0.2,1,0,0,0",
+        "--from",
+        "1,2",
+    ]);
+    assert!(!ok && err.contains("--from"), "{err}");
     let (ok, _, err) = teleop(&["kinematics", "fk", "--q", "1,2,x,4,5,6"]);
     assert!(!ok && err.contains("not a comma-separated list"), "{err}");
 }

@@ -300,3 +300,53 @@ fn an_own_state_out_of_range_closes_the_session_naming_the_variable() {
     );
     assert!(err.contains("connection closed: InvalidData"), "{err}");
 }
+
+/// Ctrl-C during `teleop demo` (a new user's likeliest key) stops it the
+/// graceful way: the run ends early, the daemons stop, the report of what
+/// ran is printed with the point it was interrupted, and the temporary
+/// directory holding the throwaway private keys and the token is removed.
+/// Before, SIGINT killed the process on the spot and left the keys in a
+/// world-readable directory.
+#[test]
+fn ctrl_c_stops_the_demo_gracefully_and_removes_its_keys() {
+    let dir = Dir::new("demo-sigint");
+    let log = dir.0.join("demo.log");
+    let child = Command::new(TELEOP)
+        .args(["demo", "--scenario", "ee-free", "--script-rate", "1"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    let mut p = Proc { child, log };
+    assert!(p.wait_for_log("teleoperating:", 60.0), "{}", p.log_text());
+    let text = p.log_text();
+    let keys = text
+        .split("fresh key pairs (in ")
+        .nth(1)
+        .and_then(|t| t.split(')').next())
+        .map(std::path::PathBuf::from)
+        .expect("the demo names its key directory");
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(&keys).unwrap().permissions().mode();
+        assert_eq!(mode & 0o077, 0, "{} is mode {mode:o}", keys.display());
+    }
+    let sent = Command::new("kill")
+        .args(["-INT", &p.child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    let status = wait_exit(&mut p, 30.0).expect("the demo ends after Ctrl-C");
+    let mut out = String::new();
+    std::io::Read::read_to_string(p.child.stdout.as_mut().unwrap(), &mut out).unwrap();
+    let err = p.log_text();
+    assert!(status.success(), "{status:?}\n{err}\n{out}");
+    assert!(err.contains("Ctrl-C: stopping gracefully"), "{err}");
+    assert!(
+        out.contains("interrupted (Ctrl-C or SIGTERM) at script time"),
+        "{out}"
+    );
+    assert!(out.contains("loop and link statistics"), "{out}");
+    assert!(!keys.exists(), "{} is left behind", keys.display());
+}

@@ -26,6 +26,7 @@ mod control;
 mod daemon;
 mod gains;
 mod hardware;
+mod lengths;
 mod model;
 mod plant;
 mod realtime;
@@ -175,10 +176,21 @@ impl SimConfig {
     /// # Errors
     /// [`ConfigError`] naming the file and, for bad values, the key.
     pub fn parse(text: &str, file: &str) -> Result<Self, ConfigError> {
-        let cfg: SimConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+        let parse = |e: toml::de::Error| ConfigError::Parse {
             file: file.into(),
             message: e.to_string(),
-        })?;
+        };
+        let cfg: SimConfig = toml::from_str(text).map_err(parse)?;
+        let given: toml::Table = toml::from_str(text).map_err(parse)?;
+        if let Ok(parsed) = toml::Value::try_from(&cfg) {
+            if let Some((key, n, takes)) = lengths::first_mismatch(&given, &parsed) {
+                return Err(ConfigError::Invalid {
+                    file: file.into(),
+                    key,
+                    message: format!("{n} values given; it takes {takes}"),
+                });
+            }
+        }
         cfg.validate(file)?;
         Ok(cfg)
     }

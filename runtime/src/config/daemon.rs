@@ -373,7 +373,7 @@ impl super::SimConfig {
             PublicKey::parse(text).map(|_| ()).ok_or_else(|| {
                 c.invalid(
                     key,
-                    format!("{text:?} is not a public key (`x25519:` and 64 hex digits, as printed by `teleop keygen --identity NAME FILE`)"),
+                    format!("{text:?} is not a public key (`x25519:` and 64 hex digits, as printed by `teleop keygen --identity NAME FILE`: the first word of FILE.pub, without the identity after it)"),
                 )
             })
         };
