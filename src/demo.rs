@@ -14,15 +14,15 @@ use crate::scenario;
 use anyhow::{bail, Context, Result};
 use serde::Serialize;
 use std::io::IsTerminal;
-use std::os::unix::fs::DirBuilderExt;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 use teleop_protocol::safety::{Refused, Side};
 use teleop_runtime::bridge::{OperatorCommand, Passivity};
 use teleop_runtime::daemon::{self, Hooks, Running};
 use teleop_runtime::record::{self, Recorder, SessionInfo, Source};
+
+mod scratch;
+pub(crate) use scratch::Scratch;
 
 /// Demo settings.
 #[derive(Debug, Clone)]
@@ -71,6 +71,9 @@ pub struct DemoReport {
     pub netem: Option<NetemReport>,
     /// The script time (s) at which Ctrl-C or SIGTERM ended the run early.
     pub interrupted_at_s: Option<f64>,
+    /// The signal's number that ended it: the command exits with 128 + it.
+    #[serde(skip)]
+    pub signal: Option<i32>,
 }
 
 /// The impairments of the demo's `teleop netem` and what it did.
@@ -217,80 +220,6 @@ pub async fn run(opts: DemoOptions) -> Result<DemoReport> {
     let sc = find_scenario(&opts.scenario)?;
     let scratch = Scratch::new("teleop-demo")?;
     run_in(&opts, &sc, &scratch).await
-}
-
-/// A demo's private temporary directory (mode 0700: the throwaway private
-/// keys and the operator token live there), removed on drop, and its watch
-/// on Ctrl-C and SIGTERM: the first asks for the graceful stop (the run
-/// ends, the daemons stop, the report of what was run is printed, the
-/// directory removed); a second removes the directory and quits at once
-/// (exit status 130).
-pub(crate) struct Scratch {
-    /// The directory.
-    pub dir: PathBuf,
-    interrupted: Arc<AtomicBool>,
-    watcher: tokio::task::JoinHandle<()>,
-}
-
-impl Scratch {
-    /// `$TMPDIR/{prefix}-{pid}`, created, and the watch started.
-    ///
-    /// # Errors
-    /// If the directory cannot be created.
-    pub fn new(prefix: &str) -> Result<Self> {
-        use tokio::signal::unix::{signal, SignalKind};
-        let dir = std::env::temp_dir().join(format!("{prefix}-{}", std::process::id()));
-        std::fs::DirBuilder::new()
-            .recursive(true)
-            .mode(0o700)
-            .create(&dir)
-            .with_context(|| format!("creating {}", dir.display()))?;
-        let interrupted = Arc::new(AtomicBool::new(false));
-        let (set, gone) = (interrupted.clone(), dir.clone());
-        let watcher = tokio::spawn(async move {
-            let mut term = signal(SignalKind::terminate()).ok();
-            let mut first = true;
-            loop {
-                let why = tokio::select! {
-                    _ = tokio::signal::ctrl_c() => "Ctrl-C",
-                    () = async {
-                        match term.as_mut() {
-                            Some(t) => {
-                                t.recv().await;
-                            }
-                            None => std::future::pending::<()>().await,
-                        }
-                    } => "SIGTERM",
-                };
-                if first {
-                    eprintln!("\n{why}: stopping gracefully (once more to quit at once)");
-                    set.store(true, Ordering::SeqCst);
-                    first = false;
-                } else {
-                    let _ = std::fs::remove_dir_all(&gone);
-                    eprintln!("{why} again: quitting without the report");
-                    std::process::exit(130);
-                }
-            }
-        });
-        Ok(Self {
-            dir,
-            interrupted,
-            watcher,
-        })
-    }
-
-    /// Whether Ctrl-C or SIGTERM asked for the stop.
-    pub fn interrupted(&self) -> bool {
-        self.interrupted.load(Ordering::SeqCst)
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        self.watcher.abort();
-        let _ = std::fs::remove_dir_all(&self.dir);
-    }
 }
 
 async fn run_in(
@@ -488,6 +417,7 @@ async fn run_in(
             stats: n.stop(),
         }),
         interrupted_at_s,
+        signal: scratch.signal(),
     })
 }
 

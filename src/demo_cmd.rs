@@ -91,6 +91,9 @@ pub fn run_demo(args: DemoArgs) -> Result<()> {
         } else {
             print!("{}", report.table());
         }
+        if let Some(n) = report.signal {
+            std::process::exit(128 + n);
+        }
         return Ok(());
     }
     let scenario = args.scenario.unwrap_or_else(|| "ee-contact".into());
@@ -114,11 +117,24 @@ pub fn run_demo(args: DemoArgs) -> Result<()> {
         backend: args.backend,
         netem,
     };
-    let report = rt.block_on(teleop::demo::run(opts))?;
+    let report = match rt.block_on(teleop::demo::run(opts)) {
+        Ok(r) => r,
+        Err(e) => {
+            // A script reading --json gets the cause on stdout too.
+            if args.json {
+                println!("{}", serde_json::json!({ "error": format!("{e:#}") }));
+            }
+            return Err(e);
+        }
+    };
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         print!("{}", report.table());
+    }
+    if let Some(n) = report.signal {
+        // Interrupted: the shell's convention, after the report.
+        std::process::exit(128 + n);
     }
     Ok(())
 }

@@ -42,6 +42,11 @@ pub struct SixDemoReport {
     pub deadline_misses: (u64, u64),
     /// Faults seen while teleoperating (none in a good run).
     pub faults: Vec<String>,
+    /// Whether Ctrl-C or SIGTERM ended the run early.
+    pub interrupted: bool,
+    /// The signal's number that ended it: the command exits with 128 + it.
+    #[serde(skip)]
+    pub signal: Option<i32>,
 }
 
 impl SixDemoReport {
@@ -53,7 +58,7 @@ impl SixDemoReport {
              peak force the leader received (the scheme's: estimate, sensor or -F_s) {:.1} N\n\
              IK without a feasible solution: {} ticks\n\
              link round trip p50 {:.0} µs; deadline misses leader {}, follower {}\n\
-             faults: {}\n",
+             faults: {}\n{}",
             self.scenario,
             self.scheme,
             self.teleoperated_s,
@@ -68,6 +73,11 @@ impl SixDemoReport {
                 "none".to_string()
             } else {
                 self.faults.join("; ")
+            },
+            if self.interrupted {
+                "interrupted (Ctrl-C or SIGTERM): the figures above cover the run up to there\n"
+            } else {
+                ""
             }
         )
     }
@@ -159,6 +169,8 @@ async fn run_in(
         rtt_p50_us: leader.operator.report().link_stats.rtt.p50_us,
         deadline_misses: (l.loop_stats.misses, f.loop_stats.misses),
         faults,
+        interrupted: scratch.interrupted(),
+        signal: scratch.signal(),
     };
     eprintln!("stopping gracefully");
     leader.stop();

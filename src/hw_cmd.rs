@@ -88,7 +88,7 @@ pub struct CalibrateArgs {
         value_delimiter = ',',
         num_args = 1..=3,
         required = true,
-        allow_negative_numbers = true
+        allow_hyphen_values = true
     )]
     pose_deg: Vec<f64>,
     /// Keep counts per revolution, direction, ranges and scaling from this calibration file.

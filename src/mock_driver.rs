@@ -33,7 +33,7 @@ use teleop_runtime::node::Pacer;
 use teleop_sim::{HydraulicArm, LeaderDevice};
 
 mod drivers;
-pub use drivers::Drivers;
+pub use drivers::{kill_running, Drivers};
 
 /// Mock driver settings.
 #[derive(Debug, Clone)]

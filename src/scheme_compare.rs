@@ -34,7 +34,7 @@ pub struct CompareArgs {
     #[arg(long, value_delimiter = ',')]
     pub schemes: Vec<String>,
     /// One-way delays of each direction (ms), comma-separated, each once, 0 ..= 1000.
-    #[arg(long, value_delimiter = ',', default_values_t = [0.0, 50.0], allow_negative_numbers = true)]
+    #[arg(long, value_delimiter = ',', default_values_t = [0.0, 50.0], allow_hyphen_values = true)]
     pub delays: Vec<f64>,
     /// Environments, comma-separated, each once: free, compliant, stiff. The findings' own cells (PEB's drift in free motion with loss, model-mediated and wave on the compliant lid at 200 and 1000 ms) run whatever this lists.
     #[arg(long, value_delimiter = ',', default_values_t = ["free".to_string(), "compliant".to_string(), "stiff".to_string()])]
@@ -336,7 +336,7 @@ pub fn run(args: &CompareArgs) -> Result<()> {
     }
     if let Some(d) = args.duration {
         if !(d >= 0.1 && d.is_finite()) {
-            bail!("--duration: {d} s is below 0.1 s: too short a run for a verdict");
+            bail!("--duration: {d} s must be finite and at least 0.1 s (shorter is too short a run for a verdict)");
         }
     }
     let threads = args.threads.unwrap_or_else(|| {

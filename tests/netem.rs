@@ -112,5 +112,22 @@ fn out_of_range_options_are_named() {
     let mut a = args("127.0.0.1:1".into(), false);
     a.loss_pct = 99.0;
     let e = a.params("forward").unwrap_err();
-    assert!(format!("{e:#}").contains("loss (fraction) = 0.99"), "{e:#}");
+    assert!(
+        format!("{e:#}").contains("--loss-pct 99 is outside 0 ..= 95"),
+        "{e:#}"
+    );
+    // In range one by one, out of range together: the burst against the loss.
+    a.loss_pct = 90.0;
+    a.burst = 1.05;
+    let e = format!("{:#}", a.params("forward").unwrap_err());
+    assert!(
+        e.contains("--loss-pct 90 with --burst 1.05") && e.contains("good-to-bad"),
+        "{e}"
+    );
+    // An option of the direction left alone is still checked.
+    a.burst = 1.0;
+    a.delay_ms = -1.0;
+    a.only = Some("backward".into());
+    let e = format!("{:#}", a.params("forward").unwrap_err());
+    assert!(e.contains("--delay-ms -1 is outside 0 ..= 60000"), "{e}");
 }

@@ -303,8 +303,9 @@ fn an_own_state_out_of_range_closes_the_session_naming_the_variable() {
 
 /// Ctrl-C during `teleop demo` (a new user's likeliest key) stops it the
 /// graceful way: the run ends early, the daemons stop, the report of what
-/// ran is printed with the point it was interrupted, and the temporary
-/// directory holding the throwaway private keys and the token is removed.
+/// ran is printed with the point it was interrupted, the temporary
+/// directory holding the throwaway private keys and the token is removed,
+/// and the exit status is 130.
 /// Before, SIGINT killed the process on the spot and left the keys in a
 /// world-readable directory.
 #[test]
@@ -341,7 +342,9 @@ fn ctrl_c_stops_the_demo_gracefully_and_removes_its_keys() {
     let mut out = String::new();
     std::io::Read::read_to_string(p.child.stdout.as_mut().unwrap(), &mut out).unwrap();
     let err = p.log_text();
-    assert!(status.success(), "{status:?}\n{err}\n{out}");
+    // 128 + SIGINT, after the report: the shell's convention for a run
+    // that was interrupted.
+    assert_eq!(status.code(), Some(130), "{status:?}\n{err}\n{out}");
     assert!(err.contains("Ctrl-C: stopping gracefully"), "{err}");
     assert!(
         out.contains("interrupted (Ctrl-C or SIGTERM) at script time"),

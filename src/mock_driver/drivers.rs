@@ -4,8 +4,34 @@
 
 use crate::config::SimConfig;
 use anyhow::{Context, Result};
+use std::os::unix::process::CommandExt;
 use std::path::PathBuf;
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
+
+/// The process ids and shared-memory files of the drivers now running, for
+/// a quit that skips the drops ([`kill_running`]).
+static RUNNING: Mutex<(Vec<u32>, Vec<PathBuf>)> = Mutex::new((Vec::new(), Vec::new()));
+
+/// Kill every driver [`Drivers`] started that is still running and remove
+/// its files: the demo's second Ctrl-C quits with `exit`, which runs no
+/// drop.
+pub fn kill_running() {
+    let Ok(running) = RUNNING.lock() else {
+        return;
+    };
+    for &pid in &running.0 {
+        if let Ok(pid) = i32::try_from(pid) {
+            let _ = nix::sys::signal::kill(
+                nix::unistd::Pid::from_raw(pid),
+                nix::sys::signal::Signal::SIGKILL,
+            );
+        }
+    }
+    for f in &running.1 {
+        let _ = std::fs::remove_file(f);
+    }
+}
 
 /// Two `teleop mock-driver` processes, one per side, for `teleop demo
 /// --backend external` and `teleop bench --backend external`; killed when
@@ -95,9 +121,18 @@ impl Drivers {
                 .arg(&file)
                 .args(paced.then_some("--paced"))
                 .stdin(std::process::Stdio::null())
+                // Its own process group: a terminal's Ctrl-C goes to the
+                // demo, which stops the daemons first and then its drivers.
+                .process_group(0)
                 .spawn()
                 .with_context(|| format!("starting {} mock-driver", exe.display()))?;
+            if let Ok(mut r) = RUNNING.lock() {
+                r.0.push(child.id());
+            }
             drivers.children.push(child);
+        }
+        if let Ok(mut r) = RUNNING.lock() {
+            r.1.extend(drivers.files.iter().cloned());
         }
         let until = Instant::now() + Duration::from_secs(10);
         for p in &ready {
@@ -129,6 +164,11 @@ impl Drop for Drivers {
         }
         for f in &self.files {
             let _ = std::fs::remove_file(f);
+        }
+        if let Ok(mut r) = RUNNING.lock() {
+            let ids: Vec<u32> = self.children.iter().map(std::process::Child::id).collect();
+            r.0.retain(|p| !ids.contains(p));
+            r.1.retain(|f| !self.files.contains(f));
         }
     }
 }

@@ -153,6 +153,7 @@ impl<const N: usize> Port<N> {
     pub(super) fn reset(&mut self) {
         self.derivative.reset();
         self.flow_derivative.reset();
+        self.sensed = false;
     }
 
     /// Differentiate this tick's encoder reading `q` (rad).

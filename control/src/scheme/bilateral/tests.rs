@@ -336,8 +336,9 @@ fn the_port_books_the_true_flow_whatever_the_laws_velocity_filter() {
     }
 }
 
-/// Under `tsmcspo-impedance` the follower runs no law command (it tracks),
-/// so its port's flow is taken when its packet is made: a follower pressing
+/// Under `tsmcspo-impedance` the follower station runs no law command (it
+/// tracks; `FollowerStation::step`), so its port's flow is taken when its
+/// packet is made: a follower pressing
 /// 50 N·m into a surface as it moves in and back out books the energy it
 /// gave the environment and took back, within 10 % of `∫ τ̂_e q̇`. Before,
 /// its port never saw the motion and booked 0 J both ways (the demo's
@@ -350,10 +351,8 @@ fn a_tracking_follower_books_its_port_energy_from_its_packets() {
     for k in 0..1000 {
         let t = k as f64 * DT;
         let q = V::new(amp * (w * t).sin());
-        assert!(matches!(
-            f.command(&input(q[0], tau)),
-            FollowerCommand::Track(_)
-        ));
+        // The station's path: no `command` under tracking (it would take
+        // the port's reading itself), only the packet.
         let v = V::new(amp * w * (w * t).cos());
         f.packet(&q, Some(&v), Some(&V::new(tau)), DT);
         truth.add(tau * v[0], DT);
