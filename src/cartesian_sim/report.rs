@@ -13,6 +13,7 @@
 //! link's delay), so it measures the slave's tracking and not the delay.
 
 use super::{RunFault, TickSample};
+use nalgebra::Vector3;
 use serde::Serialize;
 use teleop_control::clutch::Phase;
 use teleop_runtime::cartesian::scenario::CartesianScenario;
@@ -21,6 +22,45 @@ use teleop_runtime::cartesian::scenario::CartesianScenario;
 /// reached its surface (for example with a `motion_scale` under 1), and no
 /// percentage of it is printed.
 pub const NO_CONTACT_N: f64 = 0.5;
+
+/// Cut-off (Hz) that splits the window's error into a slow part (its
+/// zero-phase low-pass, a first-order filter run forwards and backwards
+/// over the window: bias, such as the joint and surface friction the
+/// estimate reads as contact while the tool sticks at a reversal of the
+/// stroke) and the fast rest (the contact force's ripple from the master's
+/// encoder steps, which the estimate's triple pole does not follow).
+pub const ERROR_SPLIT_HZ: f64 = 2.0;
+
+/// RMS (N) of the slow and the fast part of `errors` (N, one per tick,
+/// `dt` s apart) split at [`ERROR_SPLIT_HZ`] ([`ERROR_SPLIT_HZ`]'s filter,
+/// started on the first and the last sample so that the window's edges
+/// make no step); zeros for no samples.
+fn split_error(errors: &[Vector3<f64>], dt: f64) -> (f64, f64) {
+    let (Some(&first), Some(&last)) = (errors.first(), errors.last()) else {
+        return (0.0, 0.0);
+    };
+    let a = -(-std::f64::consts::TAU * ERROR_SPLIT_HZ * dt).exp_m1();
+    let a = if a.is_finite() {
+        a.clamp(0.0, 1.0)
+    } else {
+        1.0
+    };
+    let mut forward = Vec::with_capacity(errors.len());
+    let mut y = first;
+    for e in errors {
+        y += (e - y) * a;
+        forward.push(y);
+    }
+    let (mut slow_sq, mut fast_sq) = (0.0, 0.0);
+    let mut y = last;
+    for (e, f) in errors.iter().zip(&forward).rev() {
+        y += (f - y) * a;
+        slow_sq += y.norm_squared();
+        fast_sq += (e - y).norm_squared();
+    }
+    let n = errors.len() as f64;
+    ((slow_sq / n).sqrt(), (fast_sq / n).sqrt())
+}
 
 /// `error` as % of `peak`, NaN when there was no contact.
 fn percent_of_peak(error: f64, peak: f64) -> f64 {
@@ -31,7 +71,7 @@ fn percent_of_peak(error: f64, peak: f64) -> f64 {
     }
 }
 
-/// Running sums over a run (no allocation per tick).
+/// Running sums over a run, and the contact window's error vectors.
 #[derive(Debug, Clone)]
 pub struct Metrics {
     name: &'static str,
@@ -53,6 +93,9 @@ pub struct Metrics {
     peak_estimate: f64,
     sum_reflected_z: f64,
     limit_guard_ticks: u64,
+    /// The window's error vectors (N), one per tick, for the split at
+    /// [`ERROR_SPLIT_HZ`] (the lockstep run's report, not a control tick).
+    window_errors: Vec<Vector3<f64>>,
     /// The whole contact ([`WholeContact`]): first and last tick with a
     /// true force, the last tick counted, ticks counted, squared error
     /// sum, peak true force.
@@ -128,6 +171,12 @@ pub struct ForceEstimate {
     pub rmse_percent_of_peak: f64,
     /// Mean upward force reflected on the handle (N).
     pub mean_reflected_z_n: f64,
+    /// RMS of the error's slow part, its zero-phase low-pass at
+    /// [`ERROR_SPLIT_HZ`] (N).
+    pub slow_rmse_n: f64,
+    /// RMS of the rest (N). The squares of the two add up to the RMSE's
+    /// only nearly: the parts are not exactly orthogonal over a window.
+    pub fast_rmse_n: f64,
     /// The same error over the whole contact, touchdown and lift-off
     /// included; `None` if the tool never touched.
     pub whole_contact: Option<WholeContact>,
@@ -181,6 +230,7 @@ impl Metrics {
             peak_estimate: 0.0,
             sum_reflected_z: 0.0,
             limit_guard_ticks: 0,
+            window_errors: Vec::new(),
             first_contact: None,
             last_contact: f64::NEG_INFINITY,
             last_counted: 0.0,
@@ -227,6 +277,8 @@ impl Metrics {
             if t >= a && t <= b {
                 self.contact_ticks += 1;
                 self.contact_err_sq += sent_error * sent_error;
+                self.window_errors
+                    .push((s.sent - s.wrench).fixed_rows::<3>(0).into_owned());
                 let e = force(&(s.estimate - s.wrench));
                 self.contact_spo_sq += e * e;
                 self.peak_true = self.peak_true.max(f);
@@ -247,6 +299,9 @@ impl Metrics {
         let c = self.contact_ticks.max(1) as f64;
         let rmse = (self.contact_err_sq / c).sqrt();
         let spo = (self.contact_spo_sq / c).sqrt();
+        let (slow, fast) = self.window.map_or((0.0, 0.0), |(a, b)| {
+            split_error(&self.window_errors, (b - a) / c)
+        });
         CartesianReport {
             scenario: self.name,
             scheme: self.scheme,
@@ -271,6 +326,8 @@ impl Metrics {
                 spo_rmse_n: spo,
                 spo_rmse_percent_of_peak: percent_of_peak(spo, self.peak_true),
                 mean_reflected_z_n: self.sum_reflected_z / c,
+                slow_rmse_n: slow,
+                fast_rmse_n: fast,
                 whole_contact: self.first_contact.map(|first| {
                     let rmse = (self.whole_err_sq / self.whole_ticks.max(1) as f64).sqrt();
                     WholeContact {
@@ -345,6 +402,14 @@ impl CartesianReport {
                 f.spo_rmse_percent_of_peak,
                 f.mean_reflected_z_n
             );
+            let _ = writeln!(
+                s,
+                "  of that error, below about {ERROR_SPLIT_HZ} Hz (its zero-phase low-pass: bias, e.g. friction read as contact while the tool sticks) RMS {:.2} N ({:.1}% of the peak), the faster rest (ripple the estimate does not follow) RMS {:.2} N ({:.1}%)",
+                f.slow_rmse_n,
+                percent_of_peak(f.slow_rmse_n, f.peak_true_n),
+                f.fast_rmse_n,
+                percent_of_peak(f.fast_rmse_n, f.peak_true_n)
+            );
             if let Some(w) = &f.whole_contact {
                 let _ = writeln!(
                     s,
@@ -364,5 +429,40 @@ impl CartesianReport {
             "(measured in simulation: the force sent up is the SPO's τ̂_e through the damped J^-T under tsmcspo (no sensor at the tool), the simulated wrist sensor's reading under kfb, -F_s under peb and wave; the true force is the simulated environment's; tracking is the true tool pose against the master's pose as the slave received it)"
         );
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A constant error is all slow, a 20 Hz one almost all fast, and the
+    /// squares of a mix add up to its mean square within 2 %.
+    #[test]
+    fn the_error_splits_into_its_slow_and_its_fast_part() {
+        let dt = 1e-3;
+        let wave = |k: usize| (std::f64::consts::TAU * 20.0 * k as f64 * dt).sin();
+        let constant: Vec<_> = (0..3000).map(|_| Vector3::new(0.0, 0.0, 2.0)).collect();
+        let (slow, fast) = split_error(&constant, dt);
+        assert!((slow - 2.0).abs() < 1e-9 && fast < 1e-9, "{slow} {fast}");
+        let ripple: Vec<_> = (0..3000)
+            .map(|k| Vector3::new(3.0 * wave(k), 0.0, 0.0))
+            .collect();
+        let (slow, fast) = split_error(&ripple, dt);
+        let rms = 3.0 / 2f64.sqrt();
+        // (measured: slow 2.4 % of the RMS, from the filter's start at the
+        // window's last sample and its 1 % pass at 20 Hz)
+        assert!(
+            slow < 0.05 * rms && (fast - rms).abs() < 0.02 * rms,
+            "{slow} {fast}"
+        );
+        let mix: Vec<_> = constant.iter().zip(&ripple).map(|(a, b)| a + b).collect();
+        let (slow, fast) = split_error(&mix, dt);
+        let ms = mix.iter().map(|e| e.norm_squared()).sum::<f64>() / 3000.0;
+        assert!(
+            (slow * slow + fast * fast - ms).abs() < 0.02 * ms,
+            "{slow} {fast} {ms}"
+        );
+        assert_eq!(split_error(&[], dt), (0.0, 0.0));
     }
 }
