@@ -12,6 +12,7 @@ pub mod identify;
 pub mod kinematics;
 pub mod mock_driver;
 pub mod netem;
+pub mod params;
 pub mod plot;
 pub mod recording;
 pub mod replay;

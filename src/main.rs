@@ -40,6 +40,8 @@ enum Command {
     Bench(BenchArgs),
     /// Forward kinematics, all eight inverse solutions and the Jacobian of the CRS A465 (001 chapter 2).
     Kinematics(teleop::kinematics::KinematicsArgs),
+    /// The session parameters a side of a configuration sends in its handshake (their canonical encoding and digest) and the ranges it checks every state against: what a peer written from PROTOCOL.md must match.
+    Params(teleop::params::ParamsArgs),
     /// A proxy that adds delay, jitter, loss (random or bursty), reordering, duplication and a bandwidth cap between two processes, over TCP or UDP.
     Netem(teleop::netem::NetemArgs),
     /// The report of `teleop sim` and the demo (tracking, contact, loop and link statistics) from one or two MCAP recordings.
@@ -143,6 +145,10 @@ fn run() -> Result<()> {
         Command::Bench(args) => run_bench(args),
         Command::MockDriver(args) => hw_cmd::run_mock_driver(args),
         Command::Calibrate(args) => hw_cmd::run_calibrate(args),
+        Command::Params(args) => {
+            println!("{}", teleop::params::run(&args)?.trim_end());
+            Ok(())
+        }
         Command::Kinematics(args) => {
             let out = teleop::kinematics::run(&args)?;
             if out.ends_with('\n') {

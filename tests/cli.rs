@@ -520,3 +520,45 @@ fn report_of_a_missing_or_foreign_file_is_a_clear_error() {
     assert!(err.contains("not a teleop MCAP recording"), "{err}");
     std::fs::remove_file(&f).ok();
 }
+
+/// `teleop params` prints what a side sends in its handshake (PROTOCOL.md
+/// §3.5): the values of its configuration, their canonical encoding and
+/// its digest, both as the handshake computes them; and a changed key
+/// shows.
+#[test]
+fn params_prints_the_handshakes_parameters_and_digest() {
+    use teleop_protocol::message::Role;
+    let out = teleop(&["params", "--role", "follower", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let cfg = teleop_runtime::config::SimConfig::default();
+    let p = teleop_runtime::daemon::session_parameters(&cfg, Role::Follower);
+    let hex = |b: &[u8]| b.iter().map(|x| format!("{x:02x}")).collect::<String>();
+    assert_eq!(v["canonical_encoding"], hex(&p.canonical()));
+    assert_eq!(v["digest_sha256"], hex(&p.digest()));
+    assert!(hex(&p.canonical()).starts_with("e807"), "period 1000 µs");
+    assert_eq!(v["parameters"]["force_gain"][1], cfg.leader.force_gain[1]);
+    assert_eq!(v["state_limits"]["system_0"]["velocity_max_rad_s"], 5.0);
+    let dir = std::env::temp_dir().join(format!("teleop-params-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("wave.toml");
+    std::fs::write(&file, "scheme = \"wave\"\n[link]\ntransport = \"udp\"\n").unwrap();
+    let out = teleop(&[
+        "params",
+        "--role",
+        "leader",
+        "--config",
+        file.to_str().unwrap(),
+    ]);
+    let text = String::from_utf8(out.stdout).unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert!(
+        text.contains("4 (wave)") && text.contains("1 (udp)"),
+        "{text}"
+    );
+    assert!(text.contains("schemes.wave.impedance"), "{text}");
+}

@@ -56,8 +56,9 @@ proptest! {
     #![proptest_config(ProptestConfig::with_cases(256))]
 
     /// Whatever the follower controller is fed, its torque is within limits or
-    /// NaN, never hidden: a NaN reaches the station's command check, which
-    /// faults (`tests/faults.rs`).
+    /// non-finite, never hidden: a NaN or an infinity reaches the station's
+    /// command check, which faults (`tests/faults.rs`); an infinity is never
+    /// clamped to full actuation.
     #[test]
     fn follower_controller_output_is_finite_and_bounded(
         inputs in prop::collection::vec((v3(wild()), v3(wild()), v3(wild()), v3(wild())), 1..40)
@@ -67,12 +68,13 @@ proptest! {
             let leader = LeaderState { position: pos, velocity: vel, operator_torque: g };
             let o = c.step(&theta, &Vector3::new(18.0, 50.0, 3.0), &g, &vel, &leader, 1e-3);
             for j in 0..3 {
-                prop_assert!(o.torque[j].is_nan() || o.torque[j].abs() <= 1000.0);
+                prop_assert!(!o.torque[j].is_finite() || o.torque[j].abs() <= 1000.0);
             }
         }
     }
 
-    /// Same for the leader controller.
+    /// Same for the leader controller (eq 38 no longer hides a non-finite
+    /// torque as 0, which left the device limp with no fault).
     #[test]
     fn leader_controller_output_is_finite_and_bounded(inputs in prop::collection::vec((v3(wild()), v3(wild())), 1..40)) {
         let spo = SpoGains::from_pole(Vector3::repeat(60.0), Vector3::repeat(0.02), 1e-3).unwrap();
@@ -82,7 +84,7 @@ proptest! {
         for (theta, tau_e) in inputs {
             let o = c.step(&theta, &tau_e, 1e-3);
             for j in 0..3 {
-                prop_assert!(o.torque[j].is_finite() && o.torque[j].abs() <= 20.0);
+                prop_assert!(!o.torque[j].is_finite() || o.torque[j].abs() <= 20.0);
             }
         }
     }

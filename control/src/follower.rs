@@ -414,7 +414,8 @@ impl<const N: usize> FollowerController<N> {
             // A non-finite torque is passed on, never hidden: the station
             // faults on it and writes its safe command (replacing it by 0
             // would drop the arm under gravity with no fault raised).
-            let applied = t.clamp(-lim, lim);
+            // `clamp` would turn an infinite torque into full actuation.
+            let applied = if t.is_finite() { t.clamp(-lim, lim) } else { t };
             saturated |= applied != t;
             torque[j] = applied;
             // The observer sees the control actually requested of the
@@ -473,7 +474,12 @@ impl<const N: usize> FollowerController<N> {
         let mut saturated = false;
         for j in 0..N {
             let lim = m.torque_limit[j];
-            let applied = wanted[j].clamp(-lim, lim);
+            // Non-finite passed on, as in the law above: never full actuation.
+            let applied = if wanted[j].is_finite() {
+                wanted[j].clamp(-lim, lim)
+            } else {
+                wanted[j]
+            };
             saturated |= applied != wanted[j];
             torque[j] = applied;
             let scale = inertia[j] * alpha3[j];

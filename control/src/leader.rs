@@ -138,15 +138,14 @@ impl<const N: usize> LeaderController<N> {
                 + (ratio - 1.0) * tau_h[j]
                 - ratio * (z.force_gain[j] * tau_e[j] + z.stiffness[j] * est.position[j]);
             let lim = m.torque_limit[j];
-            let applied = if u.is_finite() {
-                u.clamp(-lim, lim)
-            } else {
-                0.0
-            };
+            // A non-finite command is passed on for the station to fault on
+            // (replacing it by 0 left the device limp with no fault raised).
+            let applied = if u.is_finite() { u.clamp(-lim, lim) } else { u };
             saturated |= applied != u;
             torque[j] = applied;
             let alpha3 = self.spo.gains().alpha3[j];
-            ubar[j] = (applied - m.damping[j] * est.velocity[j]) / (m.inertia[j] * alpha3);
+            let ub = (applied - m.damping[j] * est.velocity[j]) / (m.inertia[j] * alpha3);
+            ubar[j] = if ub.is_finite() { ub } else { 0.0 };
         }
         let g = self.spo.gains();
         let velocity = JointVector::from_fn(|j, _| {
@@ -280,5 +279,29 @@ mod tests {
         let expected = (tau_h - 0.1 * tau_e) / 4.0;
         assert!((th - expected).abs() < 1e-3, "{th} vs {expected}");
         assert!((o.operator_torque[0] - tau_h).abs() < 1e-2 * tau_h);
+    }
+
+    /// A non-finite eq 38 (here from a NaN reaction torque) is passed on
+    /// for the station to fault on, not replaced by 0 (which left the
+    /// device limp with no fault raised), and the observer is spared.
+    #[test]
+    fn a_non_finite_eq38_reaches_the_station() {
+        let model = LeaderModel::<1> {
+            inertia: Vector1::new(0.02),
+            damping: Vector1::new(0.3),
+            torque_limit: Vector1::new(50.0),
+        };
+        let z = TargetImpedance::<1> {
+            inertia: Vector1::new(0.05),
+            damping: Vector1::new(1.0),
+            stiffness: Vector1::new(4.0),
+            force_gain: Vector1::new(0.1),
+        };
+        let spo = SpoGains::from_pole(Vector1::new(60.0), Vector1::new(0.1), 1e-3).unwrap();
+        let mut c = LeaderController::new(model, z, spo).unwrap();
+        let o = c.step(&Vector1::new(0.0), &Vector1::new(f64::NAN), 1e-3);
+        assert!(o.torque[0].is_nan(), "{}", o.torque[0]);
+        let o = c.step(&Vector1::new(0.0), &Vector1::new(0.0), 1e-3);
+        assert!(o.torque[0].is_finite(), "the observer kept no NaN");
     }
 }

@@ -187,15 +187,30 @@ impl Channel {
         if seq != expected {
             return Err(ProtocolError::Gap { got: seq, expected });
         }
-        let msg = Message::decode(&plain[..n])?;
+        // An authentic frame whose message does not decode still used its
+        // `seq`: it is rejected (PROTOCOL.md §4), and the next frame is no gap.
         self.last = seq;
-        Ok(msg)
+        Message::decode(&plain[..n])
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// An authentic frame that does not decode is rejected, but it used its
+    /// `seq`: the next frame is no gap (one bad message is one rejection of
+    /// the streak of PROTOCOL.md §4, not a close).
+    #[test]
+    fn an_undecodable_frame_consumes_its_seq() {
+        let (mut a, mut b) = (Channel::clear(), Channel::clear());
+        let mut bad = 1u64.to_le_bytes().to_vec();
+        bad.extend_from_slice(&[0xff, 0xff, 0xff]);
+        a.sent = 1;
+        assert_eq!(b.open(&bad), Err(ProtocolError::Decode));
+        let good = a.seal(&Message::SwitchOff).unwrap();
+        assert_eq!(b.open(&good), Ok(Message::SwitchOff));
+    }
 
     #[test]
     fn the_last_sequence_number_is_used_once_then_sealing_refuses() {

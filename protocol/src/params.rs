@@ -146,10 +146,14 @@ impl SessionParameters {
     /// digest the handshake binds (`PROTOCOL.md` §3.5): a receiver computes
     /// it from the values it decoded, never from the bytes it received.
     pub fn digest(&self) -> [u8; 32] {
+        Sha256::digest(self.canonical()).into()
+    }
+
+    /// The canonical postcard encoding (minimal varints) that
+    /// [`Self::digest`] hashes: 5 + 1 + 5 + 21 × 8 + 1 + 1 + 1 bytes at most.
+    pub fn canonical(&self) -> Vec<u8> {
         let mut buf = [0u8; 256];
-        // 5 + 1 + 5 + 21 × 8 + 1 + 1 + 1 bytes at most: always fits.
-        let bytes = postcard::to_slice(self, &mut buf).map_or(&[][..], |b| &*b);
-        Sha256::digest(bytes).into()
+        postcard::to_slice(self, &mut buf).map_or_else(|_| Vec::new(), |b| b.to_vec())
     }
 
     /// The first difference from `theirs`, if any. Floats compare exactly:

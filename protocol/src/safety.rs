@@ -50,6 +50,18 @@ pub enum Refused {
     /// The hardware is not ready (driver, e-stop, amplifier, encoders).
     #[error("the hardware is not ready: {0}")]
     Hardware(HardwareFault),
+    /// The control thread panicked: this process never powers the arm
+    /// again, and its latched cause stays.
+    #[error(
+        "the control thread panicked, and this process never powers the arm again: restart the daemon"
+    )]
+    ControllerPanicked,
+    /// A fault was latched in the tick that handled this switch-on (it was
+    /// queued before the operator could have seen the fault).
+    #[error(
+        "a fault was latched as this command was handled: read its cause in /status, then switch on again"
+    )]
+    FaultJustRaised,
 }
 
 /// A change the daemon logs (one structured event each).
@@ -106,8 +118,17 @@ impl Safety {
             teleoperating: false,
             aligned: false,
             aligning: false,
-            changes: vec![Change::Amplifiers(false, None)],
+            changes: Self::change_buffer(),
         }
+    }
+
+    /// Room for the changes of many operator commands and faults in one
+    /// tick, allocated here so that the control thread, which takes every
+    /// change each tick ([`Safety::next_change`]), never grows it.
+    fn change_buffer() -> Vec<Change> {
+        let mut changes = Vec::with_capacity(64);
+        changes.push(Change::Amplifiers(false, None));
+        changes
     }
 
     /// Whether the amplifiers must be powered now.

@@ -20,6 +20,12 @@ pub struct Limits {
     pub reaction_torque_max: f64,
     /// Largest |perturbation| (rad/s²).
     pub perturbation_max: f64,
+    /// Largest rate (W) at which the scheme's energies (`wave_energy`,
+    /// `energy_in`) can grow: a state's energies are at most this times its
+    /// sender's clock (`time_us`) plus one second. Energies only grow, so a
+    /// garbage value (1e300, say) would otherwise be held for the session
+    /// and blind the partner's passivity observer.
+    pub energy_rate_max: f64,
     /// The ranges of the 6-DOF system's states (`PROTOCOL.md` §2.2).
     pub cartesian: CartesianLimits,
 }
@@ -119,14 +125,17 @@ impl Limits {
         within(variable, v, |_| -max, |_| max)
     }
 
-    /// The scheme data: every value finite, energies and stiffnesses not
-    /// negative, velocities within the velocity bound, sides in {−1, 0, 1}.
-    fn scheme(&self, d: &SchemeData) -> Result<(), Violation> {
+    /// The scheme data of a state sent at `time_us` (µs, the sender's
+    /// clock): every value finite, stiffnesses not negative, energies
+    /// between 0 and what [`Limits::energy_rate_max`] allows by then,
+    /// velocities within the velocity bound, sides in {−1, 0, 1}.
+    fn scheme(&self, d: &SchemeData, time_us: u64) -> Result<(), Violation> {
         let inf = f64::INFINITY;
+        let energy = self.energy_rate_max * (time_us as f64 * 1e-6 + 1.0);
         Self::symmetric("scheme.velocity", &d.velocity, self.velocity_max)?;
         within("scheme.wave", &d.wave, |_| -inf, |_| inf)?;
-        within("scheme.wave_energy", &d.wave_energy, |_| 0.0, |_| inf)?;
-        within("scheme.energy_in", &[d.energy_in; 3], |_| 0.0, |_| inf)?;
+        within("scheme.wave_energy", &d.wave_energy, |_| 0.0, |_| energy)?;
+        within("scheme.energy_in", &[d.energy_in; 3], |_| 0.0, |_| energy)?;
         within(
             "scheme.contact_stiffness",
             &d.contact_stiffness,
@@ -155,7 +164,7 @@ impl Limits {
             &s.operator_torque,
             self.operator_torque_max,
         )?;
-        self.scheme(&s.scheme)
+        self.scheme(&s.scheme, s.time_us)
     }
 
     /// Check a 6-DOF leader state: every value finite; position, twist and
@@ -236,6 +245,54 @@ impl Limits {
             &s.reaction_torque,
             self.reaction_torque_max,
         )?;
-        self.scheme(&s.scheme)
+        self.scheme(&s.scheme, s.time_us)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn limits() -> Limits {
+        Limits {
+            position_min: [-1.0; 3],
+            position_max: [1.0; 3],
+            velocity_max: 5.0,
+            operator_torque_max: 100.0,
+            reaction_torque_max: 1000.0,
+            perturbation_max: 1e4,
+            energy_rate_max: 1e4,
+            cartesian: CartesianLimits::default(),
+        }
+    }
+
+    fn leader(time_us: u64, energy_in: f64) -> LeaderState {
+        LeaderState {
+            time_us,
+            echo_time_us: 0,
+            echo_delay_us: 0,
+            positions: [0.0; 3],
+            velocities: [0.0; 3],
+            operator_torque: [0.0; 3],
+            amplifiers: true,
+            read: true,
+            scheme: SchemeData {
+                energy_in,
+                ..SchemeData::default()
+            },
+        }
+    }
+
+    /// An energy no port could have put in by the sender's clock is out of
+    /// range (it would be held for the session); what it could is not.
+    #[test]
+    fn energies_beyond_the_rate_times_the_senders_clock_are_refused() {
+        let l = limits();
+        // 10 s of the sender's clock: at most 1e4 W × 11 s.
+        assert_eq!(l.check_leader(&leader(10_000_000, 1.0e5)), Ok(()));
+        let v = l.check_leader(&leader(10_000_000, 1.2e5)).unwrap_err();
+        assert_eq!(v.variable, "scheme.energy_in");
+        assert!(l.check_leader(&leader(u64::MAX / 2, 1e300)).is_err());
+        assert!(l.check_leader(&leader(0, -1e-9)).is_err());
     }
 }

@@ -327,6 +327,9 @@ pub struct Truth {
     pub tau_h: [f64; 3],
 }
 
+/// How many operator acknowledgements [`Status::acks`] keeps.
+pub const ACKS: usize = 16;
+
 /// Snapshot published by the control thread every tick.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Status {
@@ -360,6 +363,11 @@ pub struct Status {
     pub joints: Joints,
     /// Last operator command handled: its sequence number and outcome.
     pub ack: (u64, Option<Refused>),
+    /// The last [`ACKS`] commands handled, command `seq` in slot
+    /// `seq % ACKS`: each caller finds its own verdict even when several
+    /// commands are handled in one tick (the newest alone would answer a
+    /// refused command with a later one's success).
+    pub acks: [(u64, Option<Refused>); ACKS],
     /// Last gain request settled (`POST /gains`): its sequence number and
     /// outcome; it may settle a round trip after later commands.
     pub gains_ack: (u64, Option<GainRefusal>),

@@ -419,6 +419,8 @@ impl SimConfig {
     /// (`realtime.scheduling = "fifo"`, mode not "off") and 250 ms otherwise.
     /// At normal priority on a loaded 2-core VM the loop's lateness reached
     /// tens of ms, which a 50 ms watchdog would take for a dead link.
+    /// Rounded to whole ms, as the handshake carries it (`watchdog_ms`,
+    /// PROTOCOL.md §3.5): both sides then watch with the value they agreed.
     pub fn watchdog_ms(&self) -> f64 {
         self.link
             .watchdog_ms
@@ -427,5 +429,6 @@ impl SimConfig {
             } else {
                 250.0
             })
+            .round()
     }
 }

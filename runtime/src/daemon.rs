@@ -11,7 +11,7 @@ pub use cli::{main, Options, Which};
 use error::io;
 pub use error::{report, DaemonError};
 use security::protocol_config;
-pub use security::session_parameters;
+pub use security::{session_parameters, state_limits};
 
 use crate::bridge::{Status, Truth};
 use crate::config::{ConfigError, SimConfig, System};
@@ -87,7 +87,12 @@ impl Running {
             "{side} stopping on {why}: amplifiers off, shutdown notice to the partner"
         );
         if let Some(h) = self.control.take() {
-            let _ = tokio::task::spawn_blocking(move || h.join()).await;
+            if !matches!(
+                tokio::task::spawn_blocking(move || h.join()).await,
+                Ok(Ok(()))
+            ) {
+                warn!(side, event = "stop", "the control thread ended by a panic");
+            }
         }
         for t in self.tasks.drain(..) {
             let _ = tokio::time::timeout(Duration::from_secs(3), t).await;
@@ -187,8 +192,15 @@ fn spawn_control<S: Side>(
             let go = applied.is_ok();
             // Nobody waiting for the verdict means the start was abandoned:
             // never run a loop nobody supervises.
-            if tx.send(applied).is_ok() && go {
-                node.run(stop);
+            if tx.send(applied).is_ok()
+                && go
+                && node.run(stop) == crate::node::Ended::Died
+            {
+                tracing::error!(
+                    event = "control",
+                    thread = %thread,
+                    "the control thread panicked outside its tick's guard and ended: safe command written, the partner told to shut down; /status no longer changes: restart the daemon"
+                );
             }
         })
         .map_err(io("starting the control thread"))?;

@@ -34,6 +34,16 @@ use std::time::{Duration, Instant};
 use teleop_protocol::safety::{Command, Fault, HardwareFault, Refused, Safety, StopCategory};
 use teleop_protocol::CloseCode;
 
+/// How [`Node::run`] ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ended {
+    /// Asked to stop: powered down and the partner told.
+    Stopped,
+    /// A panic outside the tick's guard: safe command written, the partner
+    /// told to shut down, the loop gone.
+    Died,
+}
+
 /// Timing of the control loop.
 #[derive(Debug, Clone, Copy)]
 pub struct Timing {
@@ -85,6 +95,7 @@ pub struct Node<S: Side> {
     station_fault: Option<teleop_control::station::Fault>,
     hardware: Option<HardwareFault>,
     ack: (u64, Option<Refused>),
+    acks: [(u64, Option<Refused>); crate::bridge::ACKS],
     panicked: bool,
     miss_streak: u32,
     stats: LoopStats,
@@ -128,6 +139,7 @@ impl<S: Side> Node<S> {
             station_fault: None,
             hardware: None,
             ack: (0, None),
+            acks: Default::default(),
             panicked: false,
             miss_streak: 0,
             stats: LoopStats::default(),
@@ -148,14 +160,28 @@ impl<S: Side> Node<S> {
         }
     }
 
-    /// Run until `stop` is set, then power down, tell the partner, and return.
-    pub fn run(mut self, stop: Arc<AtomicBool>) {
+    /// Run until `stop` is set, then power down, tell the partner, and
+    /// return [`Ended::Stopped`]. A panic outside the tick's own guard (on
+    /// the path after a panic, or while publishing) ends the loop at once:
+    /// the safe command is written, the partner gets the shutdown notice
+    /// (and powers down), and it returns [`Ended::Died`] for the daemon to
+    /// log; a loop that cannot publish is not left running blind.
+    pub fn run(mut self, stop: Arc<AtomicBool>) -> Ended {
         let mut pacer = Pacer::new(self.timing.period);
         loop {
             let t = pacer.wait();
             let now_us = self.epoch.elapsed().as_micros() as u64;
-            if self.step(t, now_us, stop.load(Ordering::Relaxed)) {
-                return;
+            let stopping = stop.load(Ordering::Relaxed);
+            match catch_unwind(AssertUnwindSafe(|| self.step(t, now_us, stopping))) {
+                Ok(true) => return Ended::Stopped,
+                Ok(false) => {}
+                Err(_) => {
+                    self.side.set_amplifiers(false);
+                    self.side.emergency_stop();
+                    self.ports.signals.request_shutdown();
+                    self.wake();
+                    return Ended::Died;
+                }
             }
         }
     }
@@ -240,7 +266,7 @@ impl<S: Side> Node<S> {
     }
 
     fn fail(&mut self, fault: Fault, now_us: u64) {
-        let was_teleoperating = self.teleoperating;
+        let was_teleoperating = self.safety.teleoperating();
         self.safety.raise(fault, now_us);
         self.begin_stop(fault, was_teleoperating, now_us);
         self.side.set_amplifiers(self.hold_until_us.is_some());
@@ -251,6 +277,12 @@ impl<S: Side> Node<S> {
 
     /// A category-1 fault during teleoperation holds the pose under control
     /// for the side's controlled-stop time; anything else stops at once.
+    /// `was_teleoperating` is the safety machine's state just before this
+    /// fault: after a category-0 stop it is false, so a link loss that
+    /// follows it (our own close for the control failure comes back as one
+    /// the next tick) never powers the arm again for a hold. The node's
+    /// `teleoperating` copy is only refreshed once a tick and would still
+    /// read true then.
     fn begin_stop(&mut self, fault: Fault, was_teleoperating: bool, now_us: u64) {
         let hold = self.side.controlled_stop();
         self.hold_until_us = match fault.category() {
@@ -263,14 +295,14 @@ impl<S: Side> Node<S> {
     }
 
     fn link_down(&mut self, fault: Fault, now_us: u64) {
-        let was_teleoperating = self.teleoperating;
+        let was_teleoperating = self.safety.teleoperating();
         self.remote = None;
         self.safety.link_down(fault, now_us);
         self.begin_stop(fault, was_teleoperating, now_us);
     }
 
     fn raise(&mut self, fault: Fault, now_us: u64) {
-        let was_teleoperating = self.teleoperating;
+        let was_teleoperating = self.safety.teleoperating();
         self.safety.raise(fault, now_us);
         self.begin_stop(fault, was_teleoperating, now_us);
     }
@@ -386,6 +418,7 @@ impl<S: Side> Node<S> {
             dropped_records: self.ports.record.as_ref().map(|_| self.dropped_records),
             joints: self.side.joints(),
             ack: self.ack,
+            acks: self.acks,
             gains_ack: self.gains_ack,
             gains: self.retune.as_ref().map(|r| r.status(self.gains_time_us)),
             finished,

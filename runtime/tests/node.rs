@@ -22,6 +22,8 @@ const PERIOD: Duration = Duration::from_millis(1);
 struct Scripted {
     amplifiers: Arc<AtomicBool>,
     panic_after: Option<u32>,
+    /// Teleoperation ticks after which the station reports a fault.
+    fault_after: Option<u32>,
     hold: Duration,
     ticks: u32,
     last: Arc<std::sync::Mutex<Option<TickInput>>>,
@@ -59,6 +61,9 @@ impl Side for Scripted {
             if self.panic_after.is_some_and(|n| self.ticks > n) {
                 panic!("injected fault in the control tick");
             }
+            if self.fault_after.is_some_and(|n| self.ticks > n) {
+                return Err(teleop_control::station::Fault::NonFiniteCommand { joint: 1 });
+            }
         }
         Ok(self.ticks)
     }
@@ -87,11 +92,12 @@ struct Harness {
 }
 
 fn start(panic_after: Option<u32>, hold: Duration, inbound_slots: usize) -> Harness {
-    start_with(panic_after, hold, inbound_slots, None)
+    start_with(panic_after, None, hold, inbound_slots, None)
 }
 
 fn start_with(
     panic_after: Option<u32>,
+    fault_after: Option<u32>,
     hold: Duration,
     inbound_slots: usize,
     record: Option<rtrb::Producer<teleop_runtime::record::Record>>,
@@ -106,6 +112,7 @@ fn start_with(
     let side = Scripted {
         amplifiers: amplifiers.clone(),
         panic_after,
+        fault_after,
         hold,
         ticks: 0,
         last: last.clone(),
@@ -231,11 +238,18 @@ fn a_panic_in_the_tick_powers_down_latches_and_is_never_trusted_again() {
     assert_eq!(s.fault.map(|f| f.0), Some(Fault::ControlPanic));
     assert!(!s.amplifiers && !s.teleoperating && h.off());
     assert_eq!(h.signals.take_close(), Some(CloseCode::ControlFailure));
-    // the loop is still alive and refuses to move again
-    assert_eq!(h.command(OperatorCommand::SwitchOn), None);
+    // the loop is still alive, refuses to move again and keeps the cause
+    assert_eq!(
+        h.command(OperatorCommand::SwitchOn),
+        Some(Refused::ControllerPanicked)
+    );
     assert_eq!(
         h.command(OperatorCommand::Read),
-        Some(Refused::AmplifiersOff)
+        Some(Refused::ControllerPanicked)
+    );
+    assert_eq!(
+        h.status.read().fault.map(|f| f.0),
+        Some(Fault::ControlPanic)
     );
     for _ in 0..20 {
         h.feed();
@@ -355,6 +369,91 @@ fn a_link_fault_stops_under_control_then_powers_off() {
     assert_eq!(h.last.lock().unwrap().unwrap().mode, Mode::Off);
 }
 
+/// A category-0 stop is final: a link loss that follows it, in the same
+/// tick or the next, starts no controlled stop (no hold, amplifiers off).
+/// Our own close for a control failure comes back from the network as a
+/// link-down the tick after, and a freeze leaves the partner's close
+/// queued behind it; before the fix either powered the arm for a 300 ms
+/// hold after the fault.
+#[test]
+fn a_link_loss_after_a_category_0_stop_starts_no_hold() {
+    let powered_after = |h: &mut Harness| {
+        (0..400).any(|_| {
+            let s = h.step();
+            !h.off() || s.holding
+        })
+    };
+    // A freeze, with the partner's close already queued when the loop resumes.
+    let mut h = start(None, Duration::from_millis(300), 64);
+    h.teleoperate();
+    h.feed();
+    h.inbound
+        .push(Inbound::LinkDown(Fault::Closed(CloseCode::Watchdog)))
+        .unwrap();
+    let s = h.step_late(Duration::from_secs(1));
+    assert_eq!(s.fault.map(|f| f.0), Some(Fault::Stalled { ms: 1000 }));
+    assert!(h.off() && !s.holding, "{s:?}");
+    assert!(!powered_after(&mut h), "powered again after the stall");
+    // The station's fault, then our own close coming back the next tick.
+    let mut h = start_with(None, Some(3), Duration::from_millis(300), 64, None);
+    h.teleoperate();
+    let n = h.until("the station's fault", 20, |s| s.fault.is_some());
+    assert_eq!(
+        h.status.read().fault.map(|f| f.0),
+        Some(Fault::ControlFault),
+        "after {n} ticks"
+    );
+    assert_eq!(h.signals.take_close(), Some(CloseCode::ControlFailure));
+    h.inbound
+        .push(Inbound::LinkDown(Fault::Closed(CloseCode::ControlFailure)))
+        .unwrap();
+    assert!(
+        !powered_after(&mut h),
+        "powered again after the station's fault"
+    );
+    assert_eq!(h.last.lock().unwrap().unwrap().mode, Mode::Off);
+}
+
+/// A switch-on queued while the loop was frozen is handled in the tick
+/// that latches the stall: it is refused, so the cause the operator never
+/// saw stays latched and nothing powers up. And two commands handled in
+/// one tick each keep their own verdict.
+#[test]
+fn a_switch_on_behind_a_fault_of_its_tick_is_refused_and_each_command_keeps_its_verdict() {
+    let mut h = start(None, Duration::ZERO, 64);
+    h.teleoperate();
+    h.feed();
+    h.seq += 1;
+    h.commands
+        .push(CommandRequest {
+            seq: h.seq,
+            command: OperatorCommand::SwitchOn,
+        })
+        .unwrap();
+    let s = h.step_late(Duration::from_secs(1));
+    assert_eq!(s.fault.map(|f| f.0), Some(Fault::Stalled { ms: 1000 }));
+    assert_eq!(s.ack, (h.seq, Some(Refused::FaultJustRaised)));
+    assert!(h.off() && !s.amplifiers);
+    // Read (refused: amplifiers off) and a switch-on (accepted), one tick.
+    for command in [OperatorCommand::Read, OperatorCommand::SwitchOn] {
+        h.seq += 1;
+        h.commands
+            .push(CommandRequest {
+                seq: h.seq,
+                command,
+            })
+            .unwrap();
+    }
+    let s = h.step();
+    let verdict = |seq: u64| s.acks[(seq % teleop_runtime::bridge::ACKS as u64) as usize];
+    assert_eq!(
+        verdict(h.seq - 1),
+        (h.seq - 1, Some(Refused::AmplifiersOff))
+    );
+    assert_eq!(verdict(h.seq), (h.seq, None));
+    assert!(s.amplifiers && s.fault.is_none());
+}
+
 #[test]
 fn link_loss_powers_down_and_switching_on_again_needs_the_link() {
     let mut h = start(None, Duration::ZERO, 64);
@@ -428,7 +527,7 @@ fn a_reordered_older_state_is_not_the_partner_powering_down() {
 fn a_full_recording_ring_drops_and_counts_and_the_loop_goes_on() {
     // A writer that never drains: 16 slots, then every record is dropped.
     let (tx, mut rx) = rtrb::RingBuffer::new(16);
-    let mut h = start_with(None, Duration::ZERO, 64, Some(tx));
+    let mut h = start_with(None, None, Duration::ZERO, 64, Some(tx));
     h.teleoperate();
     for _ in 0..200 {
         h.feed();

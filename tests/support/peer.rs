@@ -18,6 +18,7 @@ pub fn limits() -> Limits {
         velocity_max: 5.0,
         operator_torque_max: 500.0,
         reaction_torque_max: 8000.0,
+        energy_rate_max: 1e6,
         perturbation_max: 1e6,
         cartesian: Default::default(),
     }

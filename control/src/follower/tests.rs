@@ -98,6 +98,32 @@ fn non_finite_input_is_reported_not_hidden_and_spares_the_observer() {
     );
     assert!(o.torque[0].is_finite() && o.estimate.perturbation[0].is_finite());
 }
+/// A reference so large that the law's torque overflows to infinity is
+/// passed on as non-finite (the station faults on it), never clamped to
+/// full actuation as `clamp` would make it.
+#[test]
+fn an_infinite_torque_is_not_clamped_to_full_actuation() {
+    let mut c = controller(5.0);
+    let leader = LeaderState {
+        position: Vector1::new(0.0),
+        velocity: Vector1::new(f64::MAX),
+        operator_torque: Vector1::new(0.0),
+    };
+    let o = c.step(
+        &Vector1::new(0.0),
+        &Vector1::new(2.0),
+        &Vector1::new(0.0),
+        &Vector1::new(0.0),
+        &leader,
+        1e-3,
+    );
+    assert!(!o.torque[0].is_finite(), "{}", o.torque[0]);
+    assert!(
+        o.estimate.perturbation[0].is_finite(),
+        "the observer is spared"
+    );
+}
+
 /// A cylinder locked by its valve's spool overlap holds a 50 N·m load:
 /// the joint does not move and the request does not change, only the
 /// measured actuator torque carries the load. The estimate, from the

@@ -157,12 +157,19 @@ impl<const N: usize> ContactEstimator<N> {
 
 /// The leader's rendering of the received model: `τ_m = −k (q_m − q₀)` past
 /// the surface on the contact's side, zero elsewhere and for inactive joints.
-pub fn render<const N: usize>(model: &[JointContact; N], q_m: &JointVector<N>) -> JointVector<N> {
+/// `k` is at most `max_stiffness` (N·m/rad), this side's own cap of the
+/// estimator's: a received stiffness above it (a peer's bug, or another
+/// configuration) is rendered at the cap, never stiffer.
+pub fn render<const N: usize>(
+    model: &[JointContact; N],
+    q_m: &JointVector<N>,
+    max_stiffness: f64,
+) -> JointVector<N> {
     JointVector::from_fn(|j, _| {
         let m = model[j];
         let penetration = (q_m[j] - m.surface) * m.side;
         if m.active && penetration > 0.0 && m.stiffness.is_finite() {
-            -m.stiffness * (q_m[j] - m.surface)
+            -m.stiffness.min(max_stiffness) * (q_m[j] - m.surface)
         } else {
             0.0
         }
@@ -197,8 +204,12 @@ mod tests {
         assert!((m.stiffness - 2000.0).abs() < 1.0, "{m:?}");
         assert!((m.surface - 0.3).abs() < 1e-4, "{m:?}");
         // The leader inside the wall is pushed out; outside it feels nothing.
-        assert!((render(&model, &Vector1::new(0.31))[0] + 2000.0 * 0.01).abs() < 0.1);
-        assert_eq!(render(&model, &Vector1::new(0.29))[0], 0.0);
+        assert!((render(&model, &Vector1::new(0.31), 1e4)[0] + 2000.0 * 0.01).abs() < 0.1);
+        assert_eq!(render(&model, &Vector1::new(0.29), 1e4)[0], 0.0);
+        // A stiffness above this side's cap is rendered at the cap.
+        let mut stiff = model;
+        stiff[0].stiffness = 1e12;
+        assert!((render(&stiff, &Vector1::new(0.31), 1e3)[0] + 1e3 * 0.01).abs() < 0.1);
     }
 
     #[test]

@@ -28,6 +28,14 @@ impl FollowerStation {
         self.law.as_ref()
     }
 
+    /// A new session: the scheme's law starts its channel again
+    /// ([`FollowerLaw::new_session`]).
+    pub fn new_session(&mut self) {
+        if let Some(law) = self.law.as_mut() {
+            law.new_session();
+        }
+    }
+
     /// A packet from the leader, for the scheme's law (every one that
     /// arrives, in arrival order).
     pub fn receive(&mut self, packet: &Downlink<FOLLOWER_JOINTS>) {
@@ -133,6 +141,14 @@ impl<const N: usize> LeaderStation<N> {
     /// The scheme's law, if any.
     pub fn law(&self) -> Option<&LeaderLaw<N>> {
         self.law.as_ref()
+    }
+
+    /// A new session: the scheme's law starts its channel again
+    /// ([`LeaderLaw::new_session`]).
+    pub fn new_session(&mut self) {
+        if let Some(law) = self.law.as_mut() {
+            law.new_session();
+        }
     }
 
     /// A packet from the follower, for the scheme's law (every one that

@@ -158,6 +158,8 @@ impl Connection {
             }
             (_, M::SwitchOff) => self.events.push_back(Event::PartnerSwitchOff),
             (_, M::Shutdown { reason }) => self.events.push_back(Event::PartnerShutdown(reason)),
+            // The gain exchange (§10) is system 0's: the 6-DOF sides take
+            // no run-time gains, so its messages are not allowed there.
             (
                 Role::Follower,
                 M::GainProposal {
@@ -166,16 +168,16 @@ impl Connection {
                     from,
                     to,
                 },
-            ) => self.events.push_back(Event::GainProposal {
+            ) if !cartesian => self.events.push_back(Event::GainProposal {
                 id,
                 ramp_ms,
                 from,
                 to,
             }),
-            (Role::Follower, M::GainStart { id, start_us }) => {
+            (Role::Follower, M::GainStart { id, start_us }) if !cartesian => {
                 self.events.push_back(Event::GainStart { id, start_us })
             }
-            (Role::Leader, M::GainAnswer { id, verdict }) => {
+            (Role::Leader, M::GainAnswer { id, verdict }) if !cartesian => {
                 self.events.push_back(Event::GainAnswer { id, verdict })
             }
             _ => {

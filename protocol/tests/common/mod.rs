@@ -29,6 +29,7 @@ pub fn limits() -> Limits {
         velocity_max: 5.0,
         operator_torque_max: 100.0,
         reaction_torque_max: 5000.0,
+        energy_rate_max: 1e6,
         perturbation_max: 1e4,
         cartesian: Default::default(),
     }

@@ -438,7 +438,8 @@ impl SlaveStation {
             // target out of reach holds the arm rather than faulting it.
             let target = crs_a465::chain().forward(&output.joint_reference.position);
             let e = (tool.translation.vector - target.translation.vector).norm();
-            if e > self.limits.max_following_error {
+            // A NaN (a reference the kinematics could not give) faults too.
+            if e.is_nan() || e > self.limits.max_following_error {
                 return Err(Fault::ToolFollowingError {
                     value: e,
                     limit: self.limits.max_following_error,

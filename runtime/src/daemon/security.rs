@@ -135,12 +135,6 @@ pub(super) fn protocol_config(
     role: Role,
 ) -> Result<(Config, LinkAuth), DaemonError> {
     let (static_key, leader_key, followers, status) = link_security(cfg, file, role)?;
-    let jl = joint_limits(cfg, 0.0);
-    let max_torque = cfg
-        .follower
-        .torque_limit
-        .iter()
-        .fold(0.0f64, |a, &b| a.max(b));
     let config = Config {
         role,
         auth: match cfg.link.auth {
@@ -155,18 +149,55 @@ pub(super) fn protocol_config(
         handshake_timeout_us: (cfg.link.handshake_timeout_ms * 1e3) as u64,
         max_rejected_streak: cfg.link.max_rejected_streak,
         max_invalid_streak: cfg.link.max_invalid_streak,
-        limits: Limits {
-            position_min: jl.position_min.into(),
-            position_max: jl.position_max.into(),
-            velocity_max: jl.velocity_max[0],
-            operator_torque_max: 500.0,
-            reaction_torque_max: 2.0 * max_torque,
-            perturbation_max: 1e6,
-            cartesian: cartesian_limits(cfg),
-        },
+        limits: state_limits(cfg),
         parameters: session_parameters(cfg, role),
     };
     Ok((config, status))
+}
+
+/// The ranges every state is checked against before it is sent and after
+/// it is received (`PROTOCOL.md` §2.2, §5): the system-0 joints within
+/// [`joint_limits`] (the nominal cylinders' travel plus 2°, the base
+/// ±200°), 5 rad/s, 500 N·m of operator torque, twice the largest
+/// follower torque limit of reaction torque, 10⁶ rad/s² of perturbation,
+/// energies growing at most at [`energy_rate_max`]; the system-1 states
+/// within [`cartesian_limits`]. `teleop params` prints them.
+pub fn state_limits(cfg: &SimConfig) -> Limits {
+    let jl = joint_limits(cfg, 0.0);
+    let max_torque = cfg
+        .follower
+        .torque_limit
+        .iter()
+        .fold(0.0f64, |a, &b| a.max(b));
+    let (velocity, torque) = (jl.velocity_max[0], 2.0 * max_torque);
+    Limits {
+        position_min: jl.position_min.into(),
+        position_max: jl.position_max.into(),
+        velocity_max: velocity,
+        operator_torque_max: 500.0,
+        reaction_torque_max: torque,
+        perturbation_max: 1e6,
+        energy_rate_max: energy_rate_max(cfg, velocity, torque),
+        cartesian: cartesian_limits(cfg),
+    }
+}
+
+/// The fastest the scheme's energies can grow (W): over the three joints,
+/// the larger of a port's power `τ v` and a wave's `½u² = (b v + τ)²/(4b)`
+/// (`u = (b q̇ + τ)/√(2b)`, `b` the joint's wave impedance), at the range's
+/// speed `velocity` (rad/s) and torque `torque` (N·m).
+fn energy_rate_max(cfg: &SimConfig, velocity: f64, torque: f64) -> f64 {
+    let b = crate::assemble::coupling(cfg).wave_impedance;
+    b.iter()
+        .map(|&b| {
+            let wave = if b > 0.0 {
+                (b * velocity + torque).powi(2) / (4.0 * b)
+            } else {
+                0.0
+            };
+            (torque * velocity).max(wave)
+        })
+        .sum()
 }
 
 /// The ranges of the 6-DOF system's states: the slave station's own

@@ -125,7 +125,9 @@ impl Calibration {
     /// Joint `j`'s angle (rad) for a raw count.
     pub fn angle(&self, j: usize, counts: i64) -> f64 {
         let k = &self.joints[j];
-        f64::from(k.direction) * (counts - k.zero_offset) as f64 * TAU / k.counts_per_rev
+        // In i128: a driver's count far from the offset cannot overflow.
+        let from_zero = i128::from(counts) - i128::from(k.zero_offset);
+        f64::from(k.direction) * from_zero as f64 * TAU / k.counts_per_rev
     }
 
     /// The raw count joint `j` reads at `angle` (rad): the inverse of
@@ -144,7 +146,10 @@ impl Calibration {
     /// Whether two consecutive raw counts of joint `j` jump by more than
     /// half a revolution (a single-turn encoder wrapping).
     pub fn jumps(&self, j: usize, before: i64, now: i64) -> bool {
-        (now - before).unsigned_abs() as f64 > 0.5 * self.joints[j].counts_per_rev
+        // In i128: a jump from one end of `i64` to the other is a jump,
+        // not a wrap to a small difference.
+        (i128::from(now) - i128::from(before)).unsigned_abs() as f64
+            > 0.5 * self.joints[j].counts_per_rev
     }
 
     /// Joint `j`'s command in driver units for `si` (N·m or normalised
@@ -206,5 +211,9 @@ mod tests {
         assert!(!c.in_range(0, c.angle(0, c.counts(0, 0.1) + one_rev)));
         assert!(c.jumps(0, 10, 10 + one_rev - 5));
         assert!(!c.jumps(0, 10, 2000));
+        // A driver's counts from one end of i64 to the other: a jump (the
+        // difference wrapped to 1 in i64), and no overflow panic.
+        assert!(c.jumps(0, i64::MAX, i64::MIN));
+        assert!(c.angle(0, i64::MIN).is_finite());
     }
 }

@@ -15,6 +15,7 @@ impl<S: Side> Node<S> {
             match m {
                 Inbound::LinkUp => {
                     self.safety.link_up();
+                    self.side.new_session();
                     // A new session: the partner's clock may have restarted.
                     self.newest_remote_sent_us = 0;
                     self.last_remote_us = now_us;
@@ -36,7 +37,7 @@ impl<S: Side> Node<S> {
         let stale = now_us.saturating_sub(self.last_remote_us)
             > self.timing.remote_timeout.as_micros() as u64;
         if self.safety.link() && stale {
-            let was_teleoperating = self.teleoperating;
+            let was_teleoperating = self.safety.teleoperating();
             if self.safety.fault().is_none() || self.safety.amplifiers() {
                 self.safety.raise(Fault::RemoteStale, now_us);
                 self.begin_stop(Fault::RemoteStale, was_teleoperating, now_us);
@@ -102,6 +103,17 @@ impl<S: Side> Node<S> {
             let result = match req.command {
                 // Nothing clears a hardware condition but the hardware:
                 // the e-stop released, the driver answering again.
+                // Nor a panic: switching on would clear its latched cause.
+                OperatorCommand::SwitchOn | OperatorCommand::Read if self.panicked => {
+                    Err(Refused::ControllerPanicked)
+                }
+                // A switch-on queued behind a fault of this very tick (a
+                // stall, say) would clear a cause the operator never saw.
+                OperatorCommand::SwitchOn
+                    if self.safety.fault().is_some_and(|(_, at)| at == now_us) =>
+                {
+                    Err(Refused::FaultJustRaised)
+                }
                 OperatorCommand::SwitchOn => match self.hardware {
                     Some(h) => Err(Refused::Hardware(h)),
                     None => self.safety.command(Command::SwitchOn),
@@ -111,7 +123,6 @@ impl<S: Side> Node<S> {
                     self.hold_until_us = None;
                     self.safety.command(Command::SwitchOff)
                 }
-                OperatorCommand::Read if self.panicked => Err(Refused::AmplifiersOff),
                 OperatorCommand::Read => self
                     .side
                     .check_read(self.remote.as_ref())
@@ -123,6 +134,7 @@ impl<S: Side> Node<S> {
                 Err(r) => LogEvent::Refused(req.command, r),
             });
             self.ack = (req.seq, result.err());
+            self.acks[(req.seq % crate::bridge::ACKS as u64) as usize] = self.ack;
         }
     }
 }

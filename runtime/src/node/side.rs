@@ -51,6 +51,10 @@ pub trait Side: Send + 'static {
     fn set_amplifiers(&mut self, on: bool);
     /// Teleoperation starts (`true`: restart the observers) or stops.
     fn set_teleoperation(&mut self, on: bool);
+    /// The link came up: a new session, whose partner numbers its scheme
+    /// packets and accumulates its channel state from the start again
+    /// (PROTOCOL.md §2.1).
+    fn new_session(&mut self) {}
     /// How long a category-1 stop holds the pose before the amplifiers go off
     /// (zero: this side always stops in category 0).
     fn controlled_stop(&self) -> Duration {

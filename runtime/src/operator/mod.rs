@@ -19,7 +19,7 @@ pub mod console;
 
 pub use access::{Access, EndpointError};
 
-use crate::bridge::{CommandRequest, OperatorCommand, Status, StatusReport};
+use crate::bridge::{CommandRequest, OperatorCommand, Status, StatusReport, ACKS};
 use crate::gains::GainRequest;
 use crate::link::SharedLinkStats;
 use crate::realtime::RealtimeReport;
@@ -142,17 +142,24 @@ impl Operator {
         }
         for _ in 0..1000 {
             let s = self.snapshot();
-            if s.ack.0 >= seq {
-                return match s.ack {
-                    (n, Some(r)) if n == seq => Reply {
+            // This command's own slot: several handled in one tick each
+            // keep their verdict.
+            match s.acks[(seq % ACKS as u64) as usize] {
+                (n, verdict) if n == seq => {
+                    return Reply {
+                        ok: verdict.is_none(),
+                        error: verdict.map(|r| r.to_string()),
+                    }
+                }
+                (n, _) if n > seq => {
+                    return Reply {
                         ok: false,
-                        error: Some(r.to_string()),
-                    },
-                    _ => Reply {
-                        ok: true,
-                        error: None,
-                    },
-                };
+                        error: Some(format!(
+                            "the control thread handled this command, but {ACKS} later ones overwrote its answer: check /status"
+                        )),
+                    }
+                }
+                _ => {}
             }
             if s.finished {
                 break;

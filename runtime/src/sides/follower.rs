@@ -103,6 +103,10 @@ impl Side for FollowerSim {
         self.arm.set_teleoperating(on);
     }
 
+    fn new_session(&mut self) {
+        self.station.new_session();
+    }
+
     fn poll_hardware(&mut self) -> Result<(), HardwareFault> {
         self.arm.poll()
     }

@@ -89,6 +89,10 @@ impl Side for LeaderSim {
         self.device.run_script(on);
     }
 
+    fn new_session(&mut self) {
+        self.station.new_session();
+    }
+
     fn check_read(&self, _: Option<&FollowerState>) -> Result<(), Refused> {
         Ok(())
     }

@@ -160,13 +160,14 @@ pub fn run_lossy(scheme: Scheme, wall: f64, delay_ms: usize, loss: f64) -> Outco
         EnergyConservingFilter::<1>::new(0.005, DT),
     );
     let (mut csm_tx_m, mut csm_tx_s) = (CsmSender::<1>::new(DT), CsmSender::<1>::new(DT));
-    let mut estimator = ContactEstimator::<1>::new(EstimatorSettings {
+    let settings = EstimatorSettings {
         threshold: 0.5,
         forgetting: 0.995,
         max_stiffness: 2000.0,
         max_stiffness_rate: 1e5,
         min_samples: 20,
-    });
+    };
+    let mut estimator = ContactEstimator::<1>::new(settings);
     let (mut err2, mut err_n) = (0.0f64, 0u32);
     let (mut csm_rx_m, mut csm_rx_s) =
         (CsmReceiver::<1, 64>::new(DT), CsmReceiver::<1, 64>::new(DT));
@@ -241,7 +242,7 @@ pub fn run_lossy(scheme: Scheme, wall: f64, delay_ms: usize, loss: f64) -> Outco
             Scheme::ModelMediated => {
                 let ts = kfb.step(&V::new(from_master.x), &V::new(xs), DT)[0];
                 let model = estimator.step(&V::new(xs), &V::new(f_env), DT)[0];
-                let tm = render(&[from_slave.contact], &V::new(xm))[0];
+                let tm = render(&[from_slave.contact], &V::new(xm), settings.max_stiffness)[0];
                 (
                     tm,
                     ts,

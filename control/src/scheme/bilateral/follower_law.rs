@@ -152,6 +152,26 @@ impl<const N: usize> FollowerLaw<N> {
         self.estimator.reset();
     }
 
+    /// A new session (the link came up again): the partner numbers its
+    /// packets from 1 again and starts its wave integrals and energies from
+    /// zero (PROTOCOL.md §2.1), so everything the channel accumulated goes:
+    /// the held packet (kept at rest where it was), this side's packet
+    /// index, the wave receivers, the port's energies and its passivity
+    /// observer, and the local filters as at [`Self::reset`]. Holding the
+    /// old session's index would ignore the new partner's packets until its
+    /// index passed it, tracking a stale pose, then jump.
+    pub fn new_session(&mut self) {
+        let s = self.settings;
+        self.held = Downlink::at_rest(self.held.position);
+        self.port = Port::new(&s, s.follower_velocity_filter);
+        self.waves = WaveLink::new(s.playout, s.period);
+        self.reset();
+        self.contact = [JointContact::default(); N];
+        self.channel = JointVector::zeros();
+        self.wave = JointVector::zeros();
+        self.reflected = JointVector::zeros();
+    }
+
     /// The state of an index-0 packet, keeping the newest index seen.
     fn stateless(p: &Downlink<N>, index: u64) -> Downlink<N> {
         Downlink {

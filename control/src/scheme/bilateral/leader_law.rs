@@ -107,6 +107,20 @@ impl<const N: usize> LeaderLaw<N> {
         self.master.reset();
     }
 
+    /// A new session (the link came up again): as
+    /// [`super::FollowerLaw::new_session`], the held packet, this side's
+    /// packet index, the wave receivers, the port's energies and its
+    /// passivity observer start again, and the local filters restart.
+    pub fn new_session(&mut self) {
+        let s = self.settings;
+        self.held = Uplink::at_rest(self.held.position);
+        self.port = Port::new(&s, s.leader_velocity_filter);
+        self.waves = WaveLink::new(s.playout, s.period);
+        self.reset();
+        self.channel = JointVector::zeros();
+        self.wave = JointVector::zeros();
+    }
+
     /// The state of an index-0 packet, keeping the newest index seen.
     fn stateless(p: &Uplink<N>, index: u64) -> Uplink<N> {
         Uplink {
@@ -173,7 +187,7 @@ impl<const N: usize> LeaderLaw<N> {
                 self.port.waves(&m.wave, &incoming);
                 -m.force
             }
-            Scheme::ModelMediated => render(&h.contact, q),
+            Scheme::ModelMediated => render(&h.contact, q, st.estimator.max_stiffness),
         };
         self.channel = self.port.passive(&channel, dt);
         match st.scheme {

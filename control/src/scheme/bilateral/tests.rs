@@ -87,6 +87,40 @@ fn an_older_or_repeated_packet_is_not_held() {
     assert_eq!(f.held().position[0], 0.2);
 }
 
+/// A new session's partner numbers its packets from 1 again (PROTOCOL.md
+/// §2.1): after `new_session` its first packet is held, this side's own
+/// index starts again, and the energies and observers are back at zero.
+/// Without it the follower kept the old session's index 1000 and ignored
+/// every new packet, tracking a stale pose.
+#[test]
+fn a_new_session_takes_the_new_partners_packets_from_index_1() {
+    let mut f = FollowerLaw::new(settings(Scheme::TsmcspoImpedance), V::zeros()).unwrap();
+    let mut l = LeaderLaw::new(settings(Scheme::TsmcspoImpedance), V::zeros()).unwrap();
+    for k in 1..=1000u64 {
+        let q = V::new(0.1 * (k as f64) * DT);
+        let mut d = Downlink::at_rest(q);
+        d.index = k;
+        d.energy_in = 0.5;
+        f.receive(&d);
+        let up = f.packet(&q, Some(&V::new(0.1)), Some(&V::new(40.0)), DT);
+        l.receive(&up);
+    }
+    assert_eq!(f.held().index, 1000);
+    let e = f.port_energy();
+    assert!(e.input + e.output > 0.1, "{e:?}");
+    f.new_session();
+    l.new_session();
+    assert_eq!((f.held().index, l.held().index), (0, 0));
+    assert_eq!(f.port_energy(), PortEnergy::default());
+    assert_eq!(f.observer().available(), 0.0);
+    let mut d = Downlink::at_rest(V::new(-0.3));
+    d.index = 1;
+    f.receive(&d);
+    assert_eq!(f.held().position[0], -0.3, "the new session's first packet");
+    let up = f.packet(&V::zeros(), Some(&V::zeros()), Some(&V::zeros()), DT);
+    assert_eq!(up.index, 1, "this side numbers from 1 again");
+}
+
 /// Eq 1.3 of 001 through both laws: with equal gains, both ends at rest and
 /// each holding the other's exact position, the leader renders `k_f` times
 /// the opposite of the follower's torque.
