@@ -182,7 +182,7 @@ pub fn run(args: &ParamsArgs) -> Result<String> {
     let _ = writeln!(s, "digest (SHA-256): {digest}");
     let _ = writeln!(
         s,
-        "state ranges checked before sending and after receiving (PROTOCOL.md §5, §2.2; SI):"
+        "state ranges this side checks before sending and after receiving (PROTOCOL.md §5, §2.2; SI; each side uses its own configuration's, not compared in the handshake):"
     );
     if let Some(m) = limits.as_object() {
         for (system, ranges) in m {

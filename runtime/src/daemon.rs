@@ -398,6 +398,7 @@ where
         .set_kinematics(operator::console::kinematics(cfg));
     let (control, rt) = spawn_control("leader", side, r.control, cfg, epoch, c.stop_flag.clone())?;
     c.operator.set_realtime(rt);
+    c.operator.set_epoch(epoch);
     c.tasks.push(tokio::spawn(link::serve(
         listener,
         udp,
@@ -501,6 +502,7 @@ where
     let (control, rt) =
         spawn_control("follower", side, r.control, cfg, epoch, c.stop_flag.clone())?;
     c.operator.set_realtime(rt);
+    c.operator.set_epoch(epoch);
     let backoff = (
         Duration::from_secs_f64(fd.reconnect_min_ms * 1e-3),
         Duration::from_secs_f64(fd.reconnect_max_ms * 1e-3),

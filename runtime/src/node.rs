@@ -97,6 +97,14 @@ pub struct Node<S: Side> {
     ack: (u64, Option<Refused>),
     acks: [(u64, Option<Refused>); crate::bridge::ACKS],
     panicked: bool,
+    /// A category-0 stop since teleoperation last started: no controlled
+    /// stop may follow it (a link loss after it, our own close for a
+    /// control failure coming back the next tick, is not the partner
+    /// leaving a sound arm).
+    stopped_at_once: bool,
+    /// When the latest fault was raised (µs): a switch-on handled in that
+    /// tick is refused ([`teleop_protocol::safety::Refused::FaultJustRaised`]).
+    last_fault_us: Option<u64>,
     miss_streak: u32,
     stats: LoopStats,
     summary: crate::stats::LoopSummary,
@@ -141,6 +149,8 @@ impl<S: Side> Node<S> {
             ack: (0, None),
             acks: Default::default(),
             panicked: false,
+            stopped_at_once: false,
+            last_fault_us: None,
             miss_streak: 0,
             stats: LoopStats::default(),
             summary: crate::stats::LoopSummary::default(),
@@ -176,10 +186,24 @@ impl<S: Side> Node<S> {
                 Ok(true) => return Ended::Stopped,
                 Ok(false) => {}
                 Err(_) => {
-                    self.side.set_amplifiers(false);
-                    self.side.emergency_stop();
+                    // Plain atomics first: the partner powers down even if
+                    // the side panics again below.
                     self.ports.signals.request_shutdown();
                     self.wake();
+                    self.panicked = true;
+                    // Each guarded on its own; a second panic leaves
+                    // nothing more this thread could do, and the driver's
+                    // watchdog drops the enable line (HARDWARE.md §3).
+                    let _ = catch_unwind(AssertUnwindSafe(|| {
+                        self.side.set_amplifiers(false);
+                        self.side.emergency_stop();
+                    }));
+                    // A last snapshot: powered down, the cause, finished.
+                    let _ = catch_unwind(AssertUnwindSafe(|| {
+                        let _ = self.safety.command(Command::SwitchOff);
+                        self.safety.raise(Fault::ControlPanic, now_us);
+                        self.publish(now_us, true);
+                    }));
                     return Ended::Died;
                 }
             }
@@ -266,7 +290,7 @@ impl<S: Side> Node<S> {
     }
 
     fn fail(&mut self, fault: Fault, now_us: u64) {
-        let was_teleoperating = self.safety.teleoperating();
+        let was_teleoperating = self.teleoperating;
         self.safety.raise(fault, now_us);
         self.begin_stop(fault, was_teleoperating, now_us);
         self.side.set_amplifiers(self.hold_until_us.is_some());
@@ -277,32 +301,42 @@ impl<S: Side> Node<S> {
 
     /// A category-1 fault during teleoperation holds the pose under control
     /// for the side's controlled-stop time; anything else stops at once.
-    /// `was_teleoperating` is the safety machine's state just before this
-    /// fault: after a category-0 stop it is false, so a link loss that
-    /// follows it (our own close for the control failure comes back as one
-    /// the next tick) never powers the arm again for a hold. The node's
-    /// `teleoperating` copy is only refreshed once a tick and would still
-    /// read true then.
+    /// `was_teleoperating` is the node's view at the start of this tick (the
+    /// safety machine may already have ended teleoperation for the same
+    /// event, as a partner's state saying it powered down does). A hold
+    /// never follows a category-0 stop of the same teleoperation: a link
+    /// loss after a station fault or a stall (our own close coming back the
+    /// next tick, or the partner's queued behind a freeze) would otherwise
+    /// power the arm again.
     fn begin_stop(&mut self, fault: Fault, was_teleoperating: bool, now_us: u64) {
         let hold = self.side.controlled_stop();
+        self.last_fault_us = Some(now_us);
         self.hold_until_us = match fault.category() {
-            StopCategory::One if was_teleoperating && !hold.is_zero() && !self.panicked => {
+            StopCategory::One
+                if was_teleoperating
+                    && !self.stopped_at_once
+                    && !hold.is_zero()
+                    && !self.panicked =>
+            {
                 Some(now_us + hold.as_micros() as u64)
             }
             StopCategory::One => self.hold_until_us,
-            StopCategory::Zero => None,
+            StopCategory::Zero => {
+                self.stopped_at_once = true;
+                None
+            }
         };
     }
 
     fn link_down(&mut self, fault: Fault, now_us: u64) {
-        let was_teleoperating = self.safety.teleoperating();
+        let was_teleoperating = self.teleoperating;
         self.remote = None;
         self.safety.link_down(fault, now_us);
         self.begin_stop(fault, was_teleoperating, now_us);
     }
 
     fn raise(&mut self, fault: Fault, now_us: u64) {
-        let was_teleoperating = self.safety.teleoperating();
+        let was_teleoperating = self.teleoperating;
         self.safety.raise(fault, now_us);
         self.begin_stop(fault, was_teleoperating, now_us);
     }
@@ -342,6 +376,9 @@ impl<S: Side> Node<S> {
         if teleop != self.teleoperating {
             self.side.set_teleoperation(teleop);
             self.teleoperating = teleop;
+            if teleop {
+                self.stopped_at_once = false;
+            }
         }
         if teleop || self.safety.amplifiers() {
             self.hold_until_us = None;

@@ -454,6 +454,38 @@ fn a_switch_on_behind_a_fault_of_its_tick_is_refused_and_each_command_keeps_its_
     assert!(s.amplifiers && s.fault.is_none());
 }
 
+/// The partner's state saying it powered down (its switch-off frame still
+/// to come, or lost) is the partner leaving a sound arm: category 1, the
+/// pose held, also when the switch-off follows in the same tick. And a
+/// freeze during that hold, with a switch-on queued behind it, latches the
+/// stall and refuses the switch-on, though an older fault was latched first.
+#[test]
+fn a_partner_powering_down_holds_and_a_freeze_in_the_hold_refuses_a_queued_switch_on() {
+    let mut h = start(None, Duration::from_millis(300), 64);
+    h.teleoperate();
+    h.inbound
+        .push(Inbound::Remote((false, true, h.now_us)))
+        .unwrap();
+    h.inbound.push(Inbound::PartnerSwitchOff).unwrap();
+    let s = h.step();
+    assert_eq!(s.fault.map(|f| f.0), Some(Fault::PartnerPoweredDown));
+    assert!(s.holding && !h.off(), "category 1: hold, powered: {s:?}");
+    for _ in 0..10 {
+        h.feed();
+        assert!(h.step().holding);
+    }
+    h.seq += 1;
+    h.commands
+        .push(CommandRequest {
+            seq: h.seq,
+            command: OperatorCommand::SwitchOn,
+        })
+        .unwrap();
+    let s = h.step_late(Duration::from_secs(1));
+    assert_eq!(s.ack, (h.seq, Some(Refused::FaultJustRaised)));
+    assert!(h.off() && !s.holding && !s.amplifiers, "{s:?}");
+}
+
 #[test]
 fn link_loss_powers_down_and_switching_on_again_needs_the_link() {
     let mut h = start(None, Duration::ZERO, 64);

@@ -46,6 +46,11 @@ pub struct StatusReport {
     pub recording: Option<RecordingReport>,
     /// The run-time gains (`POST /gains`), on a side that takes changes.
     pub gains: Option<GainsReport>,
+    /// The control thread: `running` (its snapshot advances), `stopped`
+    /// (it finished), or `not answering` (its snapshot has not changed for
+    /// a second: the thread died or hangs, and every other field here is
+    /// as it last published it).
+    pub control_thread: &'static str,
 }
 
 /// The gains as `/status` shows them (SI, as `[leader]`).
@@ -209,6 +214,7 @@ impl StatusReport {
                 dropped_records,
             }),
             gains: s.gains.as_ref().map(GainsReport::from),
+            control_thread: if s.finished { "stopped" } else { "running" },
         }
     }
 }

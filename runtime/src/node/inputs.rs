@@ -37,7 +37,7 @@ impl<S: Side> Node<S> {
         let stale = now_us.saturating_sub(self.last_remote_us)
             > self.timing.remote_timeout.as_micros() as u64;
         if self.safety.link() && stale {
-            let was_teleoperating = self.safety.teleoperating();
+            let was_teleoperating = self.teleoperating;
             if self.safety.fault().is_none() || self.safety.amplifiers() {
                 self.safety.raise(Fault::RemoteStale, now_us);
                 self.begin_stop(Fault::RemoteStale, was_teleoperating, now_us);
@@ -109,9 +109,7 @@ impl<S: Side> Node<S> {
                 }
                 // A switch-on queued behind a fault of this very tick (a
                 // stall, say) would clear a cause the operator never saw.
-                OperatorCommand::SwitchOn
-                    if self.safety.fault().is_some_and(|(_, at)| at == now_us) =>
-                {
+                OperatorCommand::SwitchOn if self.last_fault_us == Some(now_us) => {
                     Err(Refused::FaultJustRaised)
                 }
                 OperatorCommand::SwitchOn => match self.hardware {

@@ -48,7 +48,13 @@ pub struct Operator {
     link_auth: OnceLock<crate::bridge::LinkAuth>,
     kinematics: OnceLock<ToolKinematics>,
     recording: OnceLock<String>,
+    /// The control clock's zero (`time_us` counts from it), set at start.
+    epoch: OnceLock<std::time::Instant>,
 }
+
+/// How long a snapshot may stand still before `/status` says the control
+/// thread is not answering (it publishes every tick).
+const NOT_ANSWERING: Duration = Duration::from_secs(1);
 
 /// Outcome of an operator command.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -80,12 +86,19 @@ impl Operator {
             link_auth: OnceLock::new(),
             kinematics: OnceLock::new(),
             recording: OnceLock::new(),
+            epoch: OnceLock::new(),
         }
     }
 
     /// Record the real-time set-up in effect, shown in `/status` (set once, at start).
     pub fn set_realtime(&self, r: RealtimeReport) {
         let _ = self.realtime.set(r);
+    }
+
+    /// Record the control clock's zero, by which `/status` tells a control
+    /// thread that no longer publishes (set once, at start).
+    pub fn set_epoch(&self, epoch: std::time::Instant) {
+        let _ = self.epoch.set(epoch);
     }
 
     /// Record how the link is secured, shown in `/status` (set once, at start).
@@ -116,7 +129,16 @@ impl Operator {
             .lock()
             .unwrap_or_else(|p| p.into_inner())
             .summary();
-        let mut r = StatusReport::new(self.side, &self.snapshot(), link);
+        let s = self.snapshot();
+        let mut r = StatusReport::new(self.side, &s, link);
+        // The thread publishes every tick: a snapshot a second behind the
+        // control clock is one it no longer writes.
+        let behind = self.epoch.get().map_or(Duration::ZERO, |e| {
+            e.elapsed().saturating_sub(Duration::from_micros(s.time_us))
+        });
+        if !s.finished && behind > NOT_ANSWERING {
+            r.control_thread = "not answering";
+        }
         r.realtime = self.realtime.get().cloned();
         r.link_auth = self.link_auth.get().cloned();
         if let Some(rec) = r.recording.as_mut() {
@@ -349,4 +371,41 @@ pub fn router(op: Arc<Operator>, access: Access) -> Router {
 /// `Refused` rendered for logs.
 pub fn refused(r: Refused) -> String {
     r.to_string()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `/status` says when the control thread no longer publishes: a
+    /// snapshot over a second behind the control clock is `not answering`,
+    /// a fresh one `running`, a finished one `stopped`.
+    #[test]
+    fn status_tells_a_control_thread_that_stopped_publishing() {
+        let (commands, _rx) = rtrb::RingBuffer::new(4);
+        let (mut input, output) = triple_buffer::triple_buffer(&Status::default());
+        let (stop, _) = watch::channel(false);
+        let op = Operator::new(
+            "follower",
+            commands,
+            output,
+            SharedLinkStats::default(),
+            stop,
+        );
+        let epoch = std::time::Instant::now() - Duration::from_secs(5);
+        op.set_epoch(epoch);
+        assert_eq!(op.report().control_thread, "not answering");
+        let now_us = epoch.elapsed().as_micros() as u64;
+        input.write(Status {
+            time_us: now_us,
+            ..Status::default()
+        });
+        assert_eq!(op.report().control_thread, "running");
+        input.write(Status {
+            time_us: 1,
+            finished: true,
+            ..Status::default()
+        });
+        assert_eq!(op.report().control_thread, "stopped");
+    }
 }
