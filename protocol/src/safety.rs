@@ -59,7 +59,7 @@ pub enum Refused {
     /// A fault was latched in the tick that handled this switch-on (it was
     /// queued before the operator could have seen the fault).
     #[error(
-        "a fault was latched as this command was handled: read its cause in /status, then switch on again"
+        "a fault was raised as this command was handled (the log names it; /status keeps the first cause latched): read it, then switch on again"
     )]
     FaultJustRaised,
 }

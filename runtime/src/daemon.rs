@@ -16,7 +16,7 @@ pub use security::{session_parameters, state_limits};
 use crate::bridge::{Status, Truth};
 use crate::config::{ConfigError, SimConfig, System};
 use crate::link::{self, NetPorts, SharedLinkStats, WireState};
-use crate::node::{Node, Ports, Side, Timing};
+use crate::node::{Ended, Node, Ports, Side, Timing};
 use crate::operator::{self, Access, Operator};
 use crate::realtime::{self, RealtimeReport};
 use crate::scenario;
@@ -46,7 +46,7 @@ pub struct Running {
     /// Control-clock time 0 as Unix time (ns), the recording's `log_time` base.
     pub epoch_unix_ns: u64,
     stop_tx: watch::Sender<bool>,
-    control: Option<std::thread::JoinHandle<()>>,
+    control: Option<std::thread::JoinHandle<Ended>>,
     tasks: Vec<tokio::task::JoinHandle<()>>,
 }
 
@@ -59,8 +59,11 @@ impl Running {
     /// Wait for a stop (operator `/stop`, [`Running::stop`], Ctrl-C or
     /// SIGTERM, or the leader's stop under `follower_daemon.on_leader_stop =
     /// "exit"`), then shut down: amplifiers off, shutdown notice to the
-    /// partner, sockets closed; logs the stop and its end.
-    pub async fn wait(mut self) {
+    /// partner, sockets closed; logs the stop and its end. A control
+    /// thread that died ([`Ended::Died`]) stops the daemon too, and is
+    /// returned so the executable exits with an error (a service manager
+    /// then restarts it).
+    pub async fn wait(mut self) -> Ended {
         let mut rx = self.stop_tx.subscribe();
         let side = self.side;
         // A service manager stops with SIGTERM: the same graceful stop as Ctrl-C.
@@ -76,7 +79,7 @@ impl Running {
             }
         };
         let why = tokio::select! {
-            _ = rx.wait_for(|s| *s) => "a stop request (operator /stop, or the leader's stop with on_leader_stop = \"exit\")",
+            _ = rx.wait_for(|s| *s) => "a stop request (operator /stop, the leader's stop with on_leader_stop = \"exit\", or the control thread's death)",
             _ = tokio::signal::ctrl_c() => "Ctrl-C (SIGINT)",
             () = term => "SIGTERM",
         };
@@ -86,18 +89,18 @@ impl Running {
             event = "stop",
             "{side} stopping on {why}: amplifiers off, shutdown notice to the partner"
         );
+        let mut ended = Ended::Stopped;
         if let Some(h) = self.control.take() {
-            if !matches!(
-                tokio::task::spawn_blocking(move || h.join()).await,
-                Ok(Ok(()))
-            ) {
-                warn!(side, event = "stop", "the control thread ended by a panic");
-            }
+            ended = match tokio::task::spawn_blocking(move || h.join()).await {
+                Ok(Ok(e)) => e,
+                _ => Ended::Died,
+            };
         }
         for t in self.tasks.drain(..) {
             let _ = tokio::time::timeout(Duration::from_secs(3), t).await;
         }
         info!(side, event = "stop", "{side} stopped");
+        ended
     }
 
     /// The latest status snapshot.
@@ -173,7 +176,8 @@ fn spawn_control<S: Side>(
     cfg: &SimConfig,
     epoch: Instant,
     stop: Arc<AtomicBool>,
-) -> Result<(std::thread::JoinHandle<()>, RealtimeReport), DaemonError> {
+    stop_daemon: watch::Sender<bool>,
+) -> Result<(std::thread::JoinHandle<Ended>, RealtimeReport), DaemonError> {
     let timing = Timing {
         period: Duration::from_secs_f64(cfg.period()),
         miss_threshold: Duration::from_secs_f64(cfg.realtime.miss_threshold_ms * 1e-3),
@@ -192,16 +196,19 @@ fn spawn_control<S: Side>(
             let go = applied.is_ok();
             // Nobody waiting for the verdict means the start was abandoned:
             // never run a loop nobody supervises.
-            if tx.send(applied).is_ok()
-                && go
-                && node.run(stop) == crate::node::Ended::Died
-            {
+            if !(tx.send(applied).is_ok() && go) {
+                return Ended::Stopped;
+            }
+            let ended = node.run(stop);
+            if ended == Ended::Died {
                 tracing::error!(
                     event = "control",
                     thread = %thread,
-                    "the control thread panicked outside its tick's guard and ended: safe command written, the partner told to shut down; /status no longer changes: restart the daemon"
+                    "the control thread panicked outside its tick's guard and ended: safe command written, the partner told to shut down; the daemon stops"
                 );
+                stop_daemon.send_replace(true);
             }
+            ended
         })
         .map_err(io("starting the control thread"))?;
     let applied = match rx.recv() {
@@ -396,7 +403,15 @@ where
     c.operator.set_link_auth(link_auth);
     c.operator
         .set_kinematics(operator::console::kinematics(cfg));
-    let (control, rt) = spawn_control("leader", side, r.control, cfg, epoch, c.stop_flag.clone())?;
+    let (control, rt) = spawn_control(
+        "leader",
+        side,
+        r.control,
+        cfg,
+        epoch,
+        c.stop_flag.clone(),
+        c.stop_tx.clone(),
+    )?;
     c.operator.set_realtime(rt);
     c.operator.set_epoch(epoch);
     c.tasks.push(tokio::spawn(link::serve(
@@ -499,8 +514,15 @@ where
     c.operator.set_link_auth(link_auth);
     c.operator
         .set_kinematics(operator::console::kinematics(cfg));
-    let (control, rt) =
-        spawn_control("follower", side, r.control, cfg, epoch, c.stop_flag.clone())?;
+    let (control, rt) = spawn_control(
+        "follower",
+        side,
+        r.control,
+        cfg,
+        epoch,
+        c.stop_flag.clone(),
+        c.stop_tx.clone(),
+    )?;
     c.operator.set_realtime(rt);
     c.operator.set_epoch(epoch);
     let backoff = (

@@ -191,18 +191,20 @@ impl<S: Side> Node<S> {
                     self.ports.signals.request_shutdown();
                     self.wake();
                     self.panicked = true;
-                    // Each guarded on its own; a second panic leaves
-                    // nothing more this thread could do, and the driver's
-                    // watchdog drops the enable line (HARDWARE.md §3).
-                    let _ = catch_unwind(AssertUnwindSafe(|| {
-                        self.side.set_amplifiers(false);
-                        self.side.emergency_stop();
-                    }));
-                    // A last snapshot: powered down, the cause, finished.
+                    self.hold_until_us = None;
+                    // Each guarded on its own, the safe command first; a
+                    // second panic leaves nothing more this thread could
+                    // do, and the driver's watchdog drops the enable line
+                    // (HARDWARE.md §3).
+                    let _ = catch_unwind(AssertUnwindSafe(|| self.side.emergency_stop()));
+                    let _ = catch_unwind(AssertUnwindSafe(|| self.side.set_amplifiers(false)));
+                    // A last snapshot: powered down, not holding, the cause
+                    // latched (unless an earlier one is). Not `finished`:
+                    // `/status` then says the thread is not answering.
                     let _ = catch_unwind(AssertUnwindSafe(|| {
                         let _ = self.safety.command(Command::SwitchOff);
                         self.safety.raise(Fault::ControlPanic, now_us);
-                        self.publish(now_us, true);
+                        self.publish(now_us, false);
                     }));
                     return Ended::Died;
                 }
@@ -234,7 +236,10 @@ impl<S: Side> Node<S> {
                 self.fail(Fault::Stalled { ms }, now_us);
             }
         }
-        if self.miss_streak >= self.timing.max_miss_streak && self.safety.fault().is_none() {
+        // A streak during a controlled stop ends the hold too.
+        if self.miss_streak >= self.timing.max_miss_streak
+            && (self.safety.fault().is_none() || self.hold_until_us.is_some())
+        {
             self.log(LogEvent::Overrun {
                 streak: self.miss_streak,
             });

@@ -24,6 +24,10 @@ struct Scripted {
     panic_after: Option<u32>,
     /// Teleoperation ticks after which the station reports a fault.
     fault_after: Option<u32>,
+    /// The call of `joints` (made while publishing, outside the tick's
+    /// guard) that panics, once.
+    joints_panic_at: Option<u32>,
+    joints_calls: std::sync::atomic::AtomicU32,
     hold: Duration,
     ticks: u32,
     last: Arc<std::sync::Mutex<Option<TickInput>>>,
@@ -71,6 +75,10 @@ impl Side for Scripted {
         self.amplifiers.store(false, Ordering::SeqCst);
     }
     fn joints(&self) -> Joints {
+        let n = self.joints_calls.fetch_add(1, Ordering::SeqCst) + 1;
+        if self.joints_panic_at == Some(n) {
+            panic!("injected fault while publishing");
+        }
         Joints::default()
     }
     fn truth(&self) -> Option<Truth> {
@@ -102,6 +110,17 @@ fn start_with(
     inbound_slots: usize,
     record: Option<rtrb::Producer<teleop_runtime::record::Record>>,
 ) -> Harness {
+    start_full(panic_after, fault_after, None, hold, inbound_slots, record)
+}
+
+fn start_full(
+    panic_after: Option<u32>,
+    fault_after: Option<u32>,
+    joints_panic_at: Option<u32>,
+    hold: Duration,
+    inbound_slots: usize,
+    record: Option<rtrb::Producer<teleop_runtime::record::Record>>,
+) -> Harness {
     let (in_tx, in_rx) = rtrb::RingBuffer::new(inbound_slots);
     let (cmd_tx, cmd_rx) = rtrb::RingBuffer::new(64);
     let (out_tx, out_rx) = rtrb::RingBuffer::new(100_000);
@@ -113,6 +132,8 @@ fn start_with(
         amplifiers: amplifiers.clone(),
         panic_after,
         fault_after,
+        joints_panic_at,
+        joints_calls: Default::default(),
         hold,
         ticks: 0,
         last: last.clone(),
@@ -576,4 +597,28 @@ fn a_full_recording_ring_drops_and_counts_and_the_loop_goes_on() {
     }
     assert!(ticks > 0);
     assert!(!h.off());
+}
+
+/// A panic outside the tick's guard (here while publishing) ends the loop:
+/// the safe command is written, the partner is told to shut down, and a
+/// last snapshot says powered down, not holding, a fault latched and the
+/// loop not finished (so `/status` reports it as not answering).
+#[test]
+fn a_panic_outside_the_ticks_guard_ends_the_loop_powered_down() {
+    let mut h = start_full(None, None, Some(20), Duration::from_millis(300), 64, None);
+    h.teleoperate();
+    let Harness {
+        node,
+        signals,
+        amplifiers,
+        mut status,
+        ..
+    } = h;
+    let ended = node.run(Arc::new(AtomicBool::new(false)));
+    assert_eq!(ended, teleop_runtime::node::Ended::Died);
+    assert!(!amplifiers.load(Ordering::SeqCst), "the safe command");
+    assert!(signals.shutdown_requested(), "the partner is told");
+    let s = *status.read();
+    assert!(!s.amplifiers && !s.holding && !s.finished, "{s:?}");
+    assert!(s.fault.is_some(), "{s:?}");
 }

@@ -46,10 +46,10 @@ pub struct StatusReport {
     pub recording: Option<RecordingReport>,
     /// The run-time gains (`POST /gains`), on a side that takes changes.
     pub gains: Option<GainsReport>,
-    /// The control thread: `running` (its snapshot advances), `stopped`
-    /// (it finished), or `not answering` (its snapshot has not changed for
-    /// a second: the thread died or hangs, and every other field here is
-    /// as it last published it).
+    /// The control thread: `starting` (no tick published yet), `running`
+    /// (its snapshot advances), `stopped` (it finished), or `not answering`
+    /// (its snapshot is a second behind the control clock: the thread died
+    /// or hangs, and every other field here is as it last published it).
     pub control_thread: &'static str,
 }
 
@@ -214,7 +214,11 @@ impl StatusReport {
                 dropped_records,
             }),
             gains: s.gains.as_ref().map(GainsReport::from),
-            control_thread: if s.finished { "stopped" } else { "running" },
+            control_thread: match (s.finished, s.time_us) {
+                (true, _) => "stopped",
+                (false, 0) => "starting",
+                (false, _) => "running",
+            },
         }
     }
 }

@@ -108,9 +108,12 @@ pub fn main(which: Which, opts: Options) -> Result<(), Box<dyn std::error::Error
             }
             None => None,
         };
-        running.wait().await;
+        let ended = running.wait().await;
         if let Some(r) = recorder {
             r.finish()?;
+        }
+        if ended == crate::node::Ended::Died {
+            return Err(DaemonError::ControlDied.into());
         }
         Ok::<(), Box<dyn std::error::Error>>(())
     })?;

@@ -28,6 +28,10 @@ pub enum DaemonError {
         /// The identity to suggest.
         identity: String,
     },
+    /// The control thread panicked outside its tick's guard and ended; the
+    /// daemon stopped with it.
+    #[error("the control thread died (a panic outside its tick's guard): the arm was powered down and the partner told; see the log, and restart the daemon")]
+    ControlDied,
     /// A command-line address that is not `HOST:PORT`.
     #[error("command line: `{option} {value}`: not HOST:PORT, for example 127.0.0.1:7700, [::1]:7700 or localhost:7700")]
     BadOption {

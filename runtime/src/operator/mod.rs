@@ -136,7 +136,7 @@ impl Operator {
         let behind = self.epoch.get().map_or(Duration::ZERO, |e| {
             e.elapsed().saturating_sub(Duration::from_micros(s.time_us))
         });
-        if !s.finished && behind > NOT_ANSWERING {
+        if !s.finished && s.time_us > 0 && behind > NOT_ANSWERING {
             r.control_thread = "not answering";
         }
         r.realtime = self.realtime.get().cloned();
@@ -394,6 +394,11 @@ mod tests {
         );
         let epoch = std::time::Instant::now() - Duration::from_secs(5);
         op.set_epoch(epoch);
+        assert_eq!(op.report().control_thread, "starting");
+        input.write(Status {
+            time_us: 2_000_000,
+            ..Status::default()
+        });
         assert_eq!(op.report().control_thread, "not answering");
         let now_us = epoch.elapsed().as_micros() as u64;
         input.write(Status {
