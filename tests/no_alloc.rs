@@ -268,12 +268,14 @@ fn daemon_control_loop_does_not_allocate() {
         .push(CommandRequest {
             seq: 1,
             command: OperatorCommand::SwitchOn,
+            issued_us: None,
         })
         .unwrap();
     cmd_tx
         .push(CommandRequest {
             seq: 2,
             command: OperatorCommand::Read,
+            issued_us: None,
         })
         .unwrap();
     let t = Instant::now();
@@ -289,6 +291,7 @@ fn daemon_control_loop_does_not_allocate() {
                 force_gain: Some([0.01; 3]),
                 ..Default::default()
             }),
+            issued_us: None,
         })
         .unwrap();
     // keep the partner's state flowing for ~0.5 s of 1 kHz ticks

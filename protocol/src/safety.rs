@@ -62,6 +62,12 @@ pub enum Refused {
         "a fault was raised as this command was handled (the log names it; /status keeps the first cause latched): read it, then switch on again"
     )]
     FaultJustRaised,
+    /// The command waited too long for the control thread (a stall, a busy
+    /// loop) and was dropped rather than carried out late.
+    #[error(
+        "the command waited over 0.5 s for the control thread (stalled or busy) and was dropped: give it again"
+    )]
+    Expired,
 }
 
 /// A change the daemon logs (one structured event each).

@@ -163,7 +163,17 @@ pub struct CommandRequest {
     pub seq: u64,
     /// The action.
     pub command: OperatorCommand,
+    /// When it was given (µs, the control clock), if the giver knows the
+    /// clock: an operator command older than [`COMMAND_EXPIRY_US`] when
+    /// the control thread takes it (a stall, a busy loop) is refused, not
+    /// carried out late, after its caller stopped waiting.
+    pub issued_us: Option<u64>,
 }
+
+/// How old an operator command may be when the control thread takes it
+/// (µs): less than the endpoint's wait for the answer (about 1 s), so a
+/// caller that gave up never has its command carried out later.
+pub const COMMAND_EXPIRY_US: u64 = 500_000;
 
 /// Control → logger.
 #[derive(Debug, Clone, Copy)]

@@ -204,6 +204,7 @@ impl Harness {
             .push(CommandRequest {
                 seq: self.seq,
                 command: c,
+                issued_us: None,
             })
             .unwrap();
         self.step(true).ack.1

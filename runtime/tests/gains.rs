@@ -73,6 +73,7 @@ impl<S: Side> End<S> {
             .push(CommandRequest {
                 seq: self.seq,
                 command,
+                issued_us: None,
             })
             .unwrap();
         self.seq

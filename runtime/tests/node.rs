@@ -210,6 +210,7 @@ impl Harness {
             .push(CommandRequest {
                 seq: self.seq,
                 command,
+                issued_us: None,
             })
             .unwrap();
         self.step().ack.1
@@ -449,6 +450,7 @@ fn a_switch_on_behind_a_fault_of_its_tick_is_refused_and_each_command_keeps_its_
         .push(CommandRequest {
             seq: h.seq,
             command: OperatorCommand::SwitchOn,
+            issued_us: None,
         })
         .unwrap();
     let s = h.step_late(Duration::from_secs(1));
@@ -462,6 +464,7 @@ fn a_switch_on_behind_a_fault_of_its_tick_is_refused_and_each_command_keeps_its_
             .push(CommandRequest {
                 seq: h.seq,
                 command,
+                issued_us: None,
             })
             .unwrap();
     }
@@ -500,6 +503,7 @@ fn a_partner_powering_down_holds_and_a_freeze_in_the_hold_refuses_a_queued_switc
         .push(CommandRequest {
             seq: h.seq,
             command: OperatorCommand::SwitchOn,
+            issued_us: None,
         })
         .unwrap();
     let s = h.step_late(Duration::from_secs(1));
@@ -621,4 +625,36 @@ fn a_panic_outside_the_ticks_guard_ends_the_loop_powered_down() {
     let s = *status.read();
     assert!(!s.amplifiers && !s.holding && !s.finished, "{s:?}");
     assert!(s.fault.is_some(), "{s:?}");
+}
+
+/// An operator command that waited over half a second for the loop (its
+/// caller, waiting about 1 s, may have given up) is refused, not carried
+/// out late; a fresh one is.
+#[test]
+fn an_operator_command_older_than_half_a_second_is_refused_not_carried_out() {
+    let mut h = start(None, Duration::ZERO, 64);
+    h.inbound.push(Inbound::LinkUp).unwrap();
+    h.feed();
+    h.step();
+    let push = |h: &mut Harness| {
+        let issued_us = h.now_us;
+        h.seq += 1;
+        h.commands
+            .push(CommandRequest {
+                seq: h.seq,
+                command: OperatorCommand::SwitchOn,
+                issued_us: Some(issued_us),
+            })
+            .unwrap();
+    };
+    push(&mut h);
+    h.feed();
+    let s = h.step_late(Duration::from_millis(600));
+    assert_eq!(s.ack, (h.seq, Some(Refused::Expired)));
+    assert!(!s.amplifiers && h.off());
+    push(&mut h);
+    h.feed();
+    let s = h.step();
+    assert_eq!(s.ack, (h.seq, None));
+    assert!(s.amplifiers);
 }

@@ -100,7 +100,11 @@ impl<S: Side> Node<S> {
                 self.gain_request(&g, req.seq, now_us);
                 continue;
             }
+            let stale = req
+                .issued_us
+                .is_some_and(|t| now_us.saturating_sub(t) > crate::bridge::COMMAND_EXPIRY_US);
             let result = match req.command {
+                _ if stale => Err(Refused::Expired),
                 // Nothing clears a hardware condition but the hardware:
                 // the e-stop released, the driver answering again.
                 // Nor a panic: switching on would clear its latched cause.

@@ -101,6 +101,11 @@ impl Operator {
         let _ = self.epoch.set(epoch);
     }
 
+    /// The control clock now (µs), once [`Self::set_epoch`] has set it.
+    fn clock_us(&self) -> Option<u64> {
+        self.epoch.get().map(|e| e.elapsed().as_micros() as u64)
+    }
+
     /// Record how the link is secured, shown in `/status` (set once, at start).
     pub fn set_link_auth(&self, a: crate::bridge::LinkAuth) {
         let _ = self.link_auth.set(a);
@@ -154,7 +159,11 @@ impl Operator {
             .commands
             .lock()
             .await
-            .push(CommandRequest { seq, command })
+            .push(CommandRequest {
+                seq,
+                command,
+                issued_us: self.clock_us(),
+            })
             .is_err()
         {
             return Reply {
@@ -220,7 +229,11 @@ impl Operator {
             .commands
             .lock()
             .await
-            .push(CommandRequest { seq, command })
+            .push(CommandRequest {
+                seq,
+                command,
+                issued_us: self.clock_us(),
+            })
             .is_err()
         {
             return refused(
