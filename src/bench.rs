@@ -154,7 +154,10 @@ async fn command(d: &Running, side: &str, c: OperatorCommand) -> Result<()> {
     let until = Instant::now() + Duration::from_secs(5);
     loop {
         let r = d.operator.command(c).await;
-        let waiting = r.error.as_deref() == Some(&Refused::LeaderNotReading.to_string());
+        // Also give again one that waited too long for a stalled loop.
+        let waiting = [Refused::LeaderNotReading, Refused::Expired]
+            .iter()
+            .any(|w| r.error.as_deref() == Some(&w.to_string()));
         if r.ok {
             return Ok(());
         }

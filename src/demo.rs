@@ -114,7 +114,15 @@ pub(crate) async fn wait_for(what: &str, secs: f64, mut cond: impl FnMut() -> bo
 /// # Errors
 /// If it is refused, with the reason.
 pub(crate) async fn command(d: &Running, side: &str, c: OperatorCommand) -> Result<()> {
-    let r = d.operator.command(c).await;
+    let mut r = d.operator.command(c).await;
+    // One that waited too long for a stalled loop is given again, as an
+    // operator would.
+    for _ in 0..3 {
+        if r.error.as_deref() != Some(&Refused::Expired.to_string()) {
+            break;
+        }
+        r = d.operator.command(c).await;
+    }
     eprintln!(
         "  {side:<8} {:<10} -> {}",
         format!("{c:?}"),
@@ -149,7 +157,9 @@ pub(crate) async fn start_teleoperation(leader: &Running, follower: &Running) ->
     let until = Instant::now() + Duration::from_secs(5);
     loop {
         let r = follower.operator.command(OperatorCommand::Read).await;
-        let waiting = r.error.as_deref() == Some(&Refused::LeaderNotReading.to_string());
+        let waiting = [Refused::LeaderNotReading, Refused::Expired]
+            .iter()
+            .any(|w| r.error.as_deref() == Some(&w.to_string()));
         if r.ok || !waiting || Instant::now() > until {
             eprintln!(
                 "  {:<8} {:<10} -> {}",

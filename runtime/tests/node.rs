@@ -629,7 +629,7 @@ fn a_panic_outside_the_ticks_guard_ends_the_loop_powered_down() {
 
 /// An operator command that waited over half a second for the loop (its
 /// caller, waiting about 1 s, may have given up) is refused, not carried
-/// out late; a fresh one is.
+/// out late; a fresh one is; a switch-off is carried out however late.
 #[test]
 fn an_operator_command_older_than_half_a_second_is_refused_not_carried_out() {
     let mut h = start(None, Duration::ZERO, 64);
@@ -657,4 +657,16 @@ fn an_operator_command_older_than_half_a_second_is_refused_not_carried_out() {
     let s = h.step();
     assert_eq!(s.ack, (h.seq, None));
     assert!(s.amplifiers);
+    h.seq += 1;
+    h.commands
+        .push(CommandRequest {
+            seq: h.seq,
+            command: OperatorCommand::SwitchOff,
+            issued_us: Some(h.now_us),
+        })
+        .unwrap();
+    h.feed();
+    let s = h.step_late(Duration::from_millis(600));
+    assert_eq!(s.ack, (h.seq, None), "a late switch-off still switches off");
+    assert!(!s.amplifiers && h.off());
 }

@@ -100,17 +100,19 @@ impl<S: Side> Node<S> {
                 self.gain_request(&g, req.seq, now_us);
                 continue;
             }
-            let stale = req
-                .issued_us
-                .is_some_and(|t| now_us.saturating_sub(t) > crate::bridge::COMMAND_EXPIRY_US);
+            // A switch-off is carried out however late: that is always safe.
+            let stale = req.command != OperatorCommand::SwitchOff
+                && req
+                    .issued_us
+                    .is_some_and(|t| now_us.saturating_sub(t) > crate::bridge::COMMAND_EXPIRY_US);
             let result = match req.command {
-                _ if stale => Err(Refused::Expired),
                 // Nothing clears a hardware condition but the hardware:
                 // the e-stop released, the driver answering again.
                 // Nor a panic: switching on would clear its latched cause.
                 OperatorCommand::SwitchOn | OperatorCommand::Read if self.panicked => {
                     Err(Refused::ControllerPanicked)
                 }
+                _ if stale => Err(Refused::Expired),
                 // A switch-on queued behind a fault of this very tick (a
                 // stall, say) would clear a cause the operator never saw.
                 OperatorCommand::SwitchOn if self.last_fault_us == Some(now_us) => {
