@@ -3,7 +3,8 @@
 use serde::{Deserialize, Serialize};
 
 /// Why a connection was closed or a session faulted; sent in `Close` and
-/// `Shutdown` messages as a `u8` (postcard enum index).
+/// `Shutdown` messages as its postcard enum index (a varint; one byte for
+/// every code there is).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[repr(u8)]
 pub enum CloseCode {
@@ -145,8 +146,8 @@ pub enum ProtocolError {
     /// A Noise handshake message did not verify.
     #[error("Noise handshake message did not verify")]
     Handshake,
-    /// This direction has used its last sequence number (2⁶⁴ − 2): the
-    /// connection must close.
+    /// This direction has used its last sequence number (the stream's
+    /// 2⁶³ − 1, a datagram's 2⁶⁴ − 2): the connection must close.
     #[error("sequence numbers exhausted")]
     SequenceExhausted,
     /// The connection was closed by the peer with this code.

@@ -135,6 +135,31 @@ fn well_sealed_datagrams_of_the_wrong_kind_close_within_the_streak() {
         closed_code(&events(&mut l)),
         Some(CloseCode::TooManyRejected)
     );
+    // The other system's state frame in a datagram (§2.2) counts in the
+    // streak too, as it does on the stream.
+    let (mut l, mut f) = udp_pair(AuthMode::Keyed);
+    events(&mut l);
+    let six_dof = teleop_protocol::message::CartesianFollowerState {
+        time_us: 9,
+        echo_time_us: 0,
+        echo_delay_us: 0,
+        index: 1,
+        wrench: [0.0; 6],
+        engaged: false,
+        joints: [0.0; 6],
+        reaction_torque: [0.0; 6],
+        amplifiers: true,
+        read: true,
+    };
+    for _ in 0..3 {
+        f.send_datagram_unchecked(&Message::CartesianFollowerState(six_dof));
+        let d = f.poll_datagram().unwrap();
+        l.handle_datagram(&d, 1);
+    }
+    assert_eq!(
+        closed_code(&events(&mut l)),
+        Some(CloseCode::TooManyRejected)
+    );
     // A stream frame replayed as a datagram is not one.
     let (mut l, mut f) = udp_pair(AuthMode::Keyed);
     f.send(&Message::SwitchOff).unwrap();

@@ -108,9 +108,17 @@ impl Connection {
                     });
                     return;
                 }
+                let rejected = self.counters.rejected;
                 if self.handle_session(m) {
                     self.rejected_streak = 0;
                     self.last_valid_us = now_us;
+                } else if self.counters.rejected > rejected {
+                    // The other system's state frame (§2.2): not allowed,
+                    // and counted in the streak as on the stream.
+                    self.rejected_streak += 1;
+                    if self.rejected_streak >= self.cfg.max_rejected_streak {
+                        self.close(CloseCode::TooManyRejected);
+                    }
                 }
             }
             Err(ProtocolError::Duplicate { .. }) => self.counters.duplicates += 1,
