@@ -243,22 +243,29 @@ mod tests {
         }
     }
 
-    /// Closed loop with the observer in it: a leader of exactly the nominal model,
-    /// pushed by a constant operator torque, settles where the target impedance says,
-    /// `θ = (τ_h − k_f τ_e)/K`, and the observer recovers `τ_h`.
-    #[test]
-    fn closed_loop_settles_at_the_impedance_equilibrium() {
-        let model = LeaderModel::<1> {
+    /// A 1-joint leader of 0.02 kg·m², 0.3 N·m·s/rad and 50 N·m, and its
+    /// target impedance.
+    fn one_joint() -> (LeaderModel<1>, TargetImpedance<1>) {
+        let model = LeaderModel {
             inertia: Vector1::new(0.02),
             damping: Vector1::new(0.3),
             torque_limit: Vector1::new(50.0),
         };
-        let z = TargetImpedance::<1> {
+        let z = TargetImpedance {
             inertia: Vector1::new(0.05),
             damping: Vector1::new(1.0),
             stiffness: Vector1::new(4.0),
             force_gain: Vector1::new(0.1),
         };
+        (model, z)
+    }
+
+    /// Closed loop with the observer in it: a leader of exactly the nominal model,
+    /// pushed by a constant operator torque, settles where the target impedance says,
+    /// `θ = (τ_h − k_f τ_e)/K`, and the observer recovers `τ_h`.
+    #[test]
+    fn closed_loop_settles_at_the_impedance_equilibrium() {
+        let (model, z) = one_joint();
         let dt = 1e-3;
         let spo = SpoGains::from_pole(Vector1::new(60.0), Vector1::new(0.1), dt).unwrap();
         let mut c = LeaderController::new(model, z, spo).unwrap();
@@ -286,17 +293,7 @@ mod tests {
     /// device limp with no fault raised), and the observer is spared.
     #[test]
     fn a_non_finite_eq38_reaches_the_station() {
-        let model = LeaderModel::<1> {
-            inertia: Vector1::new(0.02),
-            damping: Vector1::new(0.3),
-            torque_limit: Vector1::new(50.0),
-        };
-        let z = TargetImpedance::<1> {
-            inertia: Vector1::new(0.05),
-            damping: Vector1::new(1.0),
-            stiffness: Vector1::new(4.0),
-            force_gain: Vector1::new(0.1),
-        };
+        let (model, z) = one_joint();
         let spo = SpoGains::from_pole(Vector1::new(60.0), Vector1::new(0.1), 1e-3).unwrap();
         let mut c = LeaderController::new(model, z, spo).unwrap();
         let o = c.step(&Vector1::new(0.0), &Vector1::new(f64::NAN), 1e-3);

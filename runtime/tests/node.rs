@@ -204,15 +204,21 @@ impl Harness {
         panic!("{what} not within {limit} ticks: {:?}", self.status.read());
     }
 
-    fn command(&mut self, command: OperatorCommand) -> Option<Refused> {
+    /// Queue an operator command for the next tick, given at `issued_us`
+    /// (µs, `None`: no time of issue); its sequence number is `self.seq`.
+    fn queue(&mut self, command: OperatorCommand, issued_us: Option<u64>) {
         self.seq += 1;
         self.commands
             .push(CommandRequest {
                 seq: self.seq,
                 command,
-                issued_us: None,
+                issued_us,
             })
             .unwrap();
+    }
+
+    fn command(&mut self, command: OperatorCommand) -> Option<Refused> {
+        self.queue(command, None);
         self.step().ack.1
     }
 
@@ -445,28 +451,14 @@ fn a_switch_on_behind_a_fault_of_its_tick_is_refused_and_each_command_keeps_its_
     let mut h = start(None, Duration::ZERO, 64);
     h.teleoperate();
     h.feed();
-    h.seq += 1;
-    h.commands
-        .push(CommandRequest {
-            seq: h.seq,
-            command: OperatorCommand::SwitchOn,
-            issued_us: None,
-        })
-        .unwrap();
+    h.queue(OperatorCommand::SwitchOn, None);
     let s = h.step_late(Duration::from_secs(1));
     assert_eq!(s.fault.map(|f| f.0), Some(Fault::Stalled { ms: 1000 }));
     assert_eq!(s.ack, (h.seq, Some(Refused::FaultJustRaised)));
     assert!(h.off() && !s.amplifiers);
     // Read (refused: amplifiers off) and a switch-on (accepted), one tick.
     for command in [OperatorCommand::Read, OperatorCommand::SwitchOn] {
-        h.seq += 1;
-        h.commands
-            .push(CommandRequest {
-                seq: h.seq,
-                command,
-                issued_us: None,
-            })
-            .unwrap();
+        h.queue(command, None);
     }
     let s = h.step();
     let verdict = |seq: u64| s.acks[(seq % teleop_runtime::bridge::ACKS as u64) as usize];
@@ -498,14 +490,7 @@ fn a_partner_powering_down_holds_and_a_freeze_in_the_hold_refuses_a_queued_switc
         h.feed();
         assert!(h.step().holding);
     }
-    h.seq += 1;
-    h.commands
-        .push(CommandRequest {
-            seq: h.seq,
-            command: OperatorCommand::SwitchOn,
-            issued_us: None,
-        })
-        .unwrap();
+    h.queue(OperatorCommand::SwitchOn, None);
     let s = h.step_late(Duration::from_secs(1));
     assert_eq!(s.ack, (h.seq, Some(Refused::FaultJustRaised)));
     assert!(h.off() && !s.holding && !s.amplifiers, "{s:?}");
@@ -638,14 +623,7 @@ fn an_operator_command_older_than_half_a_second_is_refused_not_carried_out() {
     h.step();
     let push = |h: &mut Harness| {
         let issued_us = h.now_us;
-        h.seq += 1;
-        h.commands
-            .push(CommandRequest {
-                seq: h.seq,
-                command: OperatorCommand::SwitchOn,
-                issued_us: Some(issued_us),
-            })
-            .unwrap();
+        h.queue(OperatorCommand::SwitchOn, Some(issued_us));
     };
     push(&mut h);
     h.feed();
@@ -657,14 +635,7 @@ fn an_operator_command_older_than_half_a_second_is_refused_not_carried_out() {
     let s = h.step();
     assert_eq!(s.ack, (h.seq, None));
     assert!(s.amplifiers);
-    h.seq += 1;
-    h.commands
-        .push(CommandRequest {
-            seq: h.seq,
-            command: OperatorCommand::SwitchOff,
-            issued_us: Some(h.now_us),
-        })
-        .unwrap();
+    h.queue(OperatorCommand::SwitchOff, Some(h.now_us));
     h.feed();
     let s = h.step_late(Duration::from_millis(600));
     assert_eq!(s.ack, (h.seq, None), "a late switch-off still switches off");
