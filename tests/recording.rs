@@ -69,7 +69,7 @@ fn demo_recording_opens_outside_and_reports_the_same() {
     let _g = serial();
     let dir = Dir::new("rec-demo");
     let file = dir.0.join("demo.mcap");
-    // Loose limits as in tests/cli.rs: this test shows the recording, not
+    // Loose limits as in tests/cli/commands.rs: this test shows the recording, not
     // the real-time limits, on two shared cores.
     let cfg = dir.0.join("demo.toml");
     std::fs::write(
