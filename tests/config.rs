@@ -275,3 +275,23 @@ fn friction_memory_out_of_range_is_refused() {
     .unwrap();
     assert!(Setup::new(&cfg, &scenario::find("ee-free").unwrap(), "my.toml").is_ok());
 }
+
+#[test]
+fn a_small_order_or_top_bit_public_key_is_refused_naming_the_key() {
+    let zero = format!("x25519:{}", "00".repeat(32));
+    let e = err(&format!(
+        "[follower_daemon]\nleader_public_key = \"{zero}\"\n"
+    ));
+    assert!(
+        e.contains("follower_daemon.leader_public_key") && e.contains("small order"),
+        "{e}"
+    );
+    let top = format!("x25519:{}ff", "11".repeat(31));
+    let e = err(&format!(
+        "[leader_daemon.followers]\nfollower-1 = \"{top}\"\n"
+    ));
+    assert!(
+        e.contains("leader_daemon.followers.follower-1") && e.contains("bit 255"),
+        "{e}"
+    );
+}

@@ -19,17 +19,45 @@ pub const PRIVATE_PREFIX: &str = "x25519-private:";
 pub struct PublicKey(pub [u8; 32]);
 
 impl PublicKey {
-    /// Parse `x25519:` and 64 hex digits (either case; surrounding white
-    /// space ignored, none allowed after the colon).
+    /// Parse `x25519:` and 64 hex digits (either case; spaces and tabs
+    /// around the whole ignored, none allowed after the colon).
     pub fn parse(text: &str) -> Option<Self> {
-        hex32(text.trim().strip_prefix(PUBLIC_PREFIX)?).map(Self)
+        hex32(text.trim_matches([' ', '\t']).strip_prefix(PUBLIC_PREFIX)?).map(Self)
     }
 
     /// The 32 bytes.
     pub fn bytes(&self) -> &[u8; 32] {
         &self.0
     }
+
+    /// Why these bytes cannot be a peer's key, if they cannot (`PROTOCOL.md`
+    /// §6): bit 255 set (X25519 ignores that bit, so it is no key `keygen`
+    /// writes, and it aliases another value), or one of the seven values
+    /// under 2²⁵⁵ that encode a point of small order, the list libsodium
+    /// refuses (X25519 of any private key with them is a fixed value, so a
+    /// Noise handshake pinned to one authenticates nobody).
+    pub fn weakness(&self) -> Option<&'static str> {
+        if self.0[31] & 0x80 != 0 {
+            return Some("its bit 255 (the top bit of the last byte) is set");
+        }
+        SMALL_ORDER
+            .iter()
+            .any(|w| hex32(w) == Some(self.0))
+            .then_some("it is a point of small order, which authenticates nobody")
+    }
 }
+
+/// The encodings below 2²⁵⁵ of the points of small order on Curve25519
+/// (libsodium's list): 0, 1, the two points of order 8, p − 1, p and p + 1.
+const SMALL_ORDER: [&str; 7] = [
+    "0000000000000000000000000000000000000000000000000000000000000000",
+    "0100000000000000000000000000000000000000000000000000000000000000",
+    "e0eb7a7c3b41b8ae1656e3faf19fc46ada098deb9c32b1fd866205165f49b800",
+    "5f9c95bca3508c24b1d0b1559c83ef5b04445cc4581c8e86d8224eddd09f1157",
+    "ecffffffffffffffffffffffffffffffffffffffffffffffffffffffffffff7f",
+    "edffffffffffffffffffffffffffffffffffffffffffffffffffffffffffff7f",
+    "eeffffffffffffffffffffffffffffffffffffffffffffffffffffffffffff7f",
+];
 
 impl core::fmt::Display for PublicKey {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
@@ -65,10 +93,14 @@ impl PrivateKey {
         Self { secret, public }
     }
 
-    /// Parse `x25519-private:` and 64 hex digits (either case; surrounding
-    /// white space ignored, none allowed after the colon).
+    /// Parse `x25519-private:` and 64 hex digits (either case; spaces and
+    /// tabs around the whole ignored, none allowed after the colon).
     pub fn parse(text: &str) -> Option<Self> {
-        hex32(text.trim().strip_prefix(PRIVATE_PREFIX)?).map(Self::from_bytes)
+        hex32(
+            text.trim_matches([' ', '\t'])
+                .strip_prefix(PRIVATE_PREFIX)?,
+        )
+        .map(Self::from_bytes)
     }
 
     /// The text form, `x25519-private:` and 64 lowercase hex digits.
@@ -121,6 +153,30 @@ fn write_hex(f: &mut core::fmt::Formatter<'_>, b: &[u8]) -> core::fmt::Result {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn small_order_points_and_the_top_bit_are_refused_and_real_keys_are_not() {
+        let mut dh = DefaultResolver
+            .resolve_dh(&DHChoice::Curve25519)
+            .expect("curve25519");
+        dh.set(&[7u8; 32]);
+        for w in SMALL_ORDER {
+            let k = PublicKey(hex32(w).unwrap());
+            assert!(k.weakness().is_some(), "{w}");
+            // What makes them weak: X25519 with them is all zeros, whatever
+            // the private key (for 0, 1, p − 1, p, p + 1 and the order-8 points).
+            let mut out = [0xffu8; 32];
+            let zero = dh.dh(&k.0, &mut out).is_err() || out == [0u8; 32];
+            assert!(zero, "{w}: {out:?}");
+        }
+        let mut top = PrivateKey::from_bytes([3u8; 32]).public();
+        assert_eq!(top.weakness(), None);
+        top.0[31] |= 0x80;
+        assert!(top.weakness().unwrap().contains("bit 255"));
+        for seed in 0..64u8 {
+            assert_eq!(PrivateKey::from_bytes([seed; 32]).public().weakness(), None);
+        }
+    }
 
     #[test]
     fn rfc7748_public_key_and_text_round_trip() {

@@ -99,7 +99,10 @@ pub(crate) fn write_private(path: &Path, line: &str) -> Result<(), KeyFileError>
 /// # Errors
 /// [`KeyFileError::Permissions`] with the `chmod` to fix it, or [`KeyFileError::Io`].
 pub(crate) fn read_private(path: &Path) -> Result<String, KeyFileError> {
-    let meta = std::fs::metadata(path).map_err(io(path))?;
+    use std::io::Read;
+    // The mode of the file opened, not of the path before opening it.
+    let mut f = std::fs::File::open(path).map_err(io(path))?;
+    let meta = f.metadata().map_err(io(path))?;
     #[cfg(unix)]
     {
         use std::os::unix::fs::PermissionsExt;
@@ -112,7 +115,9 @@ pub(crate) fn read_private(path: &Path) -> Result<String, KeyFileError> {
         }
     }
     let _ = meta;
-    std::fs::read_to_string(path).map_err(io(path))
+    let mut text = String::new();
+    f.read_to_string(&mut text).map_err(io(path))?;
+    Ok(text)
 }
 
 /// Where the public key of the private key file `path` is written: `path.pub`.
@@ -144,11 +149,15 @@ pub fn generate(path: &Path, identity: &str) -> Result<PublicKey, KeyFileError> 
             key.to_text()
         ),
     )?;
-    let mut f = std::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .open(&pub_path)
-        .map_err(io(&pub_path))?;
+    let mut options = std::fs::OpenOptions::new();
+    options.write(true).create_new(true);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::OpenOptionsExt;
+        // §6's 0644, whatever the umask adds (a umask only takes bits away).
+        options.mode(0o644);
+    }
+    let mut f = options.open(&pub_path).map_err(io(&pub_path))?;
     writeln!(f, "{public} {identity}").map_err(io(&pub_path))?;
     Ok(public)
 }
@@ -157,8 +166,13 @@ pub fn generate(path: &Path, identity: &str) -> Result<PublicKey, KeyFileError> 
 /// end in LF or CR LF; spaces and tabs at either end of a line are ignored;
 /// a line that is then empty or starts with `#` is a comment.
 fn key_lines(text: &str) -> Vec<&str> {
-    text.split('\n')
-        .map(|l| l.strip_suffix('\r').unwrap_or(l))
+    // A CR ends a line only before an LF: a last line that ends in a lone
+    // CR keeps it, and is then not a key.
+    text.split_inclusive('\n')
+        .map(|l| match l.strip_suffix('\n') {
+            Some(l) => l.strip_suffix('\r').unwrap_or(l),
+            None => l,
+        })
         .map(|l| l.trim_matches([' ', '\t']))
         .filter(|l| !l.is_empty() && !l.starts_with('#'))
         .collect()
@@ -223,6 +237,9 @@ mod tests {
         // a lone CR is not a line end: it stays in the line, which is then no key
         assert_eq!(key_lines(&format!("{k}\r# x")).len(), 1);
         assert!(PrivateKey::parse(key_lines(&format!("{k}\r# x"))[0]).is_none());
+        // nor at the end of the file
+        assert_eq!(key_lines(&format!("{k}\r")), vec![format!("{k}\r")]);
+        assert!(PrivateKey::parse(&format!("{k}\r")).is_none());
     }
 
     #[test]
@@ -254,6 +271,12 @@ mod tests {
             use std::os::unix::fs::PermissionsExt;
             let mode = std::fs::metadata(&p).unwrap().permissions().mode() & 0o777;
             assert_eq!(mode, 0o600);
+            // 0644 at most, whatever the umask: never group- or world-writable.
+            let public_mode = std::fs::metadata(public_path(&p))
+                .unwrap()
+                .permissions()
+                .mode();
+            assert_eq!(public_mode & 0o777 & !0o644, 0, "{public_mode:o}");
             std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o644)).unwrap();
             let e = load(&p).unwrap_err();
             assert!(e.to_string().contains("chmod 600"), "{e}");

@@ -163,6 +163,9 @@ pub enum Ended {
     Stopped,
     /// The partner announced its stop (`Shutdown`), then closed.
     PartnerStopped,
+    /// The leader turned this follower away (`Close{Busy}`): another
+    /// follower's session is live.
+    Busy,
 }
 
 /// What the follower does when the leader stops on purpose

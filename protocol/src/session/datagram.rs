@@ -92,7 +92,10 @@ impl Connection {
             Ok((m, arrival)) => {
                 self.counters.received += 1;
                 match arrival {
-                    Arrival::Newest { skipped } => self.counters.skipped += skipped,
+                    // A peer's nonce may jump by up to 2⁶³: saturate, never overflow.
+                    Arrival::Newest { skipped } => {
+                        self.counters.skipped = self.counters.skipped.saturating_add(skipped);
+                    }
                     Arrival::Reordered => self.counters.reordered += 1,
                 }
                 let partner_state = matches!(

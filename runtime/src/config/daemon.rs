@@ -370,12 +370,19 @@ impl super::SimConfig {
             Ok(())
         };
         let public = |key: &str, text: &str| {
-            PublicKey::parse(text).map(|_| ()).ok_or_else(|| {
+            let k = PublicKey::parse(text).ok_or_else(|| {
                 c.invalid(
                     key,
                     format!("{text:?} is not a public key (`x25519:` and 64 hex digits, as printed by `teleop keygen --identity NAME FILE`: the first word of FILE.pub, without the identity after it)"),
                 )
-            })
+            })?;
+            match k.weakness() {
+                Some(why) => Err(c.invalid(
+                    key,
+                    format!("{text:?} cannot be a peer's public key: {why}; copy the key `teleop keygen` printed for that host"),
+                )),
+                None => Ok(()),
+            }
         };
         for (name, key) in &ld.followers {
             identity("leader_daemon.followers", name)?;

@@ -8,7 +8,7 @@
 //! connection crosses to the session runtime.
 
 use super::admission::{Admission, Limits, Source};
-use super::wire::{handshake, Outcome, Steps, Wire, LINGER};
+use super::wire::{handshake, user_timeout, Outcome, Steps, Wire, LINGER};
 use super::{lock, now_us, SharedLinkStats};
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
@@ -252,7 +252,7 @@ async fn one(
     mut stop: watch::Receiver<bool>,
     out: mpsc::Sender<Authenticated>,
 ) {
-    let mut w = Wire::new(stream);
+    let mut w = Wire::new(stream, user_timeout(cfg.parameters.watchdog_ms));
     let mut conn = Connection::server(cfg, rand::random(), rand::random(), now_us(shared.epoch));
     let mut steps = Admitted {
         shared: &shared,

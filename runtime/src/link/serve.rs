@@ -11,9 +11,10 @@ use super::admission::Limits;
 use super::datagram::Udp;
 use super::handshakes::{self, Authenticated};
 use super::session::{link_loss_taken, session};
-use super::wire::{handshake, Wire};
+use super::wire::{handshake, user_timeout, Wire};
 use super::{lock, now_us, Ended, Net, NetPorts, OnPartnerStop, SharedLinkStats, WireState};
 use crate::config::OnLeaderStop;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use teleop_protocol::session::{Config, Connection};
@@ -88,6 +89,7 @@ pub async fn serve<L: WireState, R: WireState>(
         }
     };
     let slot = Arc::new(tokio::sync::Mutex::new(net));
+    let live = Arc::new(AtomicBool::new(false));
     let idle = {
         let slot = slot.clone();
         let mut stop = stop.clone();
@@ -107,8 +109,8 @@ pub async fn serve<L: WireState, R: WireState>(
             _ = stop.changed() => break,
         };
         let Some(a) = a else { break };
-        let (stats, stop, slot) = (stats.clone(), stop.clone(), slot.clone());
-        tokio::spawn(async move { serve_one(a, slot, stats, epoch, stop).await });
+        let (stats, stop, slot, live) = (stats.clone(), stop.clone(), slot.clone(), live.clone());
+        tokio::spawn(async move { serve_one(a, (slot, live), stats, epoch, stop).await });
     }
     idle.abort();
     drop(rx);
@@ -117,9 +119,20 @@ pub async fn serve<L: WireState, R: WireState>(
     let _ = tokio::time::timeout(Duration::from_secs(2), slot.lock()).await;
 }
 
+/// Clears the live-session flag when the session ends, however it ends.
+struct Live(Arc<AtomicBool>);
+
+impl Drop for Live {
+    fn drop(&mut self) {
+        self.0.store(false, Ordering::Release);
+    }
+}
+
+/// One authenticated follower: the session if the slot is free, else
+/// `Close{Busy}`. `live` is set while a session holds the slot.
 async fn serve_one<L: WireState, R: WireState>(
     a: Authenticated,
-    slot: Arc<tokio::sync::Mutex<Net<L, R>>>,
+    (slot, live): (Arc<tokio::sync::Mutex<Net<L, R>>>, Arc<AtomicBool>),
     stats: SharedLinkStats,
     epoch: Instant,
     mut stop: watch::Receiver<bool>,
@@ -128,12 +141,21 @@ async fn serve_one<L: WireState, R: WireState>(
     let Ok(stream) = TcpStream::from_std(stream) else {
         return;
     };
-    let mut w = Wire::new(stream);
+    let mut w = Wire::new(stream, user_timeout(conn.config().parameters.watchdog_ms));
     // The idle task takes the slot for a few microseconds every 5 ms to
     // drain the rings; only a live session holds it longer. Wait out the
-    // former, so an honest follower is never told Busy with no session.
-    let Ok(mut net) = tokio::time::timeout(Duration::from_millis(20), slot.lock_owned()).await
-    else {
+    // former, so an honest follower is never told Busy with no session,
+    // but answer at once when a session is live: the turned-away
+    // follower's states, sent from `Authorised` until the `Close` reaches
+    // it, arrive on the live session's datagram socket as rejections.
+    let net = if live.load(Ordering::Acquire) {
+        None
+    } else {
+        tokio::time::timeout(Duration::from_millis(20), slot.lock_owned())
+            .await
+            .ok()
+    };
+    let Some(mut net) = net else {
         lock(&stats).refused_connections += 1;
         warn!(event = "link", peer = %w.peer, "authenticated follower refused: a session is live");
         conn.close(CloseCode::Busy);
@@ -141,6 +163,8 @@ async fn serve_one<L: WireState, R: WireState>(
         w.finish();
         return;
     };
+    live.store(true, Ordering::Release);
+    let _live = Live(live);
     link_loss_taken(net.ports.signals.clone()).await;
     let udp = net.udp.clone().map(Udp::leader);
     session(w, udp, conn, &mut net, &stats, epoch, &mut stop).await;
@@ -201,7 +225,7 @@ pub async fn connect<L: WireState, R: WireState>(
                 } else {
                     None
                 };
-                let mut w = Wire::new(stream);
+                let mut w = Wire::new(stream, user_timeout(cfg.parameters.watchdog_ms));
                 let mut conn = Connection::client(cfg.clone(), ephemeral(), now_us(epoch));
                 let before = lock(&stats).sessions;
                 let mut hs_stop = stop.clone();
@@ -210,7 +234,8 @@ pub async fn connect<L: WireState, R: WireState>(
                 };
                 // Authorised or not, the session loop reports the outcome.
                 handshake(&mut w, &mut conn, epoch, stopped, &mut ()).await;
-                match session(w, udp, conn, &mut net, &stats, epoch, &mut stop).await {
+                let ended = session(w, udp, conn, &mut net, &stats, epoch, &mut stop).await;
+                match ended {
                     Ended::Stopped => break,
                     Ended::PartnerStopped if on_stop.mode == OnLeaderStop::Exit => {
                         info!(event = "stop", leader = %addr, "the leader stopped the session and follower_daemon.on_leader_stop = \"exit\": stopping this follower too");
@@ -220,9 +245,13 @@ pub async fn connect<L: WireState, R: WireState>(
                     Ended::PartnerStopped => {
                         info!(event = "link", leader = %addr, "the leader stopped the session; reconnecting until it is back (follower_daemon.on_leader_stop = \"reconnect\"; \"exit\" stops this follower instead)")
                     }
-                    Ended::Lost => {}
+                    Ended::Lost | Ended::Busy => {}
                 }
-                if lock(&stats).sessions > before {
+                // A session resets the backoff, but not one the leader
+                // turned away as Busy: its states, sent until the Close
+                // arrived, reach the live session's socket as rejected
+                // datagrams, so a retry must not come back at once.
+                if lock(&stats).sessions > before && !matches!(ended, Ended::Busy) {
                     delay = backoff.0;
                 }
             }

@@ -232,6 +232,8 @@ pub(super) async fn session<L: WireState, R: WireState>(
                     }
                     let kind = if stopping {
                         Ended::Stopped
+                    } else if *code == CloseCode::Busy && *by_peer {
+                        Ended::Busy
                     } else {
                         Ended::Lost
                     };
@@ -271,7 +273,7 @@ pub(super) async fn session<L: WireState, R: WireState>(
             s.duplicates += c.duplicates - last_counters.duplicates;
             s.too_old += c.too_old - last_counters.too_old;
             s.reordered += c.reordered - last_counters.reordered;
-            s.skipped += c.skipped - last_counters.skipped;
+            s.skipped = s.skipped.saturating_add(c.skipped - last_counters.skipped);
             last_counters = c;
             rtts.publish(&mut s.rtt);
         }

@@ -50,11 +50,27 @@ async fn writer(mut wr: OwnedWriteHalf, mut rx: mpsc::Receiver<Vec<u8>>) -> Owne
     wr
 }
 
+/// How long sent bytes may stay unacknowledged before the kernel ends the
+/// connection (`TCP_USER_TIMEOUT`) for a session whose watchdog is
+/// `watchdog_ms`: four watchdogs, and at least a second (Linux's first
+/// retransmission waits 200 ms; two must fit). A UDP session's stream is
+/// quiet but for `SwitchOff`, `Shutdown`, `Close` and the gain exchange
+/// (`PROTOCOL.md` §9.1): without it a path that drops TCP but passes UDP
+/// would hold one of them back for the kernel's default of about 15
+/// minutes while the datagrams keep the watchdog fed.
+pub fn user_timeout(watchdog_ms: u32) -> Duration {
+    Duration::from_millis(u64::from(watchdog_ms) * 4).max(Duration::from_secs(1))
+}
+
 impl Wire {
-    /// Split `stream` and start its writer task.
-    pub fn new(stream: TcpStream) -> Self {
+    /// Split `stream` and start its writer task; `user_timeout` as
+    /// [`user_timeout`] gives.
+    pub fn new(stream: TcpStream, user_timeout: Duration) -> Self {
         if let Err(e) = stream.set_nodelay(true) {
             warn!(event = "link", error = %e, "TCP_NODELAY not set");
+        }
+        if let Err(e) = socket2::SockRef::from(&stream).set_tcp_user_timeout(Some(user_timeout)) {
+            warn!(event = "link", error = %e, "TCP_USER_TIMEOUT not set");
         }
         // A state frame is stale after one period: a kernel buffer of
         // megabytes only stores stale states and hides a peer that stopped
