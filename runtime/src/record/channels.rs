@@ -396,7 +396,8 @@ pub fn event_json(e: &LogEvent) -> (&'static str, String, Option<String>) {
             g.to_string(),
             match g {
                 crate::bridge::GainEvent::Refused(why) => Some(why.to_string()),
-                crate::bridge::GainEvent::NotAgreed { .. } => {
+                crate::bridge::GainEvent::NotAgreed { .. }
+                | crate::bridge::GainEvent::NotStarted { .. } => {
                     Some(teleop_protocol::safety::Fault::GainsNotAgreed.to_string())
                 }
                 _ => None,
