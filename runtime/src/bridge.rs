@@ -366,6 +366,9 @@ pub struct Status {
     pub aligning: bool,
     /// Latched fault and when (µs).
     pub fault: Option<(Fault, u64)>,
+    /// The latest fault and when (µs), if it came after the latched one
+    /// and is not it (the latched cause is the first; this one the last).
+    pub latest_fault: Option<(Fault, u64)>,
     /// Last station fault (sensor or command out of range).
     pub station_fault: Option<teleop_control::station::Fault>,
     /// Control loop statistics.

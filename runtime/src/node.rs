@@ -102,9 +102,11 @@ pub struct Node<S: Side> {
     /// control failure coming back the next tick, is not the partner
     /// leaving a sound arm).
     stopped_at_once: bool,
-    /// When the latest fault was raised (µs): a switch-on handled in that
-    /// tick is refused ([`teleop_protocol::safety::Refused::FaultJustRaised`]).
-    last_fault_us: Option<u64>,
+    /// The latest fault and when it was raised (µs): a switch-on handled
+    /// in that tick is refused
+    /// ([`teleop_protocol::safety::Refused::FaultJustRaised`]), and
+    /// `/status` shows it beside the latched (first) one.
+    last_fault: Option<(Fault, u64)>,
     miss_streak: u32,
     stats: LoopStats,
     summary: crate::stats::LoopSummary,
@@ -150,7 +152,7 @@ impl<S: Side> Node<S> {
             acks: Default::default(),
             panicked: false,
             stopped_at_once: false,
-            last_fault_us: None,
+            last_fault: None,
             miss_streak: 0,
             stats: LoopStats::default(),
             summary: crate::stats::LoopSummary::default(),
@@ -315,7 +317,7 @@ impl<S: Side> Node<S> {
     /// power the arm again.
     fn begin_stop(&mut self, fault: Fault, was_teleoperating: bool, now_us: u64) {
         let hold = self.side.controlled_stop();
-        self.last_fault_us = Some(now_us);
+        self.last_fault = Some((fault, now_us));
         self.hold_until_us = match fault.category() {
             StopCategory::One
                 if was_teleoperating
@@ -454,6 +456,7 @@ impl<S: Side> Node<S> {
             teleoperating: self.safety.teleoperating(),
             aligning: self.safety.aligning(),
             fault: self.safety.fault(),
+            latest_fault: latest_fault(self.safety.fault(), self.last_fault),
             station_fault: self.station_fault,
             loop_stats: self.summary,
             dropped_logs: self.dropped_logs,
@@ -493,5 +496,18 @@ impl<S: Side> Node<S> {
         if let (Some(t), Some(truth)) = (self.ports.truth.as_mut(), truth) {
             t.write(truth);
         }
+    }
+}
+
+/// The latest fault raised, if it is not the latched one and came after
+/// it: a later, often more serious cause (a stall during the hold, a
+/// panic) the latched first cause would hide.
+fn latest_fault(
+    latched: Option<(Fault, u64)>,
+    latest: Option<(Fault, u64)>,
+) -> Option<(Fault, u64)> {
+    match (latched, latest) {
+        (Some((f0, t0)), Some((f, t))) if t >= t0 && (f, t) != (f0, t0) => Some((f, t)),
+        _ => None,
     }
 }

@@ -26,8 +26,13 @@ pub struct StatusReport {
     /// pose along the rate-limited path; leader: holding on its soft spring
     /// until the follower is aligned).
     pub aligning: bool,
-    /// Latched fault, if any.
+    /// Latched fault, if any: the first cause, which stays until the
+    /// operator switches on again.
     pub fault: Option<FaultReport>,
+    /// The latest fault raised after the latched one, if another (a stall
+    /// during the controlled stop, a panic): absent otherwise.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub latest_fault: Option<FaultReport>,
     /// Last station fault, if any.
     pub station_fault: Option<String>,
     /// Control loop statistics (µs).
@@ -141,6 +146,16 @@ pub struct FaultReport {
     pub at_s: f64,
 }
 
+impl FaultReport {
+    /// A fault raised at `t` (µs on the daemon's clock).
+    fn of((f, t): (teleop_protocol::safety::Fault, u64)) -> Self {
+        Self {
+            cause: f.to_string(),
+            at_s: t as f64 * 1e-6,
+        }
+    }
+}
+
 /// Joint values for display.
 #[derive(Debug, Clone, Serialize)]
 pub struct JointsReport {
@@ -185,10 +200,8 @@ impl StatusReport {
             read: s.read,
             teleoperating: s.teleoperating,
             aligning: s.aligning,
-            fault: s.fault.map(|(f, t)| FaultReport {
-                cause: f.to_string(),
-                at_s: t as f64 * 1e-6,
-            }),
+            fault: s.fault.map(FaultReport::of),
+            latest_fault: s.latest_fault.map(FaultReport::of),
             station_fault: s.station_fault.map(|f| f.to_string()),
             control_loop: s.loop_stats,
             dropped_logs: s.dropped_logs,

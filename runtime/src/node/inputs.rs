@@ -115,7 +115,7 @@ impl<S: Side> Node<S> {
                 _ if stale => Err(Refused::Expired),
                 // A switch-on queued behind a fault of this very tick (a
                 // stall, say) would clear a cause the operator never saw.
-                OperatorCommand::SwitchOn if self.last_fault_us == Some(now_us) => {
+                OperatorCommand::SwitchOn if self.last_fault.is_some_and(|(_, t)| t == now_us) => {
                     Err(Refused::FaultJustRaised)
                 }
                 OperatorCommand::SwitchOn => match self.hardware {

@@ -72,6 +72,7 @@ fn a_single_long_freeze_powers_down_in_that_tick() {
     let s = h.step_late(Duration::from_secs(1));
     println!("1 s freeze → amplifiers off in the first tick after it");
     assert_eq!(s.fault.map(|f| f.0), Some(Fault::Stalled { ms: 1000 }));
+    assert_eq!(s.latest_fault, None, "one fault: the latched one alone");
     assert!(h.off() && !s.holding, "a stall is a category-0 stop");
     // a freeze while nothing is powered is logged but latches nothing
     let mut idle = start(None, Duration::ZERO, 64);
@@ -255,6 +256,13 @@ fn a_partner_powering_down_holds_and_a_freeze_in_the_hold_refuses_a_queued_switc
     let s = h.step_late(Duration::from_secs(1));
     assert_eq!(s.ack, (h.seq, Some(Refused::FaultJustRaised)));
     assert!(h.off() && !s.holding && !s.amplifiers, "{s:?}");
+    // The first cause stays latched; the stall that ended the hold is shown beside it.
+    assert_eq!(s.fault.map(|f| f.0), Some(Fault::PartnerPoweredDown));
+    assert!(
+        matches!(s.latest_fault, Some((Fault::Stalled { .. }, t)) if t == h.now_us),
+        "{:?}",
+        s.latest_fault
+    );
 }
 
 #[test]
