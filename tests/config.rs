@@ -286,6 +286,12 @@ fn a_small_order_or_top_bit_public_key_is_refused_naming_the_key() {
         e.contains("follower_daemon.leader_public_key") && e.contains("small order"),
         "{e}"
     );
+    // A deny list may hold any key: nothing is refused for listing one.
+    SimConfig::parse(
+        &format!("[leader_daemon]\nrevoked_keys = [\"{zero}\"]\n"),
+        "my.toml",
+    )
+    .unwrap();
     let top = format!("x25519:{}ff", "11".repeat(31));
     let e = err(&format!(
         "[leader_daemon.followers]\nfollower-1 = \"{top}\"\n"

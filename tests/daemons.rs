@@ -292,7 +292,16 @@ fn a_second_follower_is_refused_without_disturbing_the_live_session() {
         net.link,
         peer_config(&keys, keys.follower_key(), "follower-1"),
     );
-    assert_eq!(closed(&intruder.pump(3.0)), Some(CloseCode::Busy));
+    let events = intruder.pump(3.0);
+    assert_eq!(closed(&events), Some(CloseCode::Busy));
+    // Busy in place of Authorised: the intruder never had a session, so it
+    // sent no state towards the live one (PROTOCOL.md §3.7).
+    assert!(
+        !events
+            .iter()
+            .any(|e| matches!(e, teleop_protocol::session::Event::Authorised { .. })),
+        "{events:?}"
+    );
     std::thread::sleep(Duration::from_millis(300));
     let s = status(net.leader_op).unwrap();
     assert_eq!(s["teleoperating"], true, "{s}");

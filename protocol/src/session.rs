@@ -201,6 +201,9 @@ pub struct Connection {
     /// This side's own states refused by [`Connection::send`], in a row.
     unsent_streak: u32,
     counters: Counters,
+    /// Leader: another session is live, so a follower that completes the
+    /// handshake gets `Close{Busy}` in place of `Authorised` (§3.7).
+    busy: bool,
 }
 
 impl core::fmt::Debug for Connection {
@@ -251,6 +254,7 @@ impl Connection {
             invalid_streak: 0,
             unsent_streak: 0,
             counters: Counters::default(),
+            busy: false,
         }
     }
 
@@ -280,6 +284,14 @@ impl Connection {
             State::AwaitAuthorised => 5,
             State::Session => 6,
         }
+    }
+
+    /// Leader: whether another session is live now. If it is when the
+    /// follower's `Parameters` have been checked, the leader sends a sealed
+    /// `Close{Busy}` in place of `Authorised` (`PROTOCOL.md` §3.7), so the
+    /// follower never starts sending states towards the live session.
+    pub fn set_busy(&mut self, busy: bool) {
+        self.busy = busy;
     }
 
     /// Leader, keyed mode: the next frame is the follower's Noise message 1,

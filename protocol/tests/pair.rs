@@ -388,3 +388,23 @@ fn gain_message_plaintexts_are_those_of_the_document() {
         assert_eq!(Message::decode(&enc(&m)).unwrap(), m);
     }
 }
+
+#[test]
+fn a_busy_leader_answers_a_complete_handshake_with_a_sealed_busy_in_place_of_authorised() {
+    let mut l = Connection::server(cfg(Role::Leader, AuthMode::Keyed), EL, PUZZLE, 0);
+    let mut f = Connection::client(cfg(Role::Follower, AuthMode::Keyed), EF, 0);
+    l.set_busy(true);
+    let frames = drive(&mut l, &mut f, 0);
+    assert!(!l.is_authorised() && !f.is_authorised());
+    let (le, fe) = (events(&mut l), events(&mut f));
+    assert_eq!(closed_code(&le), Some(CloseCode::Busy), "{le:?}");
+    assert_eq!(closed_code(&fe), Some(CloseCode::Busy), "{fe:?}");
+    assert!(!fe.iter().any(|e| matches!(e, Event::Authorised { .. })));
+    // The Close went sealed, after the verdict: an unauthenticated peer
+    // learns nothing of whether a session is live.
+    assert!(
+        l.is_encrypted() && frames.len() >= 4,
+        "{} frames",
+        frames.len()
+    );
+}

@@ -66,6 +66,10 @@ pub enum GainRefusal {
     NetworkBusy,
     /// Asked of the follower: only the leader's operator changes the gains.
     NotLeader,
+    /// The request waited longer than [`crate::bridge::COMMAND_EXPIRY_US`]
+    /// for the control thread (a stall): not proposed, as other late
+    /// commands are not carried out.
+    Expired,
 }
 
 impl GainRefusal {
@@ -101,6 +105,10 @@ impl core::fmt::Display for GainRefusal {
             GainRefusal::NotLeader => write!(
                 f,
                 "the gains are changed on the leader (POST /gains there); the follower applies what the session agrees"
+            ),
+            GainRefusal::Expired => write!(
+                f,
+                "the request waited over 0.5 s for the control thread (a stall or a busy loop): not proposed; ask again"
             ),
         }
     }

@@ -291,3 +291,28 @@ fn an_accepted_change_the_leader_never_starts_powers_the_follower_down() {
     let cause = f.fault.map(|(c, _)| c.to_string()).unwrap_or_default();
     assert!(cause.contains("gain change not agreed"), "{cause}");
 }
+
+#[test]
+fn a_gain_request_older_than_half_a_second_is_refused_not_proposed() {
+    let mut p = Pair::new(&SimConfig::default());
+    p.teleoperate();
+    p.steps(600);
+    p.leader.seq += 1;
+    let seq = p.leader.seq;
+    p.leader
+        .commands
+        .push(CommandRequest {
+            seq,
+            command: OperatorCommand::Gains(lower()),
+            issued_us: Some(p.now_us - 600_000),
+        })
+        .unwrap();
+    p.steps(3);
+    let l = p.leader.status();
+    assert_eq!(
+        l.gains_ack,
+        (seq, Some(teleop_runtime::gains::GainRefusal::Expired))
+    );
+    assert!(!l.gains.is_some_and(|g| g.pending), "nothing proposed");
+    assert!(l.teleoperating);
+}

@@ -258,6 +258,10 @@ impl Connection {
                     return false;
                 }
                 match role {
+                    Role::Leader if self.busy => {
+                        self.close(CloseCode::Busy);
+                        return false;
+                    }
                     Role::Leader => {
                         self.send_sealed(&M::Authorised {
                             watchdog_ms: self.cfg.parameters.watchdog_ms,

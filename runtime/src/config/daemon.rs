@@ -369,14 +369,16 @@ impl super::SimConfig {
             }
             Ok(())
         };
-        let public = |key: &str, text: &str| {
+        // `usable`: the key must be able to authenticate a peer (not for a
+        // revoked key: refusing a weak one there would only stop a start).
+        let public = |key: &str, text: &str, usable: bool| {
             let k = PublicKey::parse(text).ok_or_else(|| {
                 c.invalid(
                     key,
                     format!("{text:?} is not a public key (`x25519:` and 64 hex digits, as printed by `teleop keygen --identity NAME FILE`: the first word of FILE.pub, without the identity after it)"),
                 )
             })?;
-            match k.weakness() {
+            match k.weakness().filter(|_| usable) {
                 Some(why) => Err(c.invalid(
                     key,
                     format!("{text:?} cannot be a peer's public key: {why}; copy the key `teleop keygen` printed for that host"),
@@ -387,15 +389,15 @@ impl super::SimConfig {
         for (name, key) in &ld.followers {
             identity("leader_daemon.followers", name)?;
             if self.link.auth == AuthConfig::Keyed {
-                public(&format!("leader_daemon.followers.{name}"), key)?;
+                public(&format!("leader_daemon.followers.{name}"), key, true)?;
             }
         }
         for (i, k) in ld.revoked_keys.iter().enumerate() {
-            public(&format!("leader_daemon.revoked_keys[{i}]"), k)?;
+            public(&format!("leader_daemon.revoked_keys[{i}]"), k, false)?;
         }
         identity("follower_daemon.identity", &fd.identity)?;
         if let Some(k) = &fd.leader_public_key {
-            public("follower_daemon.leader_public_key", k)?;
+            public("follower_daemon.leader_public_key", k, true)?;
         }
         c.range("leader_daemon.script_rate", ld.script_rate, 0.1, 20.0)?;
         let duration = crate::scenario::find(&ld.scenario).map_or(0.0, |s| s.duration);

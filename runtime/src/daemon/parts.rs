@@ -91,14 +91,22 @@ impl<S: Side> Parts<S> {
         link_auth: LinkAuth,
         side: S,
     ) -> Result<(Running, NetPorts<S::Local, S::Remote>), DaemonError> {
+        let (stop_tx, stop_rx) = watch::channel(false);
+        let operator = Arc::new(Operator::new(
+            name,
+            self.commands,
+            self.status,
+            self.stats.clone(),
+            stop_tx.clone(),
+            self.epoch,
+        ));
         let c = common(
             name,
             operator_addr,
             access,
-            self.commands,
-            self.status,
+            operator,
+            (stop_tx, stop_rx),
             self.log,
-            self.stats.clone(),
         )
         .await?;
         c.operator.set_link_auth(link_auth);
@@ -114,7 +122,6 @@ impl<S: Side> Parts<S> {
             c.stop_tx.clone(),
         )?;
         c.operator.set_realtime(rt);
-        c.operator.set_epoch(self.epoch);
         let running = Running {
             operator: c.operator,
             operator_addr: c.operator_addr,
@@ -221,30 +228,22 @@ struct Common {
     tasks: Vec<tokio::task::JoinHandle<()>>,
 }
 
-/// Start the operator endpoint and the logger.
+/// Start the endpoint of `operator` and the logger; `stop` is the
+/// daemon's stop signal, which the operator's `/stop` sends.
 async fn common(
     side_name: &'static str,
     operator_addr: &str,
     access: Access,
-    commands: rtrb::Producer<CommandRequest>,
-    status: triple_buffer::Output<Status>,
+    operator: Arc<Operator>,
+    (stop_tx, mut stop_rx): (watch::Sender<bool>, watch::Receiver<bool>),
     log: rtrb::Consumer<LogEvent>,
-    stats: SharedLinkStats,
 ) -> Result<Common, DaemonError> {
     let protection = if access.protected() {
         "bearer token"
     } else {
         "none (loopback)"
     };
-    let (stop_tx, mut stop_rx) = watch::channel(false);
     let stop_flag = Arc::new(AtomicBool::new(false));
-    let operator = Arc::new(Operator::new(
-        side_name,
-        commands,
-        status,
-        stats,
-        stop_tx.clone(),
-    ));
     let listener = tokio::net::TcpListener::bind(operator_addr)
         .await
         .map_err(io(format!("operator endpoint {operator_addr}")))?;

@@ -11,6 +11,7 @@ use super::admission::{Admission, Limits, Source};
 use super::wire::{handshake, user_timeout, Outcome, Steps, Wire, LINGER};
 use super::{lock, now_us, SharedLinkStats};
 use std::net::SocketAddr;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use teleop_protocol::message::Role;
@@ -47,15 +48,19 @@ fn ordinary_scheduling() -> Result<thread_priority::ThreadSchedulePolicy, thread
 }
 
 /// Start the handshake thread: it accepts on `listener` and hands every
-/// authenticated connection to `out`, until `stop`.
+/// authenticated connection to `out`, until `stop`. While `live` is set (a
+/// session holds the slot), a follower that completes its handshake gets
+/// `Close{Busy}` in place of `Authorised`.
 ///
 /// # Errors
 /// If the thread or its runtime cannot be started.
+#[allow(clippy::too_many_arguments)]
 pub(super) fn start(
     listener: std::net::TcpListener,
     cfg: Config,
     limits: Limits,
     stats: SharedLinkStats,
+    live: Arc<AtomicBool>,
     epoch: Instant,
     stop: watch::Receiver<bool>,
     out: mpsc::Sender<Authenticated>,
@@ -70,7 +75,7 @@ pub(super) fn start(
                 Ok(p) => info!(event = "link", thread = THREAD, policy = ?p, "handshakes run apart from the session, under SCHED_OTHER"),
                 Err(e) => warn!(event = "link", thread = THREAD, error = ?e, "could not set SCHED_OTHER on the handshake thread; it keeps the policy it inherited"),
             }
-            rt.block_on(accept(listener, cfg, limits, stats, epoch, stop, out));
+            rt.block_on(accept(listener, cfg, limits, (stats, live), epoch, stop, out));
         })
 }
 
@@ -113,6 +118,8 @@ struct Shared {
     table: Mutex<Admission>,
     tally: Mutex<Tally>,
     stats: SharedLinkStats,
+    /// A session is live ([`start`]).
+    live: Arc<AtomicBool>,
     epoch: Instant,
 }
 
@@ -124,7 +131,7 @@ async fn accept(
     listener: std::net::TcpListener,
     cfg: Config,
     limits: Limits,
-    stats: SharedLinkStats,
+    (stats, live): (SharedLinkStats, Arc<AtomicBool>),
     epoch: Instant,
     mut stop: watch::Receiver<bool>,
     out: mpsc::Sender<Authenticated>,
@@ -143,6 +150,7 @@ async fn accept(
         table: Mutex::new(Admission::new(limits)),
         tally: Mutex::new(Tally::default()),
         stats,
+        live,
         epoch,
     });
     loop {
@@ -196,7 +204,8 @@ struct Admitted<'a> {
 }
 
 impl Steps for Admitted<'_> {
-    fn may_continue(&mut self, conn: &Connection) -> bool {
+    fn may_continue(&mut self, conn: &mut Connection) -> bool {
+        conn.set_busy(self.shared.live.load(Ordering::Acquire));
         if self.charged || !conn.awaits_noise_message() {
             return true;
         }
@@ -218,9 +227,16 @@ impl Steps for Admitted<'_> {
 
 /// Log why a handshake did not authenticate (the leader's log is the only
 /// place that says which of the refusals it was).
-fn log_refusal(conn: &mut Connection, peer: &str) {
+fn log_refusal(conn: &mut Connection, peer: &str, stats: &SharedLinkStats) {
     while let Some(e) = conn.poll_event() {
         match e {
+            Event::Closed {
+                code: teleop_protocol::CloseCode::Busy,
+                by_peer: false,
+            } => {
+                lock(stats).refused_connections += 1;
+                warn!(event = "link", peer, "authenticated follower refused: a session is live (Close{{Busy}} in place of Authorised)");
+            }
             Event::Closed { code, by_peer } => {
                 info!(event = "link", peer, code = ?code, by_peer, "handshake refused ({code:?}): {}", super::explain(code, by_peer, Role::Leader))
             }
@@ -275,7 +291,7 @@ async fn one(
             }
         }
         Outcome::Closed => {
-            log_refusal(&mut conn, &addr.to_string());
+            log_refusal(&mut conn, &addr.to_string(), &shared.stats);
             let _ = w.flush(&mut conn);
             // The lingering socket still counts against the limits, and goes
             // first when room is needed.

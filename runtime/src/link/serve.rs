@@ -78,10 +78,19 @@ pub async fn serve<L: WireState, R: WireState>(
         rate_per_s: admission.rate_per_s,
         burst: f64::from(admission.burst),
     };
-    let thread = match listener
-        .into_std()
-        .and_then(|l| handshakes::start(l, cfg, limits, stats.clone(), epoch, stop.clone(), tx))
-    {
+    let live = Arc::new(AtomicBool::new(false));
+    let thread = match listener.into_std().and_then(|l| {
+        handshakes::start(
+            l,
+            cfg,
+            limits,
+            stats.clone(),
+            live.clone(),
+            epoch,
+            stop.clone(),
+            tx,
+        )
+    }) {
         Ok(t) => t,
         Err(e) => {
             error!(event = "link", error = %e, "handshake thread not started: not serving");
@@ -89,7 +98,6 @@ pub async fn serve<L: WireState, R: WireState>(
         }
     };
     let slot = Arc::new(tokio::sync::Mutex::new(net));
-    let live = Arc::new(AtomicBool::new(false));
     let idle = {
         let slot = slot.clone();
         let mut stop = stop.clone();
@@ -142,12 +150,14 @@ async fn serve_one<L: WireState, R: WireState>(
         return;
     };
     let mut w = Wire::new(stream, user_timeout(conn.config().parameters.watchdog_ms));
-    // The idle task takes the slot for a few microseconds every 5 ms to
-    // drain the rings; only a live session holds it longer. Wait out the
-    // former, so an honest follower is never told Busy with no session,
-    // but answer at once when a session is live: the turned-away
-    // follower's states, sent from `Authorised` until the `Close` reaches
-    // it, arrive on the live session's datagram socket as rejections.
+    // The handshake thread already answered Busy in place of Authorised
+    // if a session was live; this is for one that became live since. The
+    // idle task takes the slot for a few microseconds every 5 ms to drain
+    // the rings; only a live session holds it longer. Wait out the former,
+    // so an honest follower is never told Busy with no session, but answer
+    // at once when a session is live: the turned-away follower's states,
+    // sent from `Authorised` until the `Close` reaches it, arrive on the
+    // live session's datagram socket as rejections.
     let net = if live.load(Ordering::Acquire) {
         None
     } else {

@@ -52,14 +52,16 @@ async fn writer(mut wr: OwnedWriteHalf, mut rx: mpsc::Receiver<Vec<u8>>) -> Owne
 
 /// How long sent bytes may stay unacknowledged before the kernel ends the
 /// connection (`TCP_USER_TIMEOUT`) for a session whose watchdog is
-/// `watchdog_ms`: four watchdogs, and at least a second (Linux's first
-/// retransmission waits 200 ms; two must fit). A UDP session's stream is
-/// quiet but for `SwitchOff`, `Shutdown`, `Close` and the gain exchange
-/// (`PROTOCOL.md` §9.1): without it a path that drops TCP but passes UDP
-/// would hold one of them back for the kernel's default of about 15
-/// minutes while the datagrams keep the watchdog fed.
+/// `watchdog_ms`: four watchdogs, and at least 2 s, so that two or three
+/// retransmissions fit (Linux waits at least 200 ms for the first and
+/// doubles the wait; on a path of 300 ms round trip the first waits about
+/// 0.5 s). A UDP session's stream is quiet but for `SwitchOff`, `Shutdown`,
+/// `Close` and the gain exchange (`PROTOCOL.md` §9.1): without it a path
+/// that drops TCP but passes UDP would hold one of them back for the
+/// kernel's default of about 15 minutes while the datagrams keep the
+/// watchdog fed.
 pub fn user_timeout(watchdog_ms: u32) -> Duration {
-    Duration::from_millis(u64::from(watchdog_ms) * 4).max(Duration::from_secs(1))
+    Duration::from_millis(u64::from(watchdog_ms) * 4).max(Duration::from_secs(2))
 }
 
 impl Wire {
@@ -158,8 +160,9 @@ impl Wire {
 /// passes `()`: no gate, nothing to report.
 pub(super) trait Steps {
     /// Before `conn` is handed its next frame: `false` closes the
-    /// connection without reading that frame.
-    fn may_continue(&mut self, _conn: &Connection) -> bool {
+    /// connection without reading that frame. It may also tell `conn` what
+    /// it needs to know for that frame ([`Connection::set_busy`]).
+    fn may_continue(&mut self, _conn: &mut Connection) -> bool {
         true
     }
     /// After a frame was handled.

@@ -96,15 +96,19 @@ impl<S: Side> Node<S> {
     /// The operator's commands, each answered with an acknowledgement.
     fn operator_commands(&mut self, now_us: u64) {
         while let Ok(req) = self.ports.commands.pop() {
-            if let OperatorCommand::Gains(g) = req.command {
-                self.gain_request(&g, req.seq, now_us);
-                continue;
-            }
             // A switch-off is carried out however late: that is always safe.
             let stale = req.command != OperatorCommand::SwitchOff
                 && req
                     .issued_us
                     .is_some_and(|t| now_us.saturating_sub(t) > crate::bridge::COMMAND_EXPIRY_US);
+            if let OperatorCommand::Gains(g) = req.command {
+                if stale {
+                    self.gain_refused(req.seq, crate::gains::GainRefusal::Expired);
+                } else {
+                    self.gain_request(&g, req.seq, now_us);
+                }
+                continue;
+            }
             let result = match req.command {
                 // Nothing clears a hardware condition but the hardware:
                 // the e-stop released, the driver answering again.

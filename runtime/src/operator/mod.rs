@@ -48,8 +48,8 @@ pub struct Operator {
     link_auth: OnceLock<crate::bridge::LinkAuth>,
     kinematics: OnceLock<ToolKinematics>,
     recording: OnceLock<String>,
-    /// The control clock's zero (`time_us` counts from it), set at start.
-    epoch: OnceLock<std::time::Instant>,
+    /// The control clock's zero (`time_us` counts from it).
+    epoch: std::time::Instant,
 }
 
 /// How long a snapshot may stand still before `/status` says the control
@@ -67,13 +67,16 @@ pub struct Reply {
 }
 
 impl Operator {
-    /// The endpoint state for one daemon.
+    /// The endpoint state for one daemon whose control clock started at
+    /// `epoch`: every command is stamped with its time of issue on that
+    /// clock, from the first request the endpoint serves.
     pub fn new(
         side: &'static str,
         commands: rtrb::Producer<CommandRequest>,
         status: triple_buffer::Output<Status>,
         link: SharedLinkStats,
         stop: watch::Sender<bool>,
+        epoch: std::time::Instant,
     ) -> Self {
         Self {
             side,
@@ -86,7 +89,7 @@ impl Operator {
             link_auth: OnceLock::new(),
             kinematics: OnceLock::new(),
             recording: OnceLock::new(),
-            epoch: OnceLock::new(),
+            epoch,
         }
     }
 
@@ -95,15 +98,9 @@ impl Operator {
         let _ = self.realtime.set(r);
     }
 
-    /// Record the control clock's zero, by which `/status` tells a control
-    /// thread that no longer publishes (set once, at start).
-    pub fn set_epoch(&self, epoch: std::time::Instant) {
-        let _ = self.epoch.set(epoch);
-    }
-
-    /// The control clock now (µs), once [`Self::set_epoch`] has set it.
-    fn clock_us(&self) -> Option<u64> {
-        self.epoch.get().map(|e| e.elapsed().as_micros() as u64)
+    /// The control clock now (µs).
+    fn clock_us(&self) -> u64 {
+        self.epoch.elapsed().as_micros() as u64
     }
 
     /// Record how the link is secured, shown in `/status` (set once, at start).
@@ -138,9 +135,10 @@ impl Operator {
         let mut r = StatusReport::new(self.side, &s, link);
         // The thread publishes every tick: a snapshot a second behind the
         // control clock is one it no longer writes.
-        let behind = self.epoch.get().map_or(Duration::ZERO, |e| {
-            e.elapsed().saturating_sub(Duration::from_micros(s.time_us))
-        });
+        let behind = self
+            .epoch
+            .elapsed()
+            .saturating_sub(Duration::from_micros(s.time_us));
         if !s.finished && s.time_us > 0 && behind > NOT_ANSWERING {
             r.control_thread = "not answering";
         }
@@ -162,7 +160,7 @@ impl Operator {
             .push(CommandRequest {
                 seq,
                 command,
-                issued_us: self.clock_us(),
+                issued_us: Some(self.clock_us()),
             })
             .is_err()
         {
@@ -232,7 +230,7 @@ impl Operator {
             .push(CommandRequest {
                 seq,
                 command,
-                issued_us: self.clock_us(),
+                issued_us: Some(self.clock_us()),
             })
             .is_err()
         {
@@ -398,15 +396,15 @@ mod tests {
         let (commands, _rx) = rtrb::RingBuffer::new(4);
         let (mut input, output) = triple_buffer::triple_buffer(&Status::default());
         let (stop, _) = watch::channel(false);
+        let epoch = std::time::Instant::now() - Duration::from_secs(5);
         let op = Operator::new(
             "follower",
             commands,
             output,
             SharedLinkStats::default(),
             stop,
+            epoch,
         );
-        let epoch = std::time::Instant::now() - Duration::from_secs(5);
-        op.set_epoch(epoch);
         assert_eq!(op.report().control_thread, "starting");
         input.write(Status {
             time_us: 2_000_000,
