@@ -234,12 +234,6 @@ pub enum GainEvent {
         /// The `id` of the `GainStart`.
         id: u32,
     },
-    /// Follower: an accepted change whose `GainStart` did not come in time
-    /// ([`crate::gains::Retune::start_overdue`]).
-    NotStarted {
-        /// The accepted proposal's `id`.
-        id: u32,
-    },
     /// A session started: the configured values are back in use.
     Reset(Gains),
 }

@@ -227,9 +227,8 @@ pub struct Retune {
     outstanding: Option<(Proposal, u64, u64)>,
     /// Leader: accepted, to start at the next tick, and its request.
     accepted_leader: Option<(Proposal, u64)>,
-    /// Follower: the accepted proposal awaiting its start, and the
-    /// leader's clock (µs) of the state in hand when it was accepted.
-    accepted: Option<(Proposal, u64)>,
+    /// Follower: the accepted proposal awaiting its start.
+    accepted: Option<Proposal>,
 }
 
 impl Retune {
@@ -408,24 +407,8 @@ impl Retune {
         if p.ramp_ms != self.bounds.ramp_ms {
             return GainVerdict::RampDiffers;
         }
-        self.accepted = Some((*p, leader_time_us));
+        self.accepted = Some(*p);
         GainVerdict::Accepted
-    }
-
-    /// Follower: the accepted proposal whose `GainStart` is overdue at the
-    /// leader's clock `t_us` (the state in hand), taken: `t_us` is more
-    /// than [`ANSWER_TIMEOUT_US`] plus `watchdog_us` past the state in hand
-    /// at its acceptance. The leader started by then if the answer reached
-    /// it in time, so either the stream holds its `GainStart` back (the two
-    /// sides then run different gains) or the answer came late and the
-    /// leader gave up; this side cannot tell which (`PROTOCOL.md` §10.4).
-    pub fn start_overdue(&mut self, t_us: u64, watchdog_us: u64) -> Option<u32> {
-        let (p, at) = self.accepted?;
-        if t_us.saturating_sub(at) <= ANSWER_TIMEOUT_US + watchdog_us {
-            return None;
-        }
-        self.accepted = None;
-        Some(p.id)
     }
 
     /// Follower: the leader starts proposal `id` at its clock time
@@ -434,7 +417,7 @@ impl Retune {
     /// powers down and closes, `PROTOCOL.md` §10.4).
     pub fn start(&mut self, id: u32, start_us: u64) -> bool {
         match self.accepted.take() {
-            Some((p, _)) if p.id == id => {
+            Some(p) if p.id == id => {
                 self.start_ramp(&p, start_us);
                 true
             }
@@ -512,10 +495,6 @@ impl core::fmt::Display for crate::bridge::GainEvent {
             E::NotAgreed { id } => write!(
                 f,
                 "the leader started gain change {id}, which this follower did not accept: powering down"
-            ),
-            E::NotStarted { id } => write!(
-                f,
-                "gain change {id} accepted but not started by the leader within 500 ms and the watchdog (its GainStart held back, or the leader gave up on a late answer; the two sides may run different gains): powering down"
             ),
             E::Reset(g) => write!(f, "session start: configured gains {}", Shown(g)),
         }

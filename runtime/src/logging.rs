@@ -110,9 +110,7 @@ fn emit(side: &'static str, e: LogEvent) {
             GainEvent::Refused(_) | GainEvent::Answered { .. } => {
                 warn!(side, event = "gains", "{g}")
             }
-            GainEvent::NotAgreed { .. } | GainEvent::NotStarted { .. } => {
-                error!(side, event = "gains", "{g}")
-            }
+            GainEvent::NotAgreed { .. } => error!(side, event = "gains", "{g}"),
             _ => info!(side, event = "gains", "{g}"),
         },
         LogEvent::ControlledStopDone => info!(

@@ -257,41 +257,6 @@ fn a_start_the_follower_never_accepted_powers_it_down() {
     let cause = f.fault.map(|(c, _)| c.to_string()).unwrap_or_default();
     assert!(cause.contains("gain change not agreed"), "{cause}");
 }
-
-#[test]
-fn an_accepted_change_the_leader_never_starts_powers_the_follower_down() {
-    let cfg = SimConfig::default();
-    let mut p = Pair::new(&cfg);
-    p.teleoperate();
-    // A proposal the leader did not make (so it never starts it): the
-    // follower accepts it, and then sees only leader states.
-    let (bounds, configured) = teleop_runtime::gains::bounds(&cfg);
-    let to = lower().apply(&configured);
-    p.follower
-        .inbound
-        .push(Inbound::GainProposal(teleop_runtime::gains::Proposal {
-            id: 1,
-            ramp_ms: bounds.ramp_ms,
-            from: configured,
-            to,
-        }))
-        .unwrap();
-    // 500 ms for the answer, and the nodes' 50 ms watchdog ([`end`]).
-    let deadline = 500 + 50;
-    p.steps(deadline - 5);
-    let f = p.follower.status();
-    assert!(f.amplifiers && f.teleoperating, "{f:?}");
-    assert!(
-        f.gains.is_some_and(|g| g.pending),
-        "accepted, awaiting its start"
-    );
-    p.steps(10);
-    let f = p.follower.status();
-    assert!(!f.amplifiers, "{f:?}");
-    let cause = f.fault.map(|(c, _)| c.to_string()).unwrap_or_default();
-    assert!(cause.contains("gain change not agreed"), "{cause}");
-}
-
 #[test]
 fn a_gain_request_older_than_half_a_second_is_refused_not_proposed() {
     let mut p = Pair::new(&SimConfig::default());

@@ -112,7 +112,7 @@ impl<S: Side> Parts<S> {
         c.operator.set_link_auth(link_auth);
         c.operator
             .set_kinematics(operator::console::kinematics(cfg));
-        let (control, rt) = spawn_control(
+        let spawned = spawn_control(
             name,
             side,
             self.control,
@@ -120,7 +120,18 @@ impl<S: Side> Parts<S> {
             self.epoch,
             c.stop_flag.clone(),
             c.stop_tx.clone(),
-        )?;
+        );
+        let (control, rt) = match spawned {
+            Ok(s) => s,
+            Err(e) => {
+                // The endpoint and the logger are already running, and the
+                // operator holds a sender of the stop: stop them, or a host
+                // of the daemon (the demo, a test) keeps an endpoint of a
+                // daemon that never started.
+                c.stop_tx.send_replace(true);
+                return Err(e);
+            }
+        };
         c.operator.set_realtime(rt);
         let running = Running {
             operator: c.operator,

@@ -216,24 +216,3 @@ fn a_new_session_starts_from_the_configured_values() {
     l.proposed(p, 5, 0);
     assert_eq!(l.session_start(), Some(5));
 }
-
-#[test]
-fn an_accepted_change_not_started_within_the_answer_timeout_and_the_watchdog_is_overdue() {
-    let (mut l, mut f) = sides();
-    let p = l.request(&lower_gain(), 0, true).unwrap();
-    l.proposed(p, 1, 0);
-    let accepted_at = 2_000;
-    assert_eq!(f.proposal(&p, accepted_at), GainVerdict::Accepted);
-    let watchdog = 50_000;
-    let last = accepted_at + ANSWER_TIMEOUT_US + watchdog;
-    assert_eq!(f.start_overdue(last, watchdog), None);
-    // A reordered older state does not make it overdue either.
-    assert_eq!(f.start_overdue(accepted_at - 1_000, watchdog), None);
-    assert!(f.status(last).pending);
-    assert_eq!(f.start_overdue(last + 1, watchdog), Some(p.id));
-    // Taken: reported once, and a GainStart arriving after it is not agreed.
-    assert_eq!(f.start_overdue(last + 2, watchdog), None);
-    assert!(!f.status(last + 2).pending);
-    assert!(!f.start(p.id, 3_000));
-    assert_eq!(*f.current(), f.configured);
-}

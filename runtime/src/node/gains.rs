@@ -98,18 +98,12 @@ impl<S: Side> Node<S> {
                 self.log(LogEvent::Gains(GainEvent::Started(ramp)));
             }
         } else {
-            self.gains_disagree(GainEvent::NotAgreed { id }, now_us);
+            self.log(LogEvent::Gains(GainEvent::NotAgreed { id }));
+            self.ports.signals.request_close(CloseCode::ConfigMismatch);
+            self.hold_until_us = None;
+            self.fail(Fault::GainsNotAgreed, now_us);
+            self.side.set_amplifiers(false);
         }
-    }
-
-    /// Follower: the two sides may run different gains (§10.4): power
-    /// down at once and close with `ConfigMismatch`.
-    fn gains_disagree(&mut self, why: GainEvent, now_us: u64) {
-        self.log(LogEvent::Gains(why));
-        self.ports.signals.request_close(CloseCode::ConfigMismatch);
-        self.hold_until_us = None;
-        self.fail(Fault::GainsNotAgreed, now_us);
-        self.side.set_amplifiers(false);
     }
 
     /// This tick's gains: the leader starts an accepted change (its
@@ -144,14 +138,7 @@ impl<S: Side> Node<S> {
             // older one included: the same values with the same state on
             // both sides (PROTOCOL.md §10.3).
             SafetySide::Follower => match self.remote.as_ref().and_then(S::sent_us) {
-                Some(t) => {
-                    let watchdog_us = self.timing.remote_timeout.as_micros() as u64;
-                    if let Some(id) = r.start_overdue(t, watchdog_us) {
-                        self.gains_disagree(GainEvent::NotStarted { id }, now_us);
-                        return;
-                    }
-                    t
-                }
+                Some(t) => t,
                 None => return,
             },
         };

@@ -396,8 +396,7 @@ pub fn event_json(e: &LogEvent) -> (&'static str, String, Option<String>) {
             g.to_string(),
             match g {
                 crate::bridge::GainEvent::Refused(why) => Some(why.to_string()),
-                crate::bridge::GainEvent::NotAgreed { .. }
-                | crate::bridge::GainEvent::NotStarted { .. } => {
+                crate::bridge::GainEvent::NotAgreed { .. } => {
                     Some(teleop_protocol::safety::Fault::GainsNotAgreed.to_string())
                 }
                 _ => None,
