@@ -384,6 +384,10 @@ pub struct Status {
     /// Last gain request settled (`POST /gains`): its sequence number and
     /// outcome; it may settle a round trip after later commands.
     pub gains_ack: (u64, Option<GainRefusal>),
+    /// The last [`ACKS`] gain requests settled, request `seq` in slot
+    /// `seq % ACKS`, as [`Status::acks`]: several settled in one tick (all
+    /// expired after a stall, say) each keep their own verdict.
+    pub gains_acks: [(u64, Option<GainRefusal>); ACKS],
     /// The run-time gains, on a side that takes changes.
     pub gains: Option<GainStatus>,
     /// The control thread has finished (stopped or failed).

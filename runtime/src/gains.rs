@@ -108,7 +108,8 @@ impl core::fmt::Display for GainRefusal {
             ),
             GainRefusal::Expired => write!(
                 f,
-                "the request waited over 0.5 s for the control thread (a stall or a busy loop): not proposed; ask again"
+                "the request waited over {:.1} s for the control thread (a stall or a busy loop): not proposed; ask again",
+                crate::bridge::COMMAND_EXPIRY_US as f64 * 1e-6
             ),
         }
     }

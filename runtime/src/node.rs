@@ -125,6 +125,8 @@ pub struct Node<S: Side> {
     retune: Option<Retune>,
     /// The last gain request settled.
     gains_ack: (u64, Option<GainRefusal>),
+    /// The last [`crate::bridge::ACKS`] settled, by sequence number.
+    gains_acks: [(u64, Option<GainRefusal>); crate::bridge::ACKS],
     /// The leader clock time the gains were last evaluated at (µs).
     gains_time_us: u64,
 }
@@ -137,6 +139,7 @@ impl<S: Side> Node<S> {
         Self {
             retune,
             gains_ack: (0, None),
+            gains_acks: [(0, None); crate::bridge::ACKS],
             gains_time_us: 0,
             side,
             safety: Safety::new(S::SIDE),
@@ -206,6 +209,7 @@ impl<S: Side> Node<S> {
                     let _ = catch_unwind(AssertUnwindSafe(|| {
                         let _ = self.safety.command(Command::SwitchOff);
                         self.safety.raise(Fault::ControlPanic, now_us);
+                        self.last_fault = Some((Fault::ControlPanic, now_us));
                         self.publish(now_us, false);
                     }));
                     return Ended::Died;
@@ -465,6 +469,7 @@ impl<S: Side> Node<S> {
             ack: self.ack,
             acks: self.acks,
             gains_ack: self.gains_ack,
+            gains_acks: self.gains_acks,
             gains: self.retune.as_ref().map(|r| r.status(self.gains_time_us)),
             finished,
         };
@@ -501,12 +506,15 @@ impl<S: Side> Node<S> {
 
 /// The latest fault raised, if it is not the latched one and came after
 /// it: a later, often more serious cause (a stall during the hold, a
-/// panic) the latched first cause would hide.
+/// panic) the latched first cause would hide. The link going down after
+/// a latched fault is left out: it follows from the first (this side's
+/// own close for a control failure comes back as a link loss).
 fn latest_fault(
     latched: Option<(Fault, u64)>,
     latest: Option<(Fault, u64)>,
 ) -> Option<(Fault, u64)> {
     match (latched, latest) {
+        (_, Some((Fault::ConnectionLost | Fault::Closed(_), _))) => None,
         (Some((f0, t0)), Some((f, t))) if t >= t0 && (f, t) != (f0, t0) => Some((f, t)),
         _ => None,
     }

@@ -262,22 +262,26 @@ fn a_gain_request_older_than_half_a_second_is_refused_not_proposed() {
     let mut p = Pair::new(&SimConfig::default());
     p.teleoperate();
     p.steps(600);
-    p.leader.seq += 1;
-    let seq = p.leader.seq;
-    p.leader
-        .commands
-        .push(CommandRequest {
-            seq,
-            command: OperatorCommand::Gains(lower()),
-            issued_us: Some(p.now_us - 600_000),
-        })
-        .unwrap();
+    // Two queued behind a stall: each is refused, and keeps its own verdict.
+    let first = p.leader.seq + 1;
+    for seq in [first, first + 1] {
+        p.leader
+            .commands
+            .push(CommandRequest {
+                seq,
+                command: OperatorCommand::Gains(lower()),
+                issued_us: Some(p.now_us - 600_000),
+            })
+            .unwrap();
+    }
+    p.leader.seq = first + 1;
     p.steps(3);
     let l = p.leader.status();
-    assert_eq!(
-        l.gains_ack,
-        (seq, Some(teleop_runtime::gains::GainRefusal::Expired))
-    );
+    let expired = Some(teleop_runtime::gains::GainRefusal::Expired);
+    for seq in [first, first + 1] {
+        let slot = l.gains_acks[(seq % teleop_runtime::bridge::ACKS as u64) as usize];
+        assert_eq!(slot, (seq, expired));
+    }
     assert!(!l.gains.is_some_and(|g| g.pending), "nothing proposed");
     assert!(l.teleoperating);
 }

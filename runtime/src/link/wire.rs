@@ -52,7 +52,7 @@ async fn writer(mut wr: OwnedWriteHalf, mut rx: mpsc::Receiver<Vec<u8>>) -> Owne
 
 /// How long sent bytes may stay unacknowledged before the kernel ends the
 /// connection (`TCP_USER_TIMEOUT`) for a session whose watchdog is
-/// `watchdog_ms`: four watchdogs, and at least 2 s, so that two or three
+/// `watchdog_ms`: four watchdogs, and at least 2 s, so that two or more
 /// retransmissions fit (Linux waits at least 200 ms for the first and
 /// doubles the wait; on a path of 300 ms round trip the first waits about
 /// 0.5 s). A UDP session's stream is quiet but for `SwitchOff`, `Shutdown`,

@@ -27,8 +27,14 @@ impl<S: Side> Node<S> {
 
     /// Settle gain request `seq` as refused, and log it.
     pub(super) fn gain_refused(&mut self, seq: u64, why: GainRefusal) {
-        self.gains_ack = (seq, Some(why));
+        self.gains_settled(seq, Some(why));
         self.log(LogEvent::Gains(GainEvent::Refused(why)));
+    }
+
+    /// Settle gain request `seq`: carried out (`None`) or refused.
+    fn gains_settled(&mut self, seq: u64, verdict: Option<GainRefusal>) {
+        self.gains_ack = (seq, verdict);
+        self.gains_acks[(seq % crate::bridge::ACKS as u64) as usize] = (seq, verdict);
     }
 
     /// Leader: the operator's `POST /gains`.
@@ -123,7 +129,7 @@ impl<S: Side> Node<S> {
                     if self.ports.outbound.push(start).is_ok() {
                         r.start_ramp(&p, now_us);
                         let ramp = r.ramp().copied();
-                        self.gains_ack = (seq, None);
+                        self.gains_settled(seq, None);
                         if let Some(ramp) = ramp {
                             self.log(LogEvent::Gains(GainEvent::Started(ramp)));
                         }

@@ -241,24 +241,35 @@ impl Operator {
         }
         for _ in 0..3000 {
             let s = self.snapshot();
-            if s.gains_ack.0 >= seq {
-                return match s.gains_ack {
-                    (n, Some(r)) if n == seq => refused(
+            // This request's own slot: requests settled in one tick each
+            // keep their verdict (a later success must not answer for it).
+            match s.gains_acks[(seq % ACKS as u64) as usize] {
+                (n, Some(r)) if n == seq => {
+                    return refused(
                         if r.is_bad_request() {
                             StatusCode::UNPROCESSABLE_ENTITY
                         } else {
                             StatusCode::CONFLICT
                         },
                         r.to_string(),
-                    ),
-                    _ => (
+                    )
+                }
+                (n, None) if n == seq => {
+                    return (
                         StatusCode::OK,
                         Reply {
                             ok: true,
                             error: None,
                         },
-                    ),
-                };
+                    )
+                }
+                (n, _) if n > seq => {
+                    return refused(
+                        StatusCode::SERVICE_UNAVAILABLE,
+                        format!("the control thread settled this request, but {ACKS} later ones overwrote its answer: check /status"),
+                    )
+                }
+                _ => {}
             }
             if s.finished {
                 break;

@@ -379,6 +379,12 @@ fn a_panic_outside_the_ticks_guard_ends_the_loop_powered_down() {
     let s = *status.read();
     assert!(!s.amplifiers && !s.holding && !s.finished, "{s:?}");
     assert!(s.fault.is_some(), "{s:?}");
+    // Whatever was latched first, the panic that ended the loop is shown.
+    assert!(
+        s.fault.map(|f| f.0) == Some(Fault::ControlPanic)
+            || s.latest_fault.map(|f| f.0) == Some(Fault::ControlPanic),
+        "{s:?}"
+    );
 }
 
 /// An operator command that waited over half a second for the loop (its
