@@ -72,11 +72,18 @@ impl core::fmt::Debug for PublicKey {
     }
 }
 
-/// An X25519 private key with its public key. `Debug` does not show the secret.
+/// An X25519 private key with its public key. `Debug` does not show the
+/// secret, and every copy wipes it when dropped.
 #[derive(Clone)]
 pub struct PrivateKey {
     secret: [u8; 32],
     public: PublicKey,
+}
+
+impl Drop for PrivateKey {
+    fn drop(&mut self) {
+        zeroize::Zeroize::zeroize(&mut self.secret);
+    }
 }
 
 impl core::fmt::Debug for PrivateKey {
@@ -103,11 +110,16 @@ impl PrivateKey {
         .map(Self::from_bytes)
     }
 
-    /// The text form, `x25519-private:` and 64 lowercase hex digits.
-    pub fn to_text(&self) -> String {
-        let mut s = String::from(PRIVATE_PREFIX);
+    /// The text form, `x25519-private:` and 64 lowercase hex digits, wiped
+    /// when dropped.
+    pub fn to_text(&self) -> zeroize::Zeroizing<String> {
+        let mut s = zeroize::Zeroizing::new(String::with_capacity(PRIVATE_PREFIX.len() + 64));
+        s.push_str(PRIVATE_PREFIX);
+        // Digit by digit: no temporary string holds part of the secret.
+        const HEX: &[u8; 16] = b"0123456789abcdef";
         for b in self.secret {
-            s.push_str(&format!("{b:02x}"));
+            s.push(char::from(HEX[usize::from(b >> 4)]));
+            s.push(char::from(HEX[usize::from(b & 0x0f)]));
         }
         s
     }
@@ -187,7 +199,7 @@ mod tests {
             k.public().to_string(),
             "x25519:8520f0098930a754748b7ddcb43ef75a0dbf3a0d26381af4eba4a98eaa9b4e6a"
         );
-        assert_eq!(k.to_text(), a);
+        assert_eq!(k.to_text().as_str(), a);
         assert_eq!(PublicKey::parse(&k.public().to_string()), Some(k.public()));
         assert!(
             !format!("{k:?}").contains("77076d"),

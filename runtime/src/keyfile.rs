@@ -114,8 +114,9 @@ pub(crate) fn read_private(path: &Path) -> Result<String, KeyFileError> {
             });
         }
     }
-    let _ = meta;
-    let mut text = String::new();
+    // Sized from the start, so no reallocation leaves a copy of the key
+    // behind in freed memory (the caller wipes this one).
+    let mut text = String::with_capacity(meta.len() as usize + 1);
     f.read_to_string(&mut text).map_err(io(path))?;
     Ok(text)
 }
@@ -142,13 +143,11 @@ pub fn generate(path: &Path, identity: &str) -> Result<PublicKey, KeyFileError> 
             path: pub_path.display().to_string(),
         });
     }
-    write_private(
-        path,
-        &format!(
-            "# teleop private key of identity {identity:?} (Noise static key, X25519). Keep it secret: mode 0600.\n# public key: {public}\n{}",
-            key.to_text()
-        ),
-    )?;
+    let text = zeroize::Zeroizing::new(format!(
+        "# teleop private key of identity {identity:?} (Noise static key, X25519). Keep it secret: mode 0600.\n# public key: {public}\n{}",
+        key.to_text().as_str()
+    ));
+    write_private(path, &text)?;
     let mut options = std::fs::OpenOptions::new();
     options.write(true).create_new(true);
     #[cfg(unix)]
@@ -183,7 +182,7 @@ fn key_lines(text: &str) -> Vec<&str> {
 /// # Errors
 /// [`KeyFileError`] naming the file and how to fix it.
 pub fn load(path: &Path) -> Result<PrivateKey, KeyFileError> {
-    let text = read_private(path)?;
+    let text = zeroize::Zeroizing::new(read_private(path)?);
     let lines = key_lines(&text);
     let p = || path.display().to_string();
     match lines[..] {

@@ -100,6 +100,8 @@ impl Connection {
                 return false;
             }
         };
+        // snow holds its own copy now: wipe ours.
+        zeroize::Zeroize::zeroize(&mut self.ephemeral);
         let Ok(mut hs) = built else {
             self.close(CloseCode::HandshakeFailed);
             return false;
