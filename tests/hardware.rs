@@ -308,7 +308,11 @@ fn a_joint_wrapped_at_power_up_is_refused() {
     let (code, body) = post(net.follower_op, "/switch-on");
     println!("switch-on: {code} {body}");
     assert_eq!(code, 409, "{body}");
-    assert!(body.contains("joint 0's encoder wrapped"), "{body}");
+    assert!(
+        body.contains("joint 0's encoder wrapped"),
+        "{body}\n{}",
+        follower.log_text()
+    );
 }
 
 /// A second driver on a socket a running one is bound to is refused,

@@ -117,14 +117,17 @@ impl<S: Side> Node<S> {
                     Err(Refused::ControllerPanicked)
                 }
                 _ if stale => Err(Refused::Expired),
-                // A switch-on queued behind a fault of this very tick (a
-                // stall, say) would clear a cause the operator never saw.
-                OperatorCommand::SwitchOn if self.last_fault.is_some_and(|(_, t)| t == now_us) => {
-                    Err(Refused::FaultJustRaised)
-                }
-                OperatorCommand::SwitchOn => match self.hardware {
-                    Some(h) => Err(Refused::Hardware(h)),
-                    None => self.safety.command(Command::SwitchOn),
+                OperatorCommand::SwitchOn => match (self.hardware, self.last_fault) {
+                    // A standing hardware condition is the reason to give,
+                    // even when another fault came in this tick (a link
+                    // that keeps dropping because the wrapped joint's state
+                    // is out of range).
+                    (Some(h), _) => Err(Refused::Hardware(h)),
+                    // A switch-on queued behind a fault of this very tick
+                    // (a stall, say) would clear a cause the operator
+                    // never saw.
+                    (None, Some((_, t))) if t == now_us => Err(Refused::FaultJustRaised),
+                    (None, _) => self.safety.command(Command::SwitchOn),
                 },
                 OperatorCommand::SwitchOff => {
                     self.ports.signals.request_switch_off();
